@@ -1,0 +1,65 @@
+"""Checkpoints are data: state dicts + JSON-able metadata, never pickled code.
+
+Loaded with `torch.load(weights_only=True)`, which refuses anything but tensors and
+plain containers, so opening a checkpoint from the internet cannot run code. Written to
+a temporary file in the same folder and renamed, so a crash never leaves half a file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from egodepth.errors import InputError
+
+FORMAT_VERSION = 1
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    """Atomically write `payload` (state dicts, numbers, strings, a config dict)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"format_version": FORMAT_VERSION, **payload}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    """Read a checkpoint written by `save_checkpoint`; InputError if it is not one."""
+    path = Path(path)
+    if path.is_dir():  # a run folder: take its best, else its last checkpoint
+        for name in ("best.pt", "last.pt"):
+            if (path / name).is_file():
+                path = path / name
+                break
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # pickle errors, truncated files, foreign objects
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable egodepth checkpoint ({first})") from None
+    if not isinstance(payload, dict) or "config" not in payload:
+        raise InputError(f"{path}: not an egodepth checkpoint (no 'config' entry)")
+    return payload
+
+
+def load_models(path: str | Path, device="cpu"):
+    """(disp_net, pose_net, config) from a checkpoint, in eval mode on `device`."""
+    from egodepth.config import config_from_dict
+    from egodepth.models import build_disp_net, build_pose_net
+
+    payload = load_checkpoint(path)
+    cfg = config_from_dict(payload["config"])
+    disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
+    disp_net.load_state_dict(payload["disp_net"])
+    pose_net.load_state_dict(payload["pose_net"])
+    return disp_net.to(device).eval(), pose_net.to(device).eval(), cfg
