@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+from PIL import Image
+
+from egodepth import visualize as vz
+
+
+def test_colorize_range_and_endpoints():
+    x = np.linspace(0.0, 1.0, 100).reshape(10, 10)
+    rgb = vz.colorize(x, cmap="gray", vmin=0.0, vmax=1.0)
+    assert rgb.dtype == np.uint8 and rgb.shape == (10, 10, 3)
+    assert rgb[0, 0].tolist() == [0, 0, 0]
+    assert rgb[-1, -1].tolist() == [255, 255, 255]
+    # default percentile range: values beyond the 95th percentile saturate
+    rgb = vz.colorize(x, cmap="gray")
+    assert rgb[-1, -1].tolist() == [255, 255, 255] and rgb[0, 0].tolist() == [0, 0, 0]
+    with pytest.raises(ValueError, match="x"):
+        vz.colorize(np.zeros((2, 2, 2)))
+
+
+def test_inverse_attention_white_is_low_alpha():
+    a = np.array([[0.0, 1.0]])
+    inv = vz.inverse_attention(a)
+    assert inv[0, 0].tolist() == [255, 255, 255] and inv[0, 1].tolist() == [0, 0, 0]
+
+
+def test_figures_written(tmp_path):
+    img = np.random.default_rng(0).random((16, 48, 3)).astype(np.float32)
+    p = vz.attention_figure(tmp_path / "att.png", [img, img], [img[..., 0], img[..., 1]],
+                            disps=[img[..., 2], img[..., 0]])
+    assert Image.open(p).size[0] > 0
+    n = 20
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 2, 3] = np.arange(n)
+    vz.six_dof_figure(tmp_path / "dof.png", poses, poses)
+    vz.trajectory_figure(tmp_path / "traj.png", {"gt": poses, "pred": poses[:, :3, 3] * 0.9})
+    vz.save_png(tmp_path / "c.png", vz.colorize(img[..., 0]))
+    assert all((tmp_path / f).is_file() for f in ("att.png", "dof.png", "traj.png", "c.png"))
+
+
+def test_six_dof_angles():
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)[None].repeat(2, 0)
+    T[1, :3, :3] = Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix()
+    T[1, :3, 3] = [1, 2, 3]
+    d = vz._six_dof(T)
+    np.testing.assert_allclose(d[1], [1, 2, 3, 10, 20, 30], atol=1e-9)
