@@ -53,6 +53,8 @@ def inverse_warp(
             src_image.to(dtype), grid, mode="bilinear", padding_mode=padding_mode,
             align_corners=True,
         )
-        inside = (grid.abs() <= 1).all(-1, keepdim=True).permute(0, 3, 1, 2)
-        valid = inside & (z.reshape(b, 1, h, w) > 1e-3)
+        # a 1e-3 px tolerance keeps border pixels of an identity warp valid despite rounding
+        u, v = uv[:, 0], uv[:, 1]
+        inside = (u > -1e-3) & (u < w - 1 + 1e-3) & (v > -1e-3) & (v < h - 1 + 1e-3)
+        valid = (inside & (z[:, 0] > 1e-3)).reshape(b, 1, h, w)
     return warped, valid.to(dtype)
