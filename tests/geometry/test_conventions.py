@@ -17,8 +17,9 @@ def test_T_src_from_tgt_maps_target_points_into_source_frame():
     T_world_from_src[2, 3] = 1.0
     T_src_from_tgt = se3_inverse(T_world_from_src) @ T_world_from_tgt
     X_tgt = torch.tensor([0.0, 0.0, 10.0, 1.0], dtype=torch.float64)
-    torch.testing.assert_close(T_src_from_tgt @ X_tgt, torch.tensor([0.0, 0.0, 9.0, 1.0],
-                                                                   dtype=torch.float64))
+    torch.testing.assert_close(
+        T_src_from_tgt @ X_tgt, torch.tensor([0.0, 0.0, 9.0, 1.0], dtype=torch.float64)
+    )
 
 
 def test_warp_samples_the_source_where_the_point_appears():

@@ -39,7 +39,9 @@ def test_vectors_give_proper_rotations(rotation):
     g = torch.Generator().manual_seed(1)
     vec = torch.randn(32, POSE_DIMS[rotation], generator=g, dtype=torch.float64) * 0.3
     R = pose_vec_to_mat(vec, rotation)[:, :3, :3]
-    torch.testing.assert_close(R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(32, 3, 3))
+    torch.testing.assert_close(
+        R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(32, 3, 3)
+    )
     torch.testing.assert_close(torch.linalg.det(R), torch.ones(32, dtype=torch.float64))
 
 
@@ -52,8 +54,12 @@ def test_euler_order_is_rx_ry_rz():
     torch.testing.assert_close(both, Rx @ Rz)
     assert not torch.allclose(both, Rz @ Rx)
     # a positive rz turns the x axis towards +y
-    torch.testing.assert_close(Rz @ torch.tensor([1.0, 0, 0], dtype=torch.float64),
-                               torch.tensor([0.0, 1, 0], dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        Rz @ torch.tensor([1.0, 0, 0], dtype=torch.float64),
+        torch.tensor([0.0, 1, 0], dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
 
 
 def test_inverse_and_composition():

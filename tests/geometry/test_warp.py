@@ -12,7 +12,9 @@ from egodepth.geometry import (
 
 
 def kitti_like_K(b=1, w=64.0, h=20.0, dtype=torch.float32):
-    K = torch.tensor([[0.58 * w, 0, w / 2 - 0.5], [0, 1.92 * h, h / 2 - 0.5], [0, 0, 1]], dtype=dtype)
+    K = torch.tensor(
+        [[0.58 * w, 0, w / 2 - 0.5], [0, 1.92 * h, h / 2 - 0.5], [0, 0, 1]], dtype=dtype
+    )
     return K.expand(b, 3, 3).clone()
 
 
@@ -40,7 +42,9 @@ def test_lateral_translation_over_plane_shifts_by_analytic_disparity():
     fx = K[0, 0, 0].item()
     shift = fx * tx / Z  # pixels
     cols = torch.arange(w, dtype=torch.float32)
-    src = (cols * 0.1).sin().expand(1, 1, h, w).contiguous() + 2.0  # smooth, so bilinear is near exact
+    src = (cols * 0.1).sin().expand(
+        1, 1, h, w
+    ).contiguous() + 2.0  # smooth, so bilinear is near exact
     warped, valid = inverse_warp(src, torch.full((1, 1, h, w), Z), translation(-tx), K)
     expected = ((cols - shift) * 0.1).sin() + 2.0
     inside = cols - shift >= 0
