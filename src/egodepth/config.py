@@ -135,7 +135,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
             merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
     except OmegaConfBaseException as exc:
         where = f"{path}: " if path is not None else ""
-        raise InputError(f"{where}{str(exc).splitlines()[0]}") from None
+        key = getattr(exc, "full_key", None)
+        key = f"{key}: " if key else ""
+        raise InputError(f"{where}{key}{str(exc).splitlines()[0]}") from None
     return _validate(OmegaConf.to_object(merged))
 
 
