@@ -31,7 +31,7 @@ def test_loading_never_executes_code(tmp_path):
 
 def test_failed_write_keeps_the_previous_checkpoint(tmp_path):
     save_checkpoint(tmp_path / "last.pt", {"config": {}, "step": 1})
-    with pytest.raises(pickle.PicklingError):
+    with pytest.raises((pickle.PicklingError, AttributeError)):
         save_checkpoint(tmp_path / "last.pt", {"config": {}, "bad": lambda: 0})
     assert load_checkpoint(tmp_path / "last.pt")["step"] == 1
     assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]
