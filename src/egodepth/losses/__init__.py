@@ -1,0 +1,15 @@
+"""Loss terms of the paper's eq. (full), each a pure function of tensors."""
+
+from egodepth.losses.consistency import backward_forward_loss
+from egodepth.losses.explainability import mask_regularizer
+from egodepth.losses.photometric import photometric_error, photometric_loss, reduce_photometric
+from egodepth.losses.smoothness import edge_aware_smoothness
+
+__all__ = [
+    "backward_forward_loss",
+    "edge_aware_smoothness",
+    "mask_regularizer",
+    "photometric_error",
+    "photometric_loss",
+    "reduce_photometric",
+]

@@ -1,0 +1,73 @@
+"""Photometric reconstruction loss (paper eq. exp), masked by explainability E or attention alpha.
+
+L_p = sum_s (1/|V_s|) sum_{p in V_s} M_s(p) * err_s(p), where err_s is the per-pixel L1 between
+the target and the warped source s averaged over channels (optionally mixed with SSIM), V_s the
+pixels whose reprojection lands inside source s, and M_s the mask (1 without one). Sources are
+summed as in the paper and SfMLearner; pixels are averaged over the batch's valid ones.
+"""
+
+from __future__ import annotations
+
+from kornia.metrics import ssim
+from torch import Tensor
+
+
+def _check_warped(tgt: Tensor, warped: Tensor) -> None:
+    if tgt.dim() != 4:
+        raise ValueError(f"tgt: expected [B,C,H,W], got {list(tgt.shape)}")
+    b, c, h, w = tgt.shape
+    if warped.dim() != 5 or warped.shape[0] != b or warped.shape[2:] != (c, h, w):
+        raise ValueError(f"warped: expected [{b},S,{c},{h},{w}], got {list(warped.shape)}")
+
+
+def photometric_error(tgt: Tensor, warped: Tensor, *, ssim_weight: float = 0.0) -> Tensor:
+    """Per-pixel error of every warped source. tgt: [B,3,H,W], warped: [B,S,3,H,W] -> [B,S,1,H,W].
+
+    err = (1 - w) * mean_c |tgt - warped| + w * (1 - SSIM) / 2 with w = ssim_weight (0 = the
+    paper's pure L1; 0.85 = monodepth2's mix; kornia's 3x3 Gaussian-window SSIM).
+    """
+    _check_warped(tgt, warped)
+    if not 0.0 <= ssim_weight <= 1.0:
+        raise ValueError(f"ssim_weight: expected in [0, 1], got {ssim_weight}")
+    b, s, c, h, w = warped.shape
+    tgt_rep = tgt.unsqueeze(1).expand_as(warped)
+    err = (tgt_rep - warped).abs().mean(2, keepdim=True)
+    if ssim_weight > 0:
+        flat_t = tgt_rep.reshape(b * s, c, h, w)
+        flat_w = warped.reshape(b * s, c, h, w)
+        dssim = ((1 - ssim(flat_t, flat_w, window_size=3)) / 2).clamp(0, 1)
+        dssim = dssim.mean(1, keepdim=True).reshape(b, s, 1, h, w)
+        err = (1 - ssim_weight) * err + ssim_weight * dssim
+    return err
+
+
+def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None) -> Tensor:
+    """Scalar loss from per-pixel errors: sum over sources of the masked mean over valid pixels.
+
+    error: [B,S,1,H,W], valid: [B,S,1,H,W] in {0,1}, mask: [B,S,1,H,W] (explainability, one
+    per source) or [B,1,1,H,W] / [B,1,H,W] (attention alpha of the target, shared by every
+    source) or None.
+    """
+    if error.dim() != 5 or error.shape[2] != 1:
+        raise ValueError(f"error: expected [B,S,1,H,W], got {list(error.shape)}")
+    if valid.shape != error.shape:
+        raise ValueError(f"valid: expected {list(error.shape)}, got {list(valid.shape)}")
+    weighted = error * valid
+    if mask is not None:
+        if mask.dim() == 4:
+            mask = mask.unsqueeze(1)
+        b, s, _, h, w = error.shape
+        if mask.dim() != 5 or mask.shape[0] != b or mask.shape[1] not in (1, s) \
+                or mask.shape[2:] != (1, h, w):
+            raise ValueError(f"mask: expected [{b},{s} or 1,1,{h},{w}], got {list(mask.shape)}")
+        weighted = weighted * mask
+    # |V_s|: valid pixels of source s over the batch; clamp so an all-invalid source gives 0.
+    count = valid.sum((0, 2, 3, 4)).clamp(min=1.0)
+    return (weighted.sum((0, 2, 3, 4)) / count).sum()
+
+
+def photometric_loss(tgt: Tensor, warped: Tensor, valid: Tensor, mask: Tensor | None = None,
+                     *, ssim_weight: float = 0.0) -> Tensor:
+    """Paper eq. (exp). tgt: [B,3,H,W], warped: [B,S,3,H,W], valid: [B,S,1,H,W],
+    mask: see `reduce_photometric`. Returns a scalar."""
+    return reduce_photometric(photometric_error(tgt, warped, ssim_weight=ssim_weight), valid, mask)

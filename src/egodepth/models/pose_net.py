@@ -1,0 +1,119 @@
+"""PoseNet with the optional explainability decoder (ExpNet), as SfMLearner's PoseExpNet.
+
+Input: the target and its S sources stacked on channels, target first, then the sources in
+the order given (SfMLearner and SfmLearner-Pytorch put the target first); each image is
+mapped from [0,1] to [-1,1] inside, as DispNet does. Encoder: 7 stride-2 convs, 16-32-64-128-
+256-256-256 channels (times `width`), kernels 7-5-3-3-3-3-3. Pose head: a 1x1 conv to
+S * POSE_DIMS[rotation] channels, averaged over space and scaled by 0.01 (SfMLearner), so a
+fresh network predicts near-identity motion.
+
+ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
+transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
+1/8, 1/4, 1/2, 1/1 sizes as DispNet's disparities. Each mask is sigmoid of one logit per
+source, as SfmLearner-Pytorch does; SfMLearner's 2-channel softmax is the same function of
+the logit difference, so nothing is lost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from egodepth.geometry.pose import POSE_DIMS, pose_vec_to_mat
+from egodepth.models.blocks import (
+    check_image,
+    crop_like,
+    init_weights,
+    normalize_image,
+    scaled,
+    strided_conv,
+    upconv,
+)
+
+ENCODER_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
+ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
+EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
+
+
+@dataclass
+class PoseOutput:
+    """pose_vec: [B,S,POSE_DIMS[rotation]] = [t, r] for T_src_from_tgt of every source.
+    exp_masks: 4 x [B,S,h,w] finest first (1/1, 1/2, 1/4, 1/8) in [0,1], or None.
+    rotation: the parametrization of pose_vec."""
+
+    pose_vec: Tensor
+    exp_masks: list[Tensor] | None
+    rotation: str = "euler"
+
+    def T_src_from_tgt(self, rotation: str | None = None) -> Tensor:
+        """[B,S,4,4] in float32 (pose vectors from an autocast region are upcast first)."""
+        return pose_vec_to_mat(self.pose_vec.float(), rotation or self.rotation)
+
+
+class PoseNet(nn.Module):
+    """(tgt [B,3,H,W], srcs [B,S,3,H,W]) in [0,1] -> PoseOutput with S = num_sources."""
+
+    def __init__(self, *, num_sources: int = 2, explainability: bool = False,
+                 width: float = 1.0, rotation: str = "euler"):
+        super().__init__()
+        if num_sources < 1:
+            raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
+        if width <= 0:
+            raise ValueError(f"width: expected > 0, got {width}")
+        if rotation not in POSE_DIMS:
+            raise ValueError(f"rotation: expected one of {sorted(POSE_DIMS)}, got {rotation!r}")
+        self.num_sources = num_sources
+        self.explainability = explainability
+        self.width = width
+        self.rotation = rotation
+        self.pose_dims = POSE_DIMS[rotation]
+        enc = [scaled(c, width) for c in ENCODER_CHANNELS]
+        ins = [3 * (1 + num_sources), *enc[:-1]]
+        self.encoder = nn.ModuleList(
+            strided_conv(i, o, k) for i, o, k in zip(ins, enc, ENCODER_KERNELS, strict=True)
+        )
+        self.pose_pred = nn.Conv2d(enc[6], num_sources * self.pose_dims, 1)
+        if explainability:
+            dec = [scaled(c, width) for c in EXP_CHANNELS]
+            self.exp_upconvs = nn.ModuleList(
+                upconv(i, o, kernel_size=4) for i, o in zip([enc[4], *dec[:-1]], dec, strict=True)
+            )
+            # Mask heads on upconv4, 3, 2, 1 (coarsest first here).
+            self.predict_mask = nn.ModuleList(
+                nn.Conv2d(dec[j], num_sources, 3, padding=1) for j in (1, 2, 3, 4)
+            )
+        else:
+            self.exp_upconvs = None
+            self.predict_mask = None
+        init_weights(self)
+
+    def forward(self, tgt: Tensor, srcs: Tensor, *, with_masks: bool = True) -> PoseOutput:
+        """with_masks=False skips the ExpNet decoder (the backward pass of the BF loss needs
+        only poses)."""
+        check_image(tgt, "tgt")
+        b, _, h, w = tgt.shape
+        s = self.num_sources
+        if srcs.shape != (b, s, 3, h, w):
+            raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
+        x = normalize_image(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
+        inp = x
+        feats = []
+        for stage in self.encoder:
+            x = stage(x)
+            feats.append(x)
+        pose = self.pose_pred(feats[6]).mean((2, 3))
+        pose_vec = 0.01 * pose.reshape(b, s, self.pose_dims)
+
+        masks = None
+        if self.explainability and with_masks:
+            refs = [feats[3], feats[2], feats[1], feats[0], inp]  # sizes of conv4 ... input
+            y = feats[4]
+            masks = []
+            for j, (up, ref) in enumerate(zip(self.exp_upconvs, refs, strict=True)):
+                y = crop_like(up(y), ref)
+                if j >= 1:
+                    masks.append(torch.sigmoid(self.predict_mask[j - 1](y)))
+            masks = masks[::-1]
+        return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation)

@@ -1,0 +1,203 @@
+"""One training step's forward: a Batch in, the paper's eq. (full) out.
+
+L_total = L_p + lambda_smo L_smo + lambda_reg L_reg + lambda_bf L_bf, summed over scales as
+SfMLearner does:
+- L_p (eq. exp): at every disparity scale k the target, the sources and K are downsampled to
+  that scale (area resampling; K via `scale_intrinsics`), the sources are inverse-warped with
+  depth = 1/disp_k, and the L1 error is weighted by the mask of that scale and averaged over
+  valid pixels; summed over sources and scales. (SfMLearner's choice; monodepth2 instead
+  upsamples every disparity to full resolution.)
+- mask: ExpNet's E_k per source (baseline, bf) or the attention alpha of scale k
+  (attention, bf_attention; `DispOutput.alpha_at_disp_scales`), one map of the target used for
+  every source (paper III-C).
+- L_smo (eq. smooth): edge-aware smoothness of disp_k against the target at scale k, weighted
+  1/2^k as SfMLearner, summed over the 4 scales.
+- L_reg: cross-entropy of the mask against 1 at every scale, summed (also for alpha: without
+  it alpha = 0 is a trivial minimum of the masked loss).
+- L_bf (eq. BF, bf variants): PoseNet run a second time with the roles swapped, see
+  `DepthPoseSystem.backward_poses`.
+
+Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
+losses run with autocast disabled (DESIGN: warping and losses in float32).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from egodepth.config import Config
+from egodepth.data.batch import Batch
+from egodepth.geometry import inverse_warp, scale_intrinsics
+from egodepth.losses import (
+    backward_forward_loss,
+    edge_aware_smoothness,
+    mask_regularizer,
+    photometric_error,
+    reduce_photometric,
+)
+from egodepth.models import DispNet, PoseNet
+
+
+@dataclass
+class StepOutput:
+    """total: scalar eq. (full). terms: the unweighted terms that apply (photometric,
+    smoothness, mask_reg, bf), each a scalar. disps: 4 x [B,1,h,w] float32, finest first.
+    T_src_from_tgt: [B,S,4,4]. masks: finest-scale mask used [B,S,H,W] (alpha repeated over
+    sources for the attention variants) or None. warped: [B,S,3,H,W] finest-scale warped
+    sources. photo_error: [B,S,1,H,W] finest-scale unmasked per-pixel error (0 where invalid).
+    valid: [B,S,1,H,W] finest-scale validity. attention: DispNet's alpha maps (finest first,
+    empty without gates). T_tgt_from_src: [B,S,4,4] backward poses (bf variants) or None."""
+
+    total: Tensor
+    terms: dict[str, Tensor]
+    disps: list[Tensor]
+    T_src_from_tgt: Tensor
+    masks: Tensor | None
+    warped: Tensor
+    photo_error: Tensor
+    valid: Tensor
+    attention: list[Tensor] = field(default_factory=list)
+    T_tgt_from_src: Tensor | None = None
+
+
+def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
+    """[N,C,H,W] -> [N,C,h,w] by area averaging (SfmLearner-Pytorch's downscaling)."""
+    if tuple(x.shape[-2:]) == tuple(size):
+        return x
+    return F.interpolate(x, size=size, mode="area")
+
+
+class DepthPoseSystem(nn.Module):
+    """DispNet + PoseNet + the loss of the configured variant (cfg.variant)."""
+
+    def __init__(self, disp_net: DispNet, pose_net: PoseNet, cfg: Config):
+        super().__init__()
+        if cfg.uses_attention and not disp_net.attention:
+            raise ValueError(f"disp_net: variant {cfg.variant!r} needs attention gates")
+        if cfg.uses_explainability and not pose_net.explainability:
+            raise ValueError(f"pose_net: variant {cfg.variant!r} needs the explainability decoder")
+        if pose_net.num_sources != cfg.data.snippet_length - 1:
+            raise ValueError(
+                f"pose_net: num_sources={pose_net.num_sources} does not match "
+                f"data.snippet_length={cfg.data.snippet_length}"
+            )
+        if not 1 <= cfg.loss.num_scales <= 4:
+            raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
+        self.disp_net = disp_net
+        self.pose_net = pose_net
+        self.cfg = cfg
+        self.rotation = cfg.model.rotation
+
+    def backward_poses(self, tgt: Tensor, srcs: Tensor) -> Tensor:
+        """T_tgt_from_src [B,S,4,4] for the BF loss (paper III-B: "changing the order of the
+        concatenation").
+
+        For each source s the PoseNet input is the forward one with the target and source s
+        swapped: target slot <- I_s, source slot s <- I_t, the other slots unchanged. The
+        layout (target first, S source slots) stays PoseNet's, and output slot s is then
+        T_{I_t from I_s} = T_tgt_from_src for that source; the other slots are discarded.
+        The S swapped inputs run as one PoseNet call of batch B*S, without ExpNet.
+        tgt: [B,3,H,W], srcs: [B,S,3,H,W].
+        """
+        b, s = srcs.shape[:2]
+        swap = torch.eye(s, dtype=torch.bool, device=srcs.device).view(1, s, s, 1, 1, 1)
+        # sw_srcs[b, k, j] = tgt if j == k else srcs[b, j]: [B,S(swap),S(slot),3,H,W]
+        sw_srcs = torch.where(swap, tgt[:, None, None], srcs[:, None])
+        out = self.pose_net(
+            srcs.reshape(b * s, *srcs.shape[2:]),
+            sw_srcs.reshape(b * s, s, *srcs.shape[2:]),
+            with_masks=False,
+        )
+        T_all = out.T_src_from_tgt(self.rotation).reshape(b, s, s, 4, 4)
+        idx = torch.arange(s, device=srcs.device)
+        return T_all[:, idx, idx]
+
+    def forward(self, batch: Batch) -> StepOutput:
+        tgt, srcs, K = batch.tgt, batch.srcs, batch.K
+        if tgt.dim() != 4 or tgt.shape[1] != 3:
+            raise ValueError(f"batch.tgt: expected [B,3,H,W], got {list(tgt.shape)}")
+        b, _, H, W = tgt.shape
+        if srcs.dim() != 5 or srcs.shape[0] != b or srcs.shape[2:] != (3, H, W):
+            raise ValueError(f"batch.srcs: expected [{b},S,3,{H},{W}], got {list(srcs.shape)}")
+        if K.shape != (b, 3, 3):
+            raise ValueError(f"batch.K: expected [{b},3,3], got {list(K.shape)}")
+        s = srcs.shape[1]
+
+        disp_out = self.disp_net(tgt)
+        pose_out = self.pose_net(tgt, srcs)
+        T_bwd = self.backward_poses(tgt, srcs) if self.cfg.uses_bf else None
+
+        with torch.autocast(device_type=tgt.device.type, enabled=False):
+            tgt32, srcs32, K32 = tgt.float(), srcs.float(), K.float()
+            disps = [d.float() for d in disp_out.disps]
+            attention = [a.float() for a in disp_out.attention]
+            T_fwd = pose_out.T_src_from_tgt(self.rotation)
+            if self.cfg.uses_attention:
+                alphas = [a.float() for a in disp_out.alpha_at_disp_scales()]
+                scale_masks = [a.unsqueeze(1) for a in alphas]  # [B,1,1,h,w], every source
+            elif pose_out.exp_masks is not None:
+                scale_masks = [m.float().unsqueeze(2) for m in pose_out.exp_masks]  # [B,S,1,h,w]
+            else:
+                scale_masks = None
+
+            lw = self.cfg.loss
+            photo = tgt32.new_zeros(())
+            smooth = tgt32.new_zeros(())
+            reg = tgt32.new_zeros(())
+            finest = None
+            for k in range(lw.num_scales):
+                disp = disps[k]
+                h, w = disp.shape[-2:]
+                tgt_k = _resize(tgt32, (h, w))
+                srcs_k = _resize(srcs32.reshape(b * s, 3, H, W), (h, w))
+                K_k = scale_intrinsics(K32, w / W, h / H)
+                depth = (1.0 / disp).repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
+                warped, valid = inverse_warp(
+                    srcs_k, depth, T_fwd.reshape(b * s, 4, 4), K_k.repeat_interleave(s, 0)
+                )
+                warped = warped.reshape(b, s, 3, h, w)
+                valid = valid.reshape(b, s, 1, h, w)
+                error = photometric_error(tgt_k, warped, ssim_weight=lw.ssim_weight)
+                mask = None
+                if scale_masks is not None:
+                    mask = scale_masks[k]
+                    if mask.shape[-2:] != (h, w):
+                        raise ValueError(
+                            f"mask at scale {k}: expected {h}x{w}, got {list(mask.shape)}"
+                        )
+                    reg = reg + mask_regularizer(mask)
+                photo = photo + reduce_photometric(error, valid, mask)
+                smooth = smooth + edge_aware_smoothness(disp, tgt_k) / 2**k
+                if k == 0:
+                    finest = (warped, error * valid, valid, mask)
+
+            terms = {"photometric": photo, "smoothness": smooth}
+            total = photo + lw.smooth_weight * smooth
+            if scale_masks is not None:
+                terms["mask_reg"] = reg
+                total = total + lw.mask_reg_weight * reg
+            if T_bwd is not None:
+                T_bwd = T_bwd.float()
+                terms["bf"] = backward_forward_loss(T_fwd, T_bwd)
+                total = total + lw.bf_weight * terms["bf"]
+
+        warped0, error0, valid0, mask0 = finest
+        masks = None
+        if mask0 is not None:
+            masks = mask0[:, :, 0].expand(b, s, *mask0.shape[-2:])
+        return StepOutput(
+            total=total,
+            terms=terms,
+            disps=disps,
+            T_src_from_tgt=T_fwd,
+            masks=masks,
+            warped=warped0,
+            photo_error=error0,
+            valid=valid0,
+            attention=attention,
+            T_tgt_from_src=T_bwd,
+        )
