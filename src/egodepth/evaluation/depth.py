@@ -1,0 +1,468 @@
+"""Single-view depth on the KITTI Eigen split (paper Table 1), by the published protocol.
+
+The protocol is SfMLearner's `kitti_eval/eval_depth.py` + `depth_evaluation_utils.py`,
+which monodepth2 reproduces (`export_gt_depth.py`, `evaluate_depth.py`), number for number:
+
+1. Ground truth from the velodyne scan (`velodyne_depth_map`): points with velodyne x >= 0
+   (the published code's filter; "in front of the scanner"), projected with
+   P_rect_02 @ R_rect_00 @ [R|T]_velo->cam; pixel = round(u) - 1, round(v) - 1 with NumPy
+   rounding (half to even; the -1 is the MATLAB devkit's 1-based index carried over);
+   kept if 0 <= col < W and 0 <= row < H; where several points hit a pixel the smallest
+   depth wins; negative depths become 0 (= no GT). The depth value is the velodyne x
+   coordinate ("velo-x", SfMLearner `vel_depth=True` and monodepth2, the default) or the
+   projected camera z ("proj-z", SfmLearner-Pytorch); they differ by about 0.27 m, the
+   velodyne-to-camera offset. W, H come from the image itself (375x1242 etc.).
+2. The predicted depth is resized to the GT size bilinearly (cv2.INTER_LINEAR semantics,
+   see `resize_bilinear`).
+3. Garg crop (`garg_crop`) and 1e-3 < gt < max_depth.
+4. Per-image median scaling: pred *= median(gt) / median(pred) over the valid pixels
+   (monocular depth has no scale), then pred is clipped to [1e-3, max_depth].
+5. AbsRel, SqRel, RMSE, RMSE log (natural log), delta < 1.25, 1.25^2, 1.25^3 per image,
+   averaged over images (`compute_depth_metrics`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from egodepth.errors import InputError
+
+MIN_DEPTH = 1e-3
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+GT_MODES = ("velo-x", "proj-z")
+# Garg et al. (ECCV 2016) crop as fractions of the image size (SfMLearner's eval_depth.py).
+GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
+
+
+def compute_depth_metrics(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    """The 7 standard metrics on valid pixels. gt, pred: [M] positive depths (metres).
+
+    Exactly SfMLearner's `compute_errors`: thresh = max(gt/pred, pred/gt); a_k =
+    mean(thresh < 1.25^k); rmse = sqrt(mean((gt-pred)^2)); rmse_log with natural logs;
+    abs_rel = mean(|gt-pred|/gt); sq_rel = mean((gt-pred)^2/gt).
+    """
+    gt = np.asarray(gt, dtype=np.float64)
+    pred = np.asarray(pred, dtype=np.float64)
+    if gt.ndim != 1 or gt.shape != pred.shape:
+        raise ValueError(f"gt, pred: expected two [M] arrays, got {gt.shape} and {pred.shape}")
+    if gt.size == 0:
+        raise ValueError("gt: no valid pixels")
+    if (gt <= 0).any() or (pred <= 0).any():
+        raise ValueError("gt, pred: expected positive depths")
+    thresh = np.maximum(gt / pred, pred / gt)
+    diff = gt - pred
+    return {
+        "abs_rel": float(np.mean(np.abs(diff) / gt)),
+        "sq_rel": float(np.mean(diff**2 / gt)),
+        "rmse": float(np.sqrt(np.mean(diff**2))),
+        "rmse_log": float(np.sqrt(np.mean((np.log(gt) - np.log(pred)) ** 2))),
+        "a1": float(np.mean(thresh < 1.25)),
+        "a2": float(np.mean(thresh < 1.25**2)),
+        "a3": float(np.mean(thresh < 1.25**3)),
+    }
+
+
+def garg_crop(height: int, width: int) -> tuple[int, int, int, int]:
+    """(row0, row1, col0, col1) of the Garg crop; each fraction * size truncated to int.
+
+    For 375x1242 this is (153, 371, 44, 1197), as published.
+    """
+    if height <= 0 or width <= 0:
+        raise ValueError(f"height, width: expected positive sizes, got {height}x{width}")
+    f = GARG_CROP
+    # SfMLearner: np.array([...]).astype(np.int32), i.e. truncation of float64 products.
+    c = np.array([f[0] * height, f[1] * height, f[2] * width, f[3] * width]).astype(np.int32)
+    return int(c[0]), int(c[1]), int(c[2]), int(c[3])
+
+
+def eval_mask(gt: np.ndarray, max_depth: float = 80.0, crop: bool = True) -> np.ndarray:
+    """gt: [H,W] depth (0 = none) -> bool [H,W]: MIN_DEPTH < gt < max_depth within the crop."""
+    gt = np.asarray(gt)
+    if gt.ndim != 2:
+        raise ValueError(f"gt: expected [H,W], got {list(gt.shape)}")
+    mask = (gt > MIN_DEPTH) & (gt < max_depth)
+    if crop:
+        r0, r1, c0, c1 = garg_crop(*gt.shape)
+        crop_mask = np.zeros_like(mask)
+        crop_mask[r0:r1, c0:c1] = True
+        mask &= crop_mask
+    return mask
+
+
+def resize_bilinear(x: np.ndarray, height: int, width: int) -> np.ndarray:
+    """x: [h,w] -> [height,width] as cv2.resize(x, (width, height), INTER_LINEAR).
+
+    Both cv2 and torch's interpolate(mode="bilinear", align_corners=False, antialias=False)
+    sample at src = (dst + 0.5) * (in / out) - 0.5 with the source clamped to the border,
+    so torch (in float64) reproduces cv2 without depending on OpenCV.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    x = np.asarray(x)
+    if x.ndim != 2:
+        raise ValueError(f"x: expected [h,w], got {list(x.shape)}")
+    if x.shape == (height, width):
+        return x.astype(np.float64)
+    t = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float64))[None, None]
+    out = F.interpolate(t, size=(height, width), mode="bilinear", align_corners=False)
+    return out[0, 0].numpy()
+
+
+def scale_and_clip(
+    gt: np.ndarray, pred: np.ndarray, mask: np.ndarray, max_depth: float, scaling: str
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Valid-pixel (gt [M], pred [M], ratio) after median scaling and clipping.
+
+    gt, pred: [H,W]; mask: bool [H,W]. scaling: "median" (ratio = median(gt)/median(pred)
+    on the valid pixels) or "none" (ratio 1).
+    """
+    if scaling not in ("median", "none"):
+        raise ValueError(f"scaling: expected 'median' or 'none', got {scaling!r}")
+    g = np.asarray(gt, dtype=np.float64)[mask]
+    p = np.asarray(pred, dtype=np.float64)[mask]
+    if g.size == 0:
+        raise ValueError("mask: no valid ground-truth pixels")
+    ratio = float(np.median(g) / np.median(p)) if scaling == "median" else 1.0
+    p = np.clip(p * ratio, MIN_DEPTH, max_depth)
+    return g, p, ratio
+
+
+@dataclass
+class ImageDepthResult:
+    """Metrics of one image plus what produced them."""
+
+    metrics: dict[str, float]
+    ratio: float  # median-scaling factor applied to the prediction (1 with scaling=none)
+    n_valid: int  # number of evaluated pixels
+
+
+def evaluate_depth_image(
+    gt: np.ndarray,
+    pred: np.ndarray,
+    max_depth: float = 80.0,
+    scaling: str = "median",
+    crop: bool = True,
+) -> ImageDepthResult:
+    """One image by the protocol. gt: [H,W] metres (0 = none); pred: [h,w] depth, any size
+    (resized bilinearly to [H,W] first)."""
+    gt = np.asarray(gt, dtype=np.float64)
+    if gt.ndim != 2:
+        raise ValueError(f"gt: expected [H,W], got {list(gt.shape)}")
+    pred = resize_bilinear(pred, *gt.shape)
+    mask = eval_mask(gt, max_depth, crop)
+    g, p, ratio = scale_and_clip(gt, pred, mask, max_depth, scaling)
+    return ImageDepthResult(compute_depth_metrics(g, p), ratio, int(g.size))
+
+
+def mean_metrics(per_image: list[dict[str, float]]) -> dict[str, float]:
+    """Average each metric over images (the protocol averages per-image metrics)."""
+    if not per_image:
+        return {}
+    return {k: float(np.mean([m[k] for m in per_image])) for k in per_image[0]}
+
+
+def velodyne_depth_map(
+    velo: np.ndarray,
+    P_velo_to_img: np.ndarray,
+    shape: tuple[int, int],
+    mode: str = "velo-x",
+) -> np.ndarray:
+    """Sparse GT depth [H,W] (float32, 0 = none) from a scan, as SfMLearner's generate_depth_map.
+
+    velo: [N,3] or [N,4] velodyne points (x forward, reflectance ignored);
+    P_velo_to_img: [3,4] = P_rect_02 @ R_rect_00 @ T_cam0_from_velo[:, :]; shape: (H, W).
+    """
+    if mode not in GT_MODES:
+        raise ValueError(f"mode: expected one of {GT_MODES}, got {mode!r}")
+    velo = np.asarray(velo, dtype=np.float64)
+    if velo.ndim != 2 or velo.shape[1] not in (3, 4):
+        raise ValueError(f"velo: expected [N,3] or [N,4], got {list(velo.shape)}")
+    P = np.asarray(P_velo_to_img, dtype=np.float64)
+    if P.shape != (3, 4):
+        raise ValueError(f"P_velo_to_img: expected [3,4], got {list(P.shape)}")
+    H, W = int(shape[0]), int(shape[1])
+    velo = velo[velo[:, 0] >= 0]
+    pts = np.concatenate([velo[:, :3], np.ones((len(velo), 1))], axis=1)
+    im = pts @ P.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = im[:, 0] / im[:, 2]
+        v = im[:, 1] / im[:, 2]
+    z = velo[:, 0] if mode == "velo-x" else im[:, 2]
+    col = np.round(u) - 1
+    row = np.round(v) - 1
+    ok = np.isfinite(col) & np.isfinite(row) & (col >= 0) & (row >= 0) & (col < W) & (row < H)
+    col, row, z = col[ok].astype(np.int64), row[ok].astype(np.int64), z[ok]
+    # Nearest wins: write in order of decreasing depth so the smallest is written last
+    # (equivalent to SfMLearner's min over duplicates).
+    order = np.argsort(-z, kind="stable")
+    depth = np.zeros((H, W), dtype=np.float64)
+    depth[row[order], col[order]] = z[order]
+    depth[depth < 0] = 0
+    return depth.astype(np.float32)
+
+
+def _calib_matrix(calib: dict, key: str, shape: tuple[int, int], path: Path) -> np.ndarray:
+    v = calib.get(key)
+    if not isinstance(v, np.ndarray) or v.size != shape[0] * shape[1]:
+        raise InputError(f"{path}: expected a {shape[0]}x{shape[1]} '{key}' entry")
+    return v.reshape(shape)
+
+
+def velo_to_image_matrix(date_dir: str | Path, cam: int = 2) -> np.ndarray:
+    """P_rect_0{cam} @ R_rect_00 @ T_cam0_from_velo, [3,4], from a KITTI raw date folder."""
+    from egodepth.data.kitti_raw import read_calib_file
+
+    date_dir = Path(date_dir)
+    c2c_path = date_dir / "calib_cam_to_cam.txt"
+    v2c_path = date_dir / "calib_velo_to_cam.txt"
+    c2c = read_calib_file(c2c_path)
+    v2c = read_calib_file(v2c_path)
+    T = np.eye(4)
+    T[:3, :3] = _calib_matrix(v2c, "R", (3, 3), v2c_path)
+    T[:3, 3] = _calib_matrix(v2c, "T", (3, 1), v2c_path)[:, 0]
+    R_rect = np.eye(4)
+    R_rect[:3, :3] = _calib_matrix(c2c, "R_rect_00", (3, 3), c2c_path)
+    P_rect = _calib_matrix(c2c, f"P_rect_0{cam}", (3, 4), c2c_path)
+    return P_rect @ R_rect @ T
+
+
+def read_velodyne(path: str | Path) -> np.ndarray:
+    """A KITTI velodyne .bin -> [N,4] float32 (x, y, z, reflectance)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: velodyne scan not found")
+    data = np.fromfile(path, dtype=np.float32)
+    if data.size % 4:
+        raise InputError(f"{path}: expected float32 (x, y, z, r) records, size not a multiple")
+    return data.reshape(-1, 4)
+
+
+@dataclass
+class EigenFrame:
+    """One test frame of the KITTI raw layout (camera 2)."""
+
+    date: str
+    drive: str  # e.g. 2011_09_26_drive_0002_sync
+    frame: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.drive}/{self.frame:010d}"
+
+    def image_path(self, root: Path) -> Path:
+        return root / self.date / self.drive / "image_02" / "data" / f"{self.frame:010d}.png"
+
+    def velo_path(self, root: Path) -> Path:
+        return (
+            root / self.date / self.drive / "velodyne_points" / "data" / f"{self.frame:010d}.bin"
+        )
+
+    def gt_dir(self, root: Path) -> Path:
+        return root / self.date / self.drive / "egodepth_gt"
+
+
+def parse_file_list(lines: list[str], source: str = "file list") -> list[EigenFrame]:
+    """Eigen-split lines in SfMLearner's form (`DATE/DRIVE/image_02/data/FRAME.png`) or
+    monodepth2's (`DATE/DRIVE FRAME l`) -> frames."""
+    frames = []
+    for n, line in enumerate(lines, 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        try:
+            if " " in line:  # monodepth2: "2011_09_26/2011_09_26_drive_0002_sync 69 l"
+                folder, frame_s, *_ = line.split()
+                date, drive = folder.split("/")[:2]
+                frame = int(frame_s)
+            else:
+                parts = line.split("/")
+                date, drive, frame = parts[0], parts[1], int(Path(parts[-1]).stem)
+        except (ValueError, IndexError):
+            raise InputError(
+                f"{source}:{n}: expected 'DATE/DRIVE/image_02/data/FRAME.png' or "
+                f"'DATE/DRIVE FRAME l', got {line[:60]!r}"
+            ) from None
+        frames.append(EigenFrame(date, drive, frame))
+    return frames
+
+
+def load_file_list(path: str | Path | None = None) -> list[EigenFrame]:
+    """The given list, or the Eigen test split shipped as egodepth.splits/test_files_eigen.txt."""
+    if path is None:
+        from importlib import resources
+
+        try:
+            text = resources.files("egodepth.splits").joinpath("test_files_eigen.txt").read_text()
+        except (ModuleNotFoundError, FileNotFoundError):
+            raise InputError(
+                "egodepth.splits/test_files_eigen.txt: the Eigen test list is not installed; "
+                "pass --files LIST"
+            ) from None
+        return parse_file_list(text.splitlines(), "test_files_eigen.txt")
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file list not found")
+    return parse_file_list(path.read_text().splitlines(), str(path))
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(H, W) of an image file, read from its header."""
+    from PIL import Image
+
+    if not path.is_file():
+        raise InputError(f"{path}: image not found")
+    with Image.open(path) as im:
+        w, h = im.size
+    return h, w
+
+
+def gt_depth_for_frame(
+    root: str | Path, frame: EigenFrame, mode: str = "velo-x", cache_dir: str | Path | None = None
+) -> np.ndarray:
+    """Velodyne GT [H,W] for one frame, cached as a sparse npz keyed by file, mode and mtime."""
+    root = Path(root)
+    velo_path = frame.velo_path(root)
+    if not velo_path.is_file():
+        raise InputError(f"{velo_path}: velodyne scan not found")
+    cache_file = None
+    stamp = f"{velo_path.stat().st_mtime_ns}:{velo_path.stat().st_size}"
+    if cache_dir is not None:
+        name = hashlib.sha1(f"{velo_path.resolve()}|{mode}".encode()).hexdigest()[:16]
+        cache_file = Path(cache_dir) / f"{frame.drive}_{frame.frame:010d}_{mode}_{name}.npz"
+        if cache_file.is_file():
+            try:
+                with np.load(cache_file) as z:
+                    if str(z["stamp"]) == stamp:
+                        depth = np.zeros(tuple(z["shape"]), dtype=np.float32)
+                        depth.flat[z["index"]] = z["value"]
+                        return depth
+            except (OSError, KeyError, ValueError):
+                pass  # unreadable cache entry: recompute and overwrite
+    shape = image_size(frame.image_path(root))
+    P = velo_to_image_matrix(root / frame.date)
+    depth = velodyne_depth_map(read_velodyne(velo_path), P, shape, mode)
+    if cache_file is not None:
+        cache_file.parent.mkdir(parents=True, exist_ok=True)
+        idx = np.flatnonzero(depth).astype(np.int64)
+        tmp = cache_file.with_suffix(".tmp.npz")
+        np.savez(tmp, shape=np.array(depth.shape), index=idx, value=depth.flat[idx], stamp=stamp)
+        tmp.replace(cache_file)
+    return depth
+
+
+def read_dense_gt(root: str | Path, frame: EigenFrame) -> tuple[np.ndarray, np.ndarray] | None:
+    """Synthetic worlds: (dense depth [H,W] metres, moving mask bool [H,W]) or None."""
+    from PIL import Image
+
+    d = frame.gt_dir(Path(root))
+    dp = d / "depth_02" / f"{frame.frame:010d}.npy"
+    mp = d / "motion_02" / f"{frame.frame:010d}.png"
+    if not dp.is_file():
+        return None
+    depth = np.load(dp).astype(np.float64)
+    if mp.is_file():
+        moving = np.asarray(Image.open(mp)) > 127
+        if moving.ndim == 3:
+            moving = moving[..., 0]
+    else:
+        moving = np.zeros(depth.shape, dtype=bool)
+    return depth, moving
+
+
+@dataclass
+class DepthEvaluation:
+    """The Eigen-split result: mean metrics plus one row per frame."""
+
+    protocol: dict
+    mean: dict[str, float]
+    per_frame: list[dict] = field(default_factory=list)
+    dense: dict[str, dict[str, float]] = field(default_factory=dict)  # all / static / moving
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def evaluate_dense(
+    depth: np.ndarray, moving: np.ndarray, pred: np.ndarray, max_depth: float, scaling: str
+) -> dict[str, dict[str, float]]:
+    """Dense-GT metrics of one image, split into all / static / moving pixels.
+
+    depth: [H,W] (0 = none); moving: bool [H,W]; pred: [h,w]. Same crop, mask, median
+    scaling (ratio from all valid pixels) and clip as the velodyne protocol.
+    """
+    pred = resize_bilinear(pred, *depth.shape)
+    mask = eval_mask(depth, max_depth, crop=True)
+    _, _, ratio = scale_and_clip(depth, pred, mask, max_depth, scaling)
+    p_all = np.clip(pred * ratio, MIN_DEPTH, max_depth)
+    out = {}
+    for name, m in (("all", mask), ("static", mask & ~moving), ("moving", mask & moving)):
+        if m.any():
+            out[name] = compute_depth_metrics(depth[m], p_all[m])
+    return out
+
+
+def evaluate_eigen(
+    root: str | Path,
+    frames: list[EigenFrame],
+    predictions,
+    *,
+    gt_mode: str = "velo-x",
+    max_depth: float = 80.0,
+    scaling: str = "median",
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+) -> DepthEvaluation:
+    """Score predicted depths on KITTI raw frames by the protocol in the module docstring.
+
+    predictions: a sequence (array [N,h,w] or iterable) of depth maps in the order of
+    `frames`. Synthetic worlds (egodepth_gt/ present) add dense and static/moving metrics.
+    """
+    from tqdm import tqdm
+
+    if gt_mode not in GT_MODES:
+        raise ValueError(f"gt_mode: expected one of {GT_MODES}, got {gt_mode!r}")
+    if max_depth <= MIN_DEPTH:
+        raise ValueError(f"max_depth: expected > {MIN_DEPTH}, got {max_depth}")
+    if hasattr(predictions, "__len__") and len(predictions) != len(frames):
+        raise InputError(f"predictions: expected {len(frames)} depth maps, got {len(predictions)}")
+    root = Path(root)
+    per_frame, per_metrics = [], []
+    dense_acc: dict[str, list[dict[str, float]]] = {"all": [], "static": [], "moving": []}
+    it = zip(frames, predictions, strict=False)
+    n = 0
+    for frame, pred in tqdm(it, total=len(frames), desc="eval-depth", disable=not progress):
+        n += 1
+        pred = np.asarray(pred, dtype=np.float64)
+        if pred.ndim == 3 and pred.shape[0] == 1:
+            pred = pred[0]
+        gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
+        try:
+            res = evaluate_depth_image(gt, pred, max_depth, scaling)
+        except ValueError as exc:
+            raise InputError(f"{frame.velo_path(root)}: {exc}") from None
+        per_metrics.append(res.metrics)
+        row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
+        dense = read_dense_gt(root, frame)
+        if dense is not None:
+            for name, m in evaluate_dense(*dense, pred, max_depth, scaling).items():
+                dense_acc[name].append(m)
+                row.update({f"dense_{name}_{k}": v for k, v in m.items()})
+        per_frame.append(row)
+    if n != len(frames):
+        raise InputError(f"predictions: expected {len(frames)} depth maps, got {n}")
+    protocol = {
+        "name": "KITTI Eigen split (SfMLearner / monodepth2 protocol)",
+        "gt_depth": gt_mode,
+        "max_depth": max_depth,
+        "min_depth": MIN_DEPTH,
+        "scaling": scaling,
+        "crop": "garg",
+        "n_frames": len(frames),
+    }
+    dense = {k: mean_metrics(v) for k, v in dense_acc.items() if v}
+    return DepthEvaluation(protocol, mean_metrics(per_metrics), per_frame, dense)
