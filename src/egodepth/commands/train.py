@@ -1,10 +1,105 @@
-"""Not yet available."""
+"""Train DispNet + PoseNet on a prepared folder (one of the paper's four variants).
+
+  egodepth train --config bf_attention --data PREPARED --out runs/bfa [key=value ...]
+  egodepth train --resume runs/bfa [train.max_steps=400000]
+
+--config takes a YAML path or a preset name (baseline, bf, attention, bf_attention,
+cpu_small). key=value overrides follow the config's sections, e.g. optim.lr=1e-4
+train.max_steps=5000 data.num_workers=0. Ctrl-C (or SIGTERM) saves RUN_DIR/last.pt and exits;
+--resume continues exactly from it. Many processes or GPUs:
+  torchrun --nproc_per_node=N -m egodepth train --config ... --data ... --out ...
+each process takes optim.batch_size snippets a step: the effective batch is
+batch_size x N (scale optim.lr yourself if you want the paper's per-snippet rate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import resources
+from pathlib import Path
+
+from egodepth.errors import InputError
+
+PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
-def add_arguments(parser):
-    pass
+def preset_path(name_or_path: str) -> Path:
+    """A YAML path as given, or the packaged preset `name` (with or without .yaml)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    stem = p.name[:-5] if p.name.endswith(".yaml") else p.name
+    packaged = Path(str(resources.files("egodepth") / "configs" / f"{stem}.yaml"))
+    if p.parent == Path(".") and packaged.is_file():
+        return packaged
+    raise InputError(
+        f"{name_or_path}: config file not found (expected a YAML path or one of "
+        f"{', '.join(PRESETS)})"
+    )
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="YAML path or preset name (default: bf_attention)")
+    parser.add_argument("--data", help="prepared folder from `egodepth prepare` (data.root)")
+    parser.add_argument("--out", help="run folder for config.yaml, checkpoints, TensorBoard")
+    parser.add_argument(
+        "--resume", metavar="RUN_DIR", help="continue RUN_DIR exactly from its last.pt"
+    )
+    parser.add_argument("--precision", choices=("32", "bf16", "16"), help="train.precision")
+    parser.add_argument("--device", help="train.device: auto | cpu | cuda | cuda:N")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+
+
+def run(args: argparse.Namespace) -> int:
+    from egodepth.config import load_config
+    from egodepth.training.trainer import TrainingDiverged, train
+
+    overrides = list(args.overrides)
+    if args.data:
+        overrides.append(f"data.root={Path(args.data).resolve()}")
+    if args.precision:
+        overrides.append(f"train.precision={args.precision}")
+    if args.device:
+        overrides.append(f"train.device={args.device}")
+    if args.resume:
+        run_dir = Path(args.resume)
+        if not (run_dir / "config.yaml").is_file():
+            raise InputError(f"{run_dir / 'config.yaml'}: not found; --resume expects a run folder")
+        if args.out and Path(args.out).resolve() != run_dir.resolve():
+            raise InputError(f"--out {args.out}: --resume continues in {run_dir} itself")
+        config_path = Path(args.config) if args.config else run_dir / "config.yaml"
+        if args.config:
+            config_path = preset_path(args.config)
+        out_dir = run_dir
+    else:
+        if not args.out:
+            raise InputError("--out: a run folder is required (or --resume RUN_DIR)")
+        out_dir = Path(args.out)
+        if (out_dir / "last.pt").is_file():
+            raise InputError(
+                f"{out_dir}: already holds a run (last.pt); use --resume {out_dir} or a new --out"
+            )
+        config_path = preset_path(args.config or "bf_attention")
+    cfg = load_config(config_path, overrides)
+    try:
+        result = train(cfg, out_dir, resume=bool(args.resume), progress=not args.no_progress)
+    except TrainingDiverged as exc:
+        print(f"egodepth train: error: {exc}", file=sys.stderr)
+        return 3
+    if result.stopped_by == "interrupt":
+        print(
+            f"egodepth train: interrupted at step {result.steps}; saved {result.last_checkpoint}"
+            f" (continue with --resume {out_dir})",
+            file=sys.stderr,
+        )
+        return 130
+    shown = ", ".join(f"{k}={v:.4g}" for k, v in sorted(result.metrics.items()))
+    print(
+        f"egodepth train: {result.steps} steps in {result.wall_time_s:.0f} s "
+        f"({result.stopped_by}); last {result.last_checkpoint}"
+        + (f", best {result.best_checkpoint}" if result.best_checkpoint else "")
+        + (f"; {shown}" if shown else "")
+    )
     return 0
