@@ -44,9 +44,9 @@ def photometric_error(tgt: Tensor, warped: Tensor, *, ssim_weight: float = 0.0) 
 def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None) -> Tensor:
     """Scalar loss from per-pixel errors: sum over sources of the masked mean over valid pixels.
 
-    error: [B,S,1,H,W], valid: [B,S,1,H,W] in {0,1}, mask: [B,S,1,H,W] (explainability, one
-    per source) or [B,1,1,H,W] / [B,1,H,W] (attention alpha of the target, shared by every
-    source) or None.
+    error: [B,S,1,H,W], valid: [B,S,1,H,W] in {0,1}, mask: [B,S,1,H,W] or [B,S,H,W]
+    (explainability, one per source), [B,1,1,H,W] or [B,1,H,W] (attention alpha of the target,
+    shared by every source), or None.
     """
     if error.dim() != 5 or error.shape[2] != 1:
         raise ValueError(f"error: expected [B,S,1,H,W], got {list(error.shape)}")
@@ -54,8 +54,8 @@ def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None)
         raise ValueError(f"valid: expected {list(error.shape)}, got {list(valid.shape)}")
     weighted = error * valid
     if mask is not None:
-        if mask.dim() == 4:
-            mask = mask.unsqueeze(1)
+        if mask.dim() == 4:  # [B,S,h,w] or [B,1,h,w]: add the channel axis
+            mask = mask.unsqueeze(2)
         b, s, _, h, w = error.shape
         if mask.dim() != 5 or mask.shape[0] != b or mask.shape[1] not in (1, s) \
                 or mask.shape[2:] != (1, h, w):

@@ -1,0 +1,82 @@
+import pytest
+import torch
+
+from egodepth.config import Config
+from egodepth.models import PoseNet, build_pose_net
+
+
+def n_params(m):
+    return sum(p.numel() for p in m.parameters())
+
+
+@pytest.mark.parametrize("hw", [(128, 416), (100, 300)])
+def test_shapes_and_ranges(hw):
+    torch.manual_seed(0)
+    h, w = hw
+    net = PoseNet(num_sources=2, explainability=True, width=0.25)
+    out = net(torch.rand(2, 3, h, w), torch.rand(2, 2, 3, h, w))
+    assert out.pose_vec.shape == (2, 2, 6)
+    assert out.pose_vec.abs().max() < 0.1  # 0.01 * output: near-identity at init
+    sizes = [(h, w), ((h + 1) // 2, (w + 1) // 2)]
+    sizes += [((sizes[-1][0] + 1) // 2, (sizes[-1][1] + 1) // 2)]
+    sizes += [((sizes[-1][0] + 1) // 2, (sizes[-1][1] + 1) // 2)]
+    assert [tuple(m.shape) for m in out.exp_masks] == [(2, 2, *s) for s in sizes]
+    for m in out.exp_masks:
+        assert m.min() >= 0 and m.max() <= 1
+    T = out.T_src_from_tgt()
+    assert T.shape == (2, 2, 4, 4) and T.dtype == torch.float32
+    assert torch.allclose(T[..., 3, :], torch.tensor([0.0, 0, 0, 1]).expand(2, 2, 4))
+
+
+def test_rotation_dims_and_no_masks():
+    net = PoseNet(num_sources=4, width=0.25, rotation="6d")
+    out = net(torch.rand(1, 3, 64, 192), torch.rand(1, 4, 3, 64, 192))
+    assert out.pose_vec.shape == (1, 4, 9) and out.exp_masks is None
+    assert out.T_src_from_tgt().shape == (1, 4, 4, 4)
+    exp = PoseNet(explainability=True, width=0.25)
+    assert exp(torch.rand(1, 3, 32, 96), torch.rand(1, 2, 3, 32, 96),
+               with_masks=False).exp_masks is None
+
+
+def test_zero_head_predicts_identity():
+    net = PoseNet(width=0.25)
+    with torch.no_grad():
+        net.pose_pred.weight.zero_()
+    out = net(torch.rand(2, 3, 32, 96), torch.rand(2, 2, 3, 32, 96))
+    assert torch.equal(out.T_src_from_tgt(), torch.eye(4).expand(2, 2, 4, 4))
+
+
+def test_target_comes_first_in_the_stack():
+    """With conv1 seeing only input channels 0-2, the output depends on tgt alone."""
+    torch.manual_seed(0)
+    net = PoseNet(width=0.25)
+    with torch.no_grad():
+        net.encoder[0][0].weight[:, 3:].zero_()
+    tgt = torch.rand(1, 3, 32, 96)
+    a = net(tgt, torch.rand(1, 2, 3, 32, 96)).pose_vec
+    b = net(tgt, torch.rand(1, 2, 3, 32, 96)).pose_vec
+    c = net(torch.rand(1, 3, 32, 96), torch.rand(1, 2, 3, 32, 96)).pose_vec
+    assert torch.allclose(a, b) and not torch.allclose(a, c)
+
+
+def test_parameter_counts():
+    # SfmLearner-Pytorch's PoseExpNet(nb_ref_imgs=2) without and with output_exp.
+    assert n_params(PoseNet()) == 1_590_668
+    assert n_params(PoseNet(explainability=True)) == 3_340_388
+
+
+def test_builder_maps_config():
+    cfg = Config(variant="baseline")
+    cfg.data.snippet_length = 5
+    cfg.model.rotation = "quat"
+    net = build_pose_net(cfg)
+    assert net.num_sources == 4 and net.explainability and net.rotation == "quat"
+    assert not build_pose_net(Config(variant="bf_attention")).explainability
+
+
+def test_bad_input_raises():
+    net = PoseNet(width=0.25)
+    with pytest.raises(ValueError, match="srcs"):
+        net(torch.rand(1, 3, 32, 96), torch.rand(1, 3, 3, 32, 96))
+    with pytest.raises(ValueError, match="rotation"):
+        PoseNet(rotation="rodrigues")
