@@ -206,40 +206,11 @@ def velodyne_depth_map(
     return depth.astype(np.float32)
 
 
-def _calib_matrix(calib: dict, key: str, shape: tuple[int, int], path: Path) -> np.ndarray:
-    v = calib.get(key)
-    if not isinstance(v, np.ndarray) or v.size != shape[0] * shape[1]:
-        raise InputError(f"{path}: expected a {shape[0]}x{shape[1]} '{key}' entry")
-    return v.reshape(shape)
-
-
 def velo_to_image_matrix(date_dir: str | Path, cam: int = 2) -> np.ndarray:
     """P_rect_0{cam} @ R_rect_00 @ T_cam0_from_velo, [3,4], from a KITTI raw date folder."""
-    from egodepth.data.kitti_raw import read_calib_file
+    from egodepth.data.kitti_raw import read_raw_calib
 
-    date_dir = Path(date_dir)
-    c2c_path = date_dir / "calib_cam_to_cam.txt"
-    v2c_path = date_dir / "calib_velo_to_cam.txt"
-    c2c = read_calib_file(c2c_path)
-    v2c = read_calib_file(v2c_path)
-    T = np.eye(4)
-    T[:3, :3] = _calib_matrix(v2c, "R", (3, 3), v2c_path)
-    T[:3, 3] = _calib_matrix(v2c, "T", (3, 1), v2c_path)[:, 0]
-    R_rect = np.eye(4)
-    R_rect[:3, :3] = _calib_matrix(c2c, "R_rect_00", (3, 3), c2c_path)
-    P_rect = _calib_matrix(c2c, f"P_rect_0{cam}", (3, 4), c2c_path)
-    return P_rect @ R_rect @ T
-
-
-def read_velodyne(path: str | Path) -> np.ndarray:
-    """A KITTI velodyne .bin -> [N,4] float32 (x, y, z, reflectance)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: velodyne scan not found")
-    data = np.fromfile(path, dtype=np.float32)
-    if data.size % 4:
-        raise InputError(f"{path}: expected float32 (x, y, z, r) records, size not a multiple")
-    return data.reshape(-1, 4)
+    return read_raw_calib(date_dir).P_velo_to_image(cam)
 
 
 @dataclass
@@ -345,6 +316,8 @@ def gt_depth_for_frame(
                 pass  # unreadable cache entry: recompute and overwrite
     shape = image_size(frame.image_path(root))
     P = velo_to_image_matrix(root / frame.date)
+    from egodepth.data.kitti_raw import read_velodyne
+
     depth = velodyne_depth_map(read_velodyne(velo_path), P, shape, mode)
     if cache_file is not None:
         cache_file.parent.mkdir(parents=True, exist_ok=True)
