@@ -1,0 +1,278 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from egodepth.checkpoint import load_models, save_checkpoint
+from egodepth.cli import main
+from egodepth.config import Config
+from egodepth.errors import InputError
+from egodepth.geometry import pose_vec_to_mat, se3_inverse
+from egodepth.inference import (
+    PNG16_SCALE,
+    chain_snippet_poses,
+    infer,
+    load_image,
+    predict,
+    predict_depth,
+    predict_snippet_poses,
+    read_png16,
+    write_png16,
+)
+from egodepth.models import PoseOutput, build_disp_net, build_pose_net
+
+NET_H, NET_W = 32, 64
+IMG_H, IMG_W = 40, 88  # deliberately not the network size: inputs get resized
+
+
+def make_checkpoint(path, variant="bf_attention", snippet_length=3):
+    cfg = Config(variant=variant)
+    cfg.model.width = 0.25
+    cfg.data.height, cfg.data.width = NET_H, NET_W
+    cfg.data.snippet_length = snippet_length
+    torch.manual_seed(0)
+    disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
+    save_checkpoint(path, {"config": cfg.to_dict(), "disp_net": disp_net.state_dict(),
+                           "pose_net": pose_net.state_dict()})
+    return path
+
+
+def write_frames(folder, n=5, size=(IMG_W, IMG_H)):
+    """n textured frames that shift right by 2 px per frame (a camera panning)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 256, (size[1], size[0] + 2 * n, 3), dtype=np.uint8)
+    paths = []
+    for i in range(n):
+        p = folder / f"frame_{i}.png"  # frame_10 must sort after frame_9: natural order
+        Image.fromarray(base[:, 2 * i : 2 * i + size[0]]).save(p)
+        paths.append(p)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    return make_checkpoint(tmp_path_factory.mktemp("ckpt") / "model.pt")
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("frames")
+    write_frames(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def inferred(ckpt, frames, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    return infer(ckpt, frames, out, batch_size=2, progress=False, device="cpu")
+
+
+def test_png16_round_trip_within_one_step(tmp_path):
+    depth = np.random.default_rng(1).uniform(0.5, 200.0, (7, 9)).astype(np.float32)
+    depth[0, 0], depth[0, 1], depth[0, 2] = np.nan, -1.0, 1000.0
+    back = read_png16(write_png16(tmp_path / "d.png", depth))
+    with Image.open(tmp_path / "d.png") as img:
+        assert np.asarray(img).dtype == np.uint16
+    ok = np.ones_like(depth, bool)
+    ok[0, :3] = False
+    assert np.abs(back[ok] - depth[ok]).max() <= 0.5 / PNG16_SCALE + 1e-6
+    assert back[0, 0] == 0 and back[0, 1] == 0  # invalid -> 0, KITTI's "no depth"
+    assert back[0, 2] == pytest.approx(65535 / PNG16_SCALE)  # saturates, never wraps
+
+
+def test_infer_writes_depth_readable_back(ckpt, frames, inferred):
+    disp_net, _, _ = load_models(ckpt, "cpu")
+    paths = sorted(frames.iterdir())
+    images = torch.stack([load_image(p, NET_H, NET_W)[0] for p in paths])
+    expected = predict_depth(disp_net, images)[:, 0].numpy()
+    assert inferred.names == [f"frame_{i}" for i in range(5)]
+    for i, name in enumerate(inferred.names):
+        npy = np.load(inferred.out_dir / "depth_npy" / f"{name}.npy")
+        assert npy.dtype == np.float32 and npy.shape == (NET_H, NET_W)
+        np.testing.assert_allclose(npy, expected[i], rtol=1e-5, atol=1e-6)
+        png = read_png16(inferred.out_dir / "depth_png16" / f"{name}.png")
+        assert np.abs(png - npy).max() <= 1.0 / PNG16_SCALE
+        with Image.open(inferred.out_dir / "depth_color" / f"{name}.png") as img:
+            assert img.mode == "RGB" and img.size == (NET_W, NET_H)
+    meta = json.loads((inferred.out_dir / "frames.json").read_text())
+    assert [f["size"] for f in meta["frames"]] == [[IMG_W, IMG_H]] * 5
+
+
+def test_infer_writes_attention_maps(ckpt, frames, inferred):
+    disp_net, _, _ = load_models(ckpt, "cpu")
+    image = load_image(frames / "frame_3.png", NET_H, NET_W)[0][None]
+    _, alphas = predict(disp_net, image)
+    assert len(inferred.attention) == 5 and len(inferred.attention[3]) == len(alphas) == 6
+    for path, alpha in zip(inferred.attention[3], alphas, strict=True):
+        with Image.open(path) as img:
+            gray = np.asarray(img).astype(np.float64) / 255.0
+        assert gray.shape == tuple(alpha.shape[-2:])
+        assert np.abs(gray - alpha[0, 0].numpy()).max() <= 0.5 / 255 + 1e-6
+
+
+def test_trajectory_files_parse_back_with_evo(inferred):
+    from evo.tools import file_interface
+
+    assert inferred.poses.shape == (5, 4, 4)
+    np.testing.assert_allclose(inferred.poses[0], np.eye(4))
+    kitti = file_interface.read_kitti_poses_file(str(inferred.trajectory_kitti))
+    np.testing.assert_allclose(np.stack(kitti.poses_se3), inferred.poses, atol=1e-9)
+    tum = file_interface.read_tum_trajectory_file(str(inferred.trajectory_tum))
+    np.testing.assert_allclose(tum.timestamps, np.arange(5.0))
+    np.testing.assert_allclose(np.stack(tum.poses_se3), inferred.poses, atol=1e-9)
+
+
+def test_batch_size_does_not_change_results(ckpt, frames, inferred, tmp_path):
+    # Snippets span batch boundaries; batch 1 and batch 3 must chain the same poses.
+    for bs in (1, 3):
+        res = infer(ckpt, frames, tmp_path / str(bs), batch_size=bs, progress=False,
+                    save_color=False, save_attention=False, device="cpu")
+        np.testing.assert_allclose(res.poses, inferred.poses, atol=1e-6)
+        for name in res.names:
+            np.testing.assert_allclose(np.load(res.depth_npy[res.names.index(name)]),
+                                       np.load(inferred.out_dir / "depth_npy" / f"{name}.npy"),
+                                       rtol=1e-5)
+
+
+def test_full_resolution_depth_matches_input_size(ckpt, frames, tmp_path):
+    res = infer(ckpt, [frames / "frame_0.png", frames / "frame_1.png"], tmp_path,
+                full_resolution=True, depth_scale=2.0, save_png16=False, progress=False)
+    npy = np.load(res.depth_npy[0])
+    assert npy.shape == (IMG_H, IMG_W)
+    assert res.trajectory_kitti is None  # a list of images is not a sequence by default
+    net = np.load(infer(ckpt, [frames / "frame_0.png"], tmp_path / "net", save_png16=False,
+                        progress=False).depth_npy[0])
+    assert npy.mean() == pytest.approx(2.0 * net.mean(), rel=0.05)  # --scale applies
+
+
+def _se3(rng):
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rng.normal(0, 0.2, 3)).as_matrix()
+    T[:3, 3] = rng.normal(0, 1.0, 3)
+    return T
+
+
+@pytest.mark.parametrize("length", [3, 5])
+def test_chain_snippet_poses_recovers_known_trajectory(length):
+    rng = np.random.default_rng(length)
+    n = 7
+    world = np.stack([_se3(rng) for _ in range(n)])  # T_world_from_cam
+    c = length // 2
+    rel = []
+    for s in range(n - length + 1):
+        g = s + c
+        rel.append([np.linalg.inv(world[k]) @ world[g] for k in range(s, s + length) if k != g])
+    got = chain_snippet_poses(np.array(rel), n)
+    expected = np.linalg.inv(world[0]) @ world
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+class _BrightnessPoseNet(torch.nn.Module):
+    """Stand-in PoseNet with a known answer: tx of T_src_from_tgt = mean(src) - mean(tgt)."""
+
+    def forward(self, tgt, srcs, *, with_masks=True):
+        b, s = srcs.shape[:2]
+        vec = torch.zeros(b, s, 6)
+        vec[..., 0] = srcs.mean((2, 3, 4)) - tgt.mean((1, 2, 3))[:, None]
+        return PoseOutput(pose_vec=vec, exp_masks=None)
+
+
+@pytest.mark.parametrize("length", [3, 5])
+def test_snippet_layout_and_chaining_on_known_motion(length):
+    # Frame k has brightness k/10, so T_{k+1 from k} translates by +0.1 in x and the
+    # chained camera k sits at x = -0.1 k. Sources in the wrong order flip signs.
+    n = 6
+    frames = torch.stack([torch.full((3, 4, 4), k / 10) for k in range(n)])
+    snippets = torch.stack([frames[s : s + length] for s in range(n - length + 1)])
+    rel = predict_snippet_poses(_BrightnessPoseNet(), snippets, "euler")
+    c = length // 2
+    expected_tx = torch.tensor([(k - c) / 10 for k in range(length) if k != c])
+    torch.testing.assert_close(rel[:, :, 0, 3], expected_tx.expand(n - length + 1, -1))
+    poses = chain_snippet_poses(rel, n)
+    np.testing.assert_allclose(poses[:, 0, 3], -0.1 * np.arange(n), atol=1e-6)
+
+
+def test_predict_snippet_poses_is_posenet_plus_pose_vec_to_mat(ckpt):
+    _, pose_net, cfg = load_models(ckpt, "cpu")
+    snippets = torch.rand(2, 3, 3, NET_H, NET_W)
+    T = predict_snippet_poses(pose_net, snippets, cfg.model.rotation)
+    with torch.no_grad():
+        vec = pose_net(snippets[:, 1], snippets[:, [0, 2]]).pose_vec
+    torch.testing.assert_close(T, pose_vec_to_mat(vec, cfg.model.rotation))
+    torch.testing.assert_close(T @ se3_inverse(T), torch.eye(4).expand_as(T), atol=1e-5,
+                               rtol=0)
+
+
+def test_gif_is_a_sequence_with_timestamps(ckpt, tmp_path):
+    rng = np.random.default_rng(2)
+    gif_frames = [Image.fromarray(rng.integers(0, 256, (IMG_H, IMG_W, 3), dtype=np.uint8))
+                  for _ in range(4)]
+    gif = tmp_path / "clip.gif"
+    gif_frames[0].save(gif, save_all=True, append_images=gif_frames[1:], duration=100, loop=0)
+    res = infer(ckpt, gif, tmp_path / "out", save_color=False, progress=False)
+    assert res.names == ["000000", "000001", "000002", "000003"]
+    np.testing.assert_allclose(res.timestamps, [0.0, 0.1, 0.2, 0.3])
+    assert res.trajectory_tum.is_file()
+
+
+def test_predict_depth_rejects_bad_images():
+    net = build_disp_net(_tiny())
+    with pytest.raises(ValueError, match="images"):
+        predict_depth(net, torch.rand(1, 1, 8, 8))
+    with pytest.raises(ValueError, match=r"\[0,1\]"):
+        predict_depth(net, torch.rand(1, 3, 8, 8) * 255)
+
+
+def _tiny():
+    cfg = Config(variant="baseline")
+    cfg.model.width = 0.25
+    return cfg
+
+
+def test_bad_inputs_raise_input_error_naming_the_file(ckpt, frames, tmp_path):
+    with pytest.raises(InputError, match="nope.pt"):
+        infer(tmp_path / "nope.pt", frames, tmp_path / "o1", progress=False)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("no images here")
+    with pytest.raises(InputError, match="empty: no images"):
+        infer(ckpt, empty, tmp_path / "o2", progress=False)
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"not a png at all")
+    with pytest.raises(InputError, match="broken.png"):
+        infer(ckpt, [frames / "frame_0.png", bad], tmp_path / "o3", progress=False)
+    with pytest.raises(InputError, match="missing.png"):
+        infer(ckpt, tmp_path / "missing.png", tmp_path / "o4", progress=False)
+    with pytest.raises(InputError, match="at least 3 frames"):
+        infer(ckpt, [frames / "frame_0.png"], tmp_path / "o5", trajectory=True, progress=False)
+
+
+def test_video_without_imageio_says_what_to_install(ckpt, tmp_path):
+    try:
+        import imageio  # noqa: F401
+    except ImportError:
+        video = tmp_path / "drive.mp4"
+        video.write_bytes(b"\x00" * 64)
+        with pytest.raises(InputError, match="drive.mp4.*imageio"):
+            infer(ckpt, video, tmp_path / "out", progress=False)
+    else:
+        pytest.skip("imageio is installed; the missing-dependency message cannot be shown")
+
+
+def test_cli_infer_and_one_line_errors(ckpt, frames, tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["infer", "--checkpoint", str(ckpt), str(frames), "--out", str(out),
+                 "--no-npy", "--no-progress", "--batch-size", "4"]) == 0
+    assert len(list((out / "depth_png16").glob("*.png"))) == 5
+    assert not (out / "depth_npy").exists()
+    assert (out / "trajectory_kitti.txt").is_file()
+    capsys.readouterr()
+    assert main(["infer", "--checkpoint", str(tmp_path / "missing.pt"), str(frames),
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.pt" in err[0]
