@@ -1,0 +1,62 @@
+"""Markdown tables in the layout of the paper's Table 1 (depth) and Table 2 (pose)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+DEPTH_COLUMNS = (
+    ("abs_rel", "Abs Rel"),
+    ("sq_rel", "Sq Rel"),
+    ("rmse", "RMSE"),
+    ("rmse_log", "RMSE log"),
+    ("a1", "δ < 1.25"),
+    ("a2", "δ < 1.25²"),
+    ("a3", "δ < 1.25³"),
+)
+
+
+def depth_table(rows: Mapping[str, Mapping[str, float]], supervision: str = "No") -> str:
+    """Table 1: one row per method (name -> metrics dict with abs_rel ... a3)."""
+    head = "| Method | Supervision | " + " | ".join(t for _, t in DEPTH_COLUMNS) + " |"
+    sep = "|" + "---|" * (len(DEPTH_COLUMNS) + 2)
+    lines = [
+        "| | | Error metric (lower is better) | | | | Accuracy metric (higher is better) | | |",
+        sep,
+        head,
+    ]
+    for name, m in rows.items():
+        cells = [f"{m[k]:.3f}" if k in m else "–" for k, _ in DEPTH_COLUMNS]
+        lines.append(f"| {name} | {supervision} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def pose_table(
+    rows: Mapping[str, Mapping[str, tuple[float, float]]], sequences: list[str] | None = None
+) -> str:
+    """Table 2: one row per method (name -> {sequence: (mean, std)}), snippet ATE in metres,
+    "mean ± std", sequences as columns."""
+    if sequences is None:
+        sequences = sorted({s for r in rows.values() for s in r})
+    lines = [
+        "| Method | " + " | ".join(f"Seq. {s}" for s in sequences) + " |",
+        "|---|" + "---|" * len(sequences),
+    ]
+    for name, r in rows.items():
+        cells = [f"{r[s][0]:.4f} ± {r[s][1]:.4f}" if s in r else "–" for s in sequences]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def trajectory_table(rows: Mapping[str, Mapping[str, float]]) -> str:
+    """Full-trajectory metrics: one row per sequence (or method) -> TrajectoryResult dict."""
+    cols = (
+        ("ate_rmse", "ATE RMSE (m, Sim(3))"),
+        ("rpe_trans_rmse", "RPE trans (m/frame)"),
+        ("rpe_rot_rmse", "RPE rot (°/frame)"),
+        ("t_err", "t_err (%)"),
+        ("r_err", "r_err (°/100 m)"),
+    )
+    lines = ["| | " + " | ".join(t for _, t in cols) + " |", "|---|" + "---|" * len(cols)]
+    for name, m in rows.items():
+        lines.append(f"| {name} | " + " | ".join(f"{m[k]:.4f}" for k, _ in cols) + " |")
+    return "\n".join(lines)
