@@ -1,10 +1,139 @@
-"""Not yet available."""
+"""Turn KITTI raw, KITTI odometry or a folder of video frames into training snippets.
+
+Errors (exit status 2, one line naming the file; nothing already prepared is touched):
+  the root/folder is missing or holds no drives, sequences or images; a calibration file
+  (calib_cam_to_cam.txt, calib_velo_to_cam.txt, calib_imu_to_velo.txt, calib.txt) is
+  missing or malformed; a --static-frames / --test-scenes list cannot be read; bad
+  --size, --intrinsics or --calib.
+Warnings, the sequence skipped (listed in summary.json, redone by the next run):
+  a corrupt or unreadable frame, a gap in the frame numbering, frames of different sizes
+  in one sequence, fewer than 5 frames, a requested odometry sequence that is not there.
+Warnings, the sequence prepared without that ground truth:
+  missing or partial oxts / pose files / synthetic depth and motion.
+Sequences already finished (a .done marker) are skipped; rerun to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EPILOG = "Run `egodepth prepare SOURCE --help` for the options of each source."
 
 
-def add_arguments(parser):
-    pass
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="output folder (created; finished sequences kept)")
+    p.add_argument("--size", default="128x416", help="HEIGHTxWIDTH of the frames (128x416)")
+    p.add_argument(
+        "--val-fraction", type=float, default=0.1,
+        help="probability that a target frame goes to val.txt (0.1, fixed seed 8964)",
+    )
+    p.add_argument(
+        "--val-sequences", default="",
+        help="comma-separated sequences (or raw drives) held out whole for validation",
+    )
+    p.add_argument("--seed", type=int, default=8964, help="seed of the val split (8964)")
+    p.add_argument("--jobs", type=int, default=1, help="sequences prepared in parallel (1)")
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EPILOG
+    sub = parser.add_subparsers(dest="source", metavar="SOURCE", parser_class=type(parser))
+    sub.required = True
+    doc = __doc__.split("\n", 2)[2]
+
+    def add(name: str, help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(
+            name, help=help_text, description=f"{help_text}.\n\n{doc}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        return p
+
+    p = add("kitti-raw", "KITTI raw drives (cameras 02 and 03 as separate sequences)")
+    p.add_argument("--root", required=True, help="KITTI raw root: <date>/<date>_drive_NNNN_sync")
+    p.add_argument(
+        "--static-frames", default="shipped",
+        help="list of static frames never used as targets ('shipped' = SfMLearner's, 'none')",
+    )
+    p.add_argument(
+        "--test-scenes", default="shipped",
+        help="list of drives left out ('shipped' = the Eigen test scenes, 'none')",
+    )
+    p.add_argument("--cameras", default="2,3", help="cameras to prepare (2,3)")
+    _common(p)
+
+    p = add("kitti-odometry", "KITTI odometry sequences (camera 2 by default)")
+    p.add_argument("--root", required=True, help="KITTI odometry root: sequences/NN, poses/NN.txt")
+    p.add_argument("--sequences", default="00-08", help="e.g. 00-08 or 09,10 (00-08)")
+    p.add_argument("--cameras", default="2", help="cameras to prepare (2)")
+    _common(p)
+
+    p = add("images", "a folder of video frames (or of such folders) with known intrinsics")
+    p.add_argument("--folder", required=True, help="images in time order by name, or subfolders")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--intrinsics", help="fx,fy,cx,cy of the images as they are on disk")
+    g.add_argument("--calib", help="file with a 3x3 K, a 3x4 P, or KITTI P_rect_02 / P2")
+    _common(p)
+
+
+def _list_arg(value: str) -> str | None:
+    return None if value.strip().lower() == "none" else value
+
+
+def _cameras(spec: str) -> tuple[int, ...]:
+    from egodepth.errors import InputError
+
+    try:
+        cams = tuple(int(c) for c in spec.split(",") if c.strip())
+    except ValueError:
+        cams = ()
+    if not cams or any(c not in (2, 3) for c in cams):
+        raise InputError(f"--cameras {spec!r}: expected 2, 3 or 2,3")
+    return cams
+
+
+def run(args: argparse.Namespace) -> int:
+    from egodepth.data import prepare
+    from egodepth.errors import InputError
+
+    size = prepare.parse_size(args.size)
+    if not 0.0 <= args.val_fraction <= 1.0:
+        raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1]")
+    if args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs}: expected >= 1")
+    common = dict(
+        size=size,
+        val_fraction=args.val_fraction,
+        val_sequences=[v for v in args.val_sequences.split(",") if v.strip()],
+        seed=args.seed,
+        jobs=args.jobs,
+    )
+    if args.source == "kitti-raw":
+        summary = prepare.prepare_kitti_raw(
+            args.root, args.out, cameras=_cameras(args.cameras),
+            static_frames=_list_arg(args.static_frames), test_scenes=_list_arg(args.test_scenes),
+            **common,
+        )
+    elif args.source == "kitti-odometry":
+        summary = prepare.prepare_kitti_odometry(
+            args.root, args.out, sequences=args.sequences, cameras=_cameras(args.cameras),
+            **common,
+        )
+    else:
+        K = prepare.read_intrinsics(args.intrinsics, args.calib)
+        summary = prepare.prepare_images(args.folder, args.out, intrinsics=K, **common)
+
+    for w in summary.warnings:
+        print(f"egodepth prepare: warning: {w}", file=sys.stderr)
+    for s in summary.skipped:
+        print(f"egodepth prepare: warning: skipped {s.name}: {s.reason}", file=sys.stderr)
+    done = [s for s in summary.sequences if s.status == "prepared"]
+    kept = [s for s in summary.sequences if s.status == "already prepared"]
+    print(
+        f"{args.out}: {len(done)} sequences prepared, {len(kept)} already prepared, "
+        f"{len(summary.skipped)} skipped, {len(summary.excluded)} excluded; "
+        f"{summary.train} train / {summary.val} val targets "
+        f"({summary.static_targets_excluded} static frames left out); see summary.json"
+    )
     return 0
