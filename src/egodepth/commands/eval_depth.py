@@ -1,10 +1,160 @@
-"""Not yet available."""
+"""Depth on the KITTI Eigen split (paper Table 1), by the SfMLearner / monodepth2 protocol.
+
+Ground truth: velodyne points projected into image 02, nearest point per pixel, depth =
+velodyne x (--gt-depth velo-x, SfMLearner and monodepth2, the default) or projected camera
+z (proj-z, SfmLearner-Pytorch). Garg crop, 1e-3 < gt < --max-depth, per-image median
+scaling, clip to [1e-3, max-depth]; metrics averaged over images. Writes metrics.json,
+per_frame.csv, table.md and figures/ to --out; GT maps are cached in --cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="checkpoint file or run folder")
+    src.add_argument(
+        "--predictions", help="FILE.npy: depths [N,H,W] in the order of the file list"
+    )
+    parser.add_argument("--kitti-raw", required=True, help="KITTI raw root (DATE/DRIVE/...)")
+    parser.add_argument(
+        "--files", help="test file list (default: the 697 Eigen test files shipped with egodepth)"
+    )
+    parser.add_argument("--gt-depth", choices=("velo-x", "proj-z"), default="velo-x")
+    parser.add_argument("--max-depth", type=float, default=80.0)
+    parser.add_argument("--scaling", choices=("median", "none"), default="median")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--cache", help="GT cache folder (default: OUT/gt_cache)")
+    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--figures", type=int, default=4, help="sample frames to draw")
+    parser.add_argument("--name", default="egodepth", help="method name in the table")
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
+def run(args) -> int:
+    import numpy as np
+
+    from egodepth.errors import InputError
+    from egodepth.evaluation import depth as D
+    from egodepth.evaluation.report import depth_table
+
+    root = Path(args.kitti_raw)
+    if not root.is_dir():
+        raise InputError(f"{root}: KITTI raw folder not found")
+    if args.max_depth <= D.MIN_DEPTH:
+        raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
+    if args.batch_size < 1:
+        raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
+    frames = D.load_file_list(args.files)
+    if not frames:
+        raise InputError(f"{args.files}: the file list is empty")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Path(args.cache) if args.cache else out / "gt_cache"
+
+    alphas: list = []
+    moving: list = []
+    samples: list = []
+    if args.predictions:
+        ppath = Path(args.predictions)
+        if not ppath.is_file():
+            raise InputError(f"{ppath}: predictions file not found")
+        try:
+            preds = np.load(ppath, mmap_mode="r")
+        except ValueError as exc:
+            raise InputError(f"{ppath}: not a .npy array ({exc})") from None
+        if preds.ndim != 3 or len(preds) != len(frames):
+            raise InputError(
+                f"{ppath}: expected depths [{len(frames)},H,W] (one per listed frame), "
+                f"got {list(preds.shape)}"
+            )
+        predictions = preds
+        cfg = None
+    else:
+        from egodepth.checkpoint import load_models
+        from egodepth.evaluation._net import predict_depths, resolve_device
+
+        device = resolve_device(args.device)
+        disp_net, _, cfg = load_models(args.checkpoint, device)
+        paths = [f.image_path(root) for f in frames]
+        for p in paths:
+            if not p.is_file():
+                raise InputError(f"{p}: image not found")
+
+        def generate():
+            it = predict_depths(
+                disp_net, paths, cfg.data.height, cfg.data.width, device, args.batch_size,
+                attention=True,
+            )
+            for i, (depth, alpha) in enumerate(it):
+                dense = D.read_dense_gt(root, frames[i])
+                if alpha is not None and dense is not None:
+                    alphas.append(alpha)
+                    moving.append(dense[1])
+                if i < args.figures:
+                    samples.append((i, 1.0 / depth, alpha))
+                yield depth
+
+        predictions = generate()
+
+    result = D.evaluate_eigen(
+        root, frames, predictions, gt_mode=args.gt_depth, max_depth=args.max_depth,
+        scaling=args.scaling, cache_dir=cache,
+    )
+    summary = result.to_dict()
+    per_frame = summary.pop("per_frame")
+    summary["source"] = str(args.predictions or args.checkpoint)
+    if cfg is not None:
+        summary["variant"] = getattr(cfg, "variant", None)
+    if alphas:
+        from egodepth.evaluation.attention import attention_motion_auc
+
+        summary["attention_motion"] = attention_motion_auc(alphas, moving)
+
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    keys = list(dict.fromkeys(k for row in per_frame for k in row))
+    with open(out / "per_frame.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(per_frame)
+
+    rows = {f"{args.name} ({args.gt_depth}, cap {args.max_depth:g} m)": result.mean}
+    for part, m in result.dense.items():
+        rows[f"{args.name} dense GT, {part} pixels"] = m
+    table = depth_table(rows)
+    (out / "table.md").write_text(table + "\n")
+    print(f"KITTI Eigen split, {len(frames)} frames; protocol: {result.protocol['name']}, "
+          f"GT {args.gt_depth}, scaling {args.scaling}")
+    print(table)
+    if "attention_motion" in summary:
+        a = summary["attention_motion"]
+        print(f"attention vs moving objects: AUC(1 - alpha) = {a['auc']:.3f}, mean alpha "
+              f"moving {a['mean_alpha_moving']:.3f} / static {a['mean_alpha_static']:.3f}")
+    if samples:
+        _figures(out / "figures", root, frames, samples)
+    print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")
     return 0
+
+
+def _figures(fig_dir: Path, root: Path, frames, samples) -> None:
+    import numpy as np
+
+    from egodepth.evaluation._net import load_image
+    from egodepth.visualize import attention_figure, colorize, save_png
+
+    images, alphas, disps = [], [], []
+    for i, disp, alpha in samples:
+        h, w = disp.shape
+        img = load_image(frames[i].image_path(root), h, w).transpose(1, 2, 0)
+        save_png(fig_dir / f"disp_{i:04d}.png", np.concatenate(
+            [(img * 255 + 0.5).astype(np.uint8), colorize(disp)], axis=0))
+        images.append(img)
+        disps.append(disp)
+        alphas.append(alpha)
+    if all(a is not None for a in alphas):
+        attention_figure(fig_dir / "attention.png", images, alphas, disps)

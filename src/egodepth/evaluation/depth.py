@@ -413,6 +413,10 @@ def evaluate_eigen(
         pred = np.asarray(pred, dtype=np.float64)
         if pred.ndim == 3 and pred.shape[0] == 1:
             pred = pred[0]
+        if pred.ndim != 2 or not np.all(np.isfinite(pred)) or (pred <= 0).any():
+            raise InputError(
+                f"predictions[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
+            )
         gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
         try:
             res = evaluate_depth_image(gt, pred, max_depth, scaling)
