@@ -62,3 +62,50 @@ def kitti_raw(tmp_path):
     files = tmp_path / "files.txt"
     files.write_text("".join(f"{DATE}/{DRIVE}/image_02/data/{i:010d}.png\n" for i in range(3)))
     return root, files, np.stack(depths)
+
+
+@pytest.fixture
+def kitti_odometry(tmp_path):
+    """Root with sequence 09 of 30 frames (images 64x128); returns (root, poses [30,4,4])."""
+    from egodepth.data.kitti_odometry import write_poses
+
+    root = tmp_path / "odom"
+    seq = root / "sequences" / "09"
+    (seq / "image_2").mkdir(parents=True)
+    (root / "poses").mkdir(parents=True)
+    rng = np.random.default_rng(1)
+    n = 30
+    G = np.tile(np.eye(4), (n, 1, 1))
+    yaw = np.cumsum(rng.normal(0, 0.02, n))
+    for i in range(n):
+        c, s = np.cos(yaw[i]), np.sin(yaw[i])
+        G[i, :3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    G[:, 2, 3] = np.arange(n) * 0.8
+    G[:, 0, 3] = np.cumsum(np.sin(yaw)) * 0.8
+    write_poses(root / "poses" / "09.txt", G)
+    (seq / "times.txt").write_text("".join(f"{0.1 * i:e}\n" for i in range(n)))
+    for i in range(n):
+        img = (rng.random((64, 128, 3)) * 255).astype(np.uint8)
+        Image.fromarray(img).save(seq / "image_2" / f"{i:06d}.png")
+    return root, G
+
+
+@pytest.fixture
+def make_checkpoint():
+    """Factory: a tiny untrained checkpoint (64x128 input, quarter-width networks)."""
+    return _make_checkpoint
+
+
+def _make_checkpoint(path, snippet_length=3, variant="bf_attention"):
+    from egodepth.checkpoint import save_checkpoint
+    from egodepth.config import load_config
+    from egodepth.models import build_disp_net, build_pose_net
+
+    cfg = load_config(None, ["data.height=64", "data.width=128", f"variant={variant}",
+                             f"data.snippet_length={snippet_length}", "model.width=0.25"])
+    save_checkpoint(path, {
+        "config": cfg.to_dict(),
+        "disp_net": build_disp_net(cfg).state_dict(),
+        "pose_net": build_pose_net(cfg).state_dict(),
+    })
+    return path

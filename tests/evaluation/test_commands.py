@@ -41,3 +41,45 @@ def test_eval_depth_cli_missing_file_names_it(kitti_raw, tmp_path, capsys):
     rc = main(["eval-depth", "--predictions", str(tmp_path / "bad.npy"), "--kitti-raw",
                str(root), "--files", str(files), "--out", str(tmp_path / "o")])
     assert rc == 2 and "bad.npy" in capsys.readouterr().err
+
+
+def test_eval_pose_cli_gt_predictions_score_zero(kitti_odometry, tmp_path):
+    from egodepth.evaluation import pose as P
+
+    root, G = kitti_odometry
+    pdir = tmp_path / "pred" / "09"
+    P.write_snippets(pdir, {s: P.gt_snippet(G, s) for s in P.snippet_starts(len(G))},
+                     np.arange(len(G)) * 0.1)
+    out = tmp_path / "out"
+    rc = main(["eval-pose", "--predictions", str(tmp_path / "pred"), "--kitti-odometry",
+               str(root), "--sequences", "09", "--out", str(out)])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())["sequences"]["09"]
+    assert m["snippet"]["n_snippets"] == 26 and m["snippet"]["ate_mean"] < 1e-5
+    assert m["trajectory"]["ate_rmse"] < 1e-4
+    assert (out / "snippets" / "09" / "000025.txt").is_file()
+    assert (out / "figures" / "09_six_dof.png").is_file()
+    from evo.tools import file_interface
+
+    t = file_interface.read_kitti_poses_file(str(out / "trajectories" / "09_pred.kitti.txt"))
+    assert t.num_poses == len(G)
+
+
+@pytest.mark.parametrize("snippet_length", [3, 5])
+def test_eval_pose_and_depth_cli_from_checkpoint(kitti_odometry, kitti_raw, tmp_path,
+                                                 snippet_length, make_checkpoint):
+    ckpt = make_checkpoint(tmp_path / "m.pt", snippet_length)
+    root, G = kitti_odometry
+    rc = main(["eval-pose", "--checkpoint", str(ckpt), "--kitti-odometry", str(root),
+               "--sequences", "9", "--out", str(tmp_path / "p"), "--device", "cpu"])
+    assert rc == 0
+    m = json.loads((tmp_path / "p" / "metrics.json").read_text())["sequences"]["09"]
+    assert m["snippet"]["n_snippets"] == 26 and np.isfinite(m["snippet"]["ate_mean"])
+    if snippet_length == 3:
+        raw, files, _ = kitti_raw
+        rc = main(["eval-depth", "--checkpoint", str(ckpt), "--kitti-raw", str(raw),
+                   "--files", str(files), "--out", str(tmp_path / "d"), "--device", "cpu"])
+        assert rc == 0
+        m = json.loads((tmp_path / "d" / "metrics.json").read_text())
+        assert 0 < m["mean"]["abs_rel"] and m["protocol"]["n_frames"] == 3
+        assert (tmp_path / "d" / "figures" / "attention.png").is_file()
