@@ -1,0 +1,221 @@
+"""Export DispNet and PoseNet to ONNX, and check onnxruntime against PyTorch.
+
+`export_onnx(ckpt, out_dir)` (`egodepth export --checkpoint CKPT --onnx DIR`) writes:
+
+    disp_net.onnx   input  "image"  [N,3,H,W] float32 RGB in [0,1] (normalised inside)
+                    output "disp"   [N,1,H,W] finest disparity; depth = 1 / disp, up to scale
+                    attention models also output "alpha_0" ... "alpha_5": the gates' alpha
+                    maps [N,1,h,w] finest first, at 1/2 ... 1/64 of H x W
+    pose_net.onnx   inputs "target" [N,3,H,W] and "sources" [N,S,3,H,W] (S = snippet
+                    length - 1, the frames before then after the target, in time order)
+                    outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]
+
+Only the finest disparity is exported: the coarser ones exist for the multi-scale training
+loss, and a deployed model has no use for them. The explainability masks are left out for
+the same reason. The batch axis N is dynamic; H and W are fixed at export (default: the
+checkpoint's training size). Each file's metadata_props record the variant, rotation
+parametrisation, input size and these conventions.
+
+The exporter is torch.export-based (`dynamo=True`, the default since PyTorch 2.9); the
+legacy TorchScript one (`exporter="torchscript"`) is kept as a fallback because PyTorch
+is removing it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+EXPORTERS = ("dynamo", "torchscript")
+
+
+@dataclass
+class ExportResult:
+    """Paths written and the parity check (max |onnxruntime - torch| per output)."""
+
+    disp_net: Path
+    pose_net: Path
+    exporter: str
+    opset: int
+    max_abs_diff: dict[str, float] = field(default_factory=dict)
+
+
+class DispNetForExport(nn.Module):
+    """DispNet with a flat output tuple: (disp [N,1,H,W], *alpha maps finest first)."""
+
+    def __init__(self, disp_net: nn.Module):
+        super().__init__()
+        self.net = disp_net
+
+    def forward(self, image: Tensor) -> tuple[Tensor, ...]:
+        out = self.net(image)
+        return (out.disps[0], *out.attention)
+
+
+class PoseNetForExport(nn.Module):
+    """PoseNet without ExpNet: (pose_vec [N,S,D], T_src_from_tgt [N,S,4,4])."""
+
+    def __init__(self, pose_net: nn.Module, rotation: str):
+        super().__init__()
+        self.net = pose_net
+        self.rotation = rotation
+
+    def forward(self, target: Tensor, sources: Tensor) -> tuple[Tensor, Tensor]:
+        from egodepth.geometry import pose_vec_to_mat
+
+        vec = self.net(target, sources, with_masks=False).pose_vec
+        return vec, pose_vec_to_mat(vec, self.rotation)
+
+
+def _export(
+    module: nn.Module,
+    args: tuple[Tensor, ...],
+    path: Path,
+    *,
+    input_names: list[str],
+    output_names: list[str],
+    opset: int,
+    exporter: str,
+) -> None:
+    # The exporters print progress and deprecation chatter; keep the CLI's output clean.
+    sink = io.StringIO()
+    onnx_log = logging.getLogger("torch.onnx")
+    level = onnx_log.level
+    onnx_log.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(sink):
+            warnings.simplefilter("ignore")
+            _torch_onnx_export(module, args, path, input_names=input_names,
+                            output_names=output_names, opset=opset, exporter=exporter)
+    finally:
+        onnx_log.setLevel(level)
+
+
+def _torch_onnx_export(
+    module: nn.Module,
+    args: tuple[Tensor, ...],
+    path: Path,
+    *,
+    input_names: list[str],
+    output_names: list[str],
+    opset: int,
+    exporter: str,
+) -> None:
+    if exporter == "dynamo":
+        batch = torch.export.Dim("batch", min=1, max=4096)
+        shapes = {name: {0: batch} for name in input_names}
+        program = torch.onnx.export(
+            module, args, dynamo=True, input_names=input_names,
+            output_names=output_names, dynamic_shapes=shapes, opset_version=opset,
+            verbose=False, optimize=True,
+        )
+        program.save(str(path))
+    else:
+        axes = {name: {0: "batch"} for name in input_names + output_names}
+        torch.onnx.export(
+            module, args, str(path), dynamo=False, input_names=input_names,
+            output_names=output_names, dynamic_axes=axes, opset_version=opset,
+        )
+
+
+def _add_metadata(path: Path, props: dict[str, str]) -> None:
+    import onnx
+
+    model = onnx.load(str(path))
+    for key, value in props.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, str(path))
+
+
+def _run_onnx(path: Path, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return session.run(None, feeds)
+
+
+def export_onnx(
+    checkpoint: str | Path,
+    out_dir: str | Path,
+    *,
+    height: int | None = None,
+    width: int | None = None,
+    opset: int = 18,
+    exporter: str = "dynamo",
+    check: bool = True,
+    atol: float = 1e-4,
+) -> ExportResult:
+    """Write disp_net.onnx and pose_net.onnx under out_dir (see the module docstring).
+
+    height/width: the fixed input size (default: the checkpoint's data.height/width).
+    check: run both files in onnxruntime on random batch-2 inputs and raise RuntimeError if
+    any output differs from PyTorch's by more than atol (the files are kept for inspection).
+    """
+    from egodepth import __version__
+    from egodepth.checkpoint import load_models
+
+    if exporter not in EXPORTERS:
+        raise ValueError(f"exporter: expected one of {EXPORTERS}, got {exporter!r}")
+    disp_net, pose_net, cfg = load_models(checkpoint, "cpu")
+    h = cfg.data.height if height is None else height
+    w = cfg.data.width if width is None else width
+    if h < 1 or w < 1:
+        raise ValueError(f"height, width: expected >= 1, got {h}x{w}")
+    num_sources = cfg.data.snippet_length - 1
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    disp_module = DispNetForExport(disp_net).eval()
+    pose_module = PoseNetForExport(pose_net, cfg.model.rotation).eval()
+    gen = torch.Generator().manual_seed(0)
+    image = torch.rand(2, 3, h, w, generator=gen)
+    target = torch.rand(2, 3, h, w, generator=gen)
+    sources = torch.rand(2, num_sources, 3, h, w, generator=gen)
+
+    with torch.inference_mode():
+        disp_ref = [t.numpy() for t in disp_module(image)]
+        pose_ref = [t.numpy() for t in pose_module(target, sources)]
+    disp_outputs = ["disp"] + [f"alpha_{k}" for k in range(len(disp_ref) - 1)]
+    pose_outputs = ["pose_vec", "T_src_from_tgt"]
+
+    disp_path, pose_path = out / "disp_net.onnx", out / "pose_net.onnx"
+    _export(disp_module, (image,), disp_path, input_names=["image"],
+            output_names=disp_outputs, opset=opset, exporter=exporter)
+    _export(pose_module, (target, sources), pose_path, input_names=["target", "sources"],
+            output_names=pose_outputs, opset=opset, exporter=exporter)
+    common = {
+        "egodepth_version": __version__, "variant": cfg.variant,
+        "height": str(h), "width": str(w), "input_range": "RGB float32 in [0,1], NCHW",
+    }
+    _add_metadata(disp_path, {**common, "depth": "depth = 1 / disp, up to scale",
+                              "outputs": ",".join(disp_outputs)})
+    _add_metadata(pose_path, {**common, "rotation": cfg.model.rotation,
+                              "snippet_length": str(cfg.data.snippet_length),
+                              "pose": "T_src_from_tgt per source; sources in time order"})
+
+    result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
+    if check:
+        got = _run_onnx(disp_path, {"image": image.numpy()})
+        for name, ref, val in zip(disp_outputs, disp_ref, got, strict=True):
+            result.max_abs_diff[f"disp_net.{name}"] = float(np.abs(ref - val).max())
+        got = _run_onnx(pose_path, {"target": target.numpy(), "sources": sources.numpy()})
+        for name, ref, val in zip(pose_outputs, pose_ref, got, strict=True):
+            result.max_abs_diff[f"pose_net.{name}"] = float(np.abs(ref - val).max())
+        worst = max(result.max_abs_diff, key=result.max_abs_diff.get)
+        if result.max_abs_diff[worst] > atol:
+            raise RuntimeError(
+                f"ONNX parity check failed: {worst} differs from PyTorch by "
+                f"{result.max_abs_diff[worst]:.3g} > {atol:g} ({out})"
+            )
+    return result

@@ -1,0 +1,103 @@
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from egodepth.checkpoint import load_models, save_checkpoint
+from egodepth.cli import main
+from egodepth.config import Config
+from egodepth.errors import InputError
+from egodepth.export import export_onnx
+from egodepth.geometry import pose_vec_to_mat
+from egodepth.models import build_disp_net, build_pose_net
+
+H, W = 32, 64
+
+
+def make_checkpoint(path, variant="bf_attention", rotation="euler"):
+    cfg = Config(variant=variant)
+    cfg.model.width, cfg.model.rotation = 0.25, rotation
+    cfg.data.height, cfg.data.width = H, W
+    torch.manual_seed(0)
+    disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
+    save_checkpoint(path, {"config": cfg.to_dict(), "disp_net": disp_net.state_dict(),
+                           "pose_net": pose_net.state_dict()})
+    return path
+
+
+def _session(path):
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    ckpt = make_checkpoint(root / "model.pt")
+    return ckpt, export_onnx(ckpt, root / "onnx")
+
+
+def test_onnx_matches_pytorch_within_1e_4(exported):
+    ckpt, result = exported
+    assert result.exporter == "dynamo"
+    assert max(result.max_abs_diff.values()) <= 1e-4
+    assert set(result.max_abs_diff) >= {"disp_net.disp", "disp_net.alpha_5",
+                                        "pose_net.pose_vec", "pose_net.T_src_from_tgt"}
+    # Independently of export_onnx's own check, at a batch size it never saw (dynamic N).
+    disp_net, pose_net, cfg = load_models(ckpt, "cpu")
+    img = torch.rand(3, 3, H, W, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        out = disp_net(img)
+        vec = pose_net(img, torch.stack([img.flip(0), img.roll(1, 0)], 1)).pose_vec
+    disp, *alphas = _session(result.disp_net).run(None, {"image": img.numpy()})
+    assert disp.shape == (3, 1, H, W)
+    np.testing.assert_allclose(disp, out.disps[0].numpy(), atol=1e-4, rtol=0)
+    assert len(alphas) == len(out.attention) == 6
+    for a, ref in zip(alphas, out.attention, strict=True):
+        np.testing.assert_allclose(a, ref.numpy(), atol=1e-4, rtol=0)
+    srcs = torch.stack([img.flip(0), img.roll(1, 0)], 1).numpy()
+    got_vec, got_T = _session(result.pose_net).run(None, {"target": img.numpy(),
+                                                          "sources": srcs})
+    np.testing.assert_allclose(got_vec, vec.numpy(), atol=1e-4, rtol=0)
+    np.testing.assert_allclose(got_T, pose_vec_to_mat(vec, cfg.model.rotation).numpy(),
+                               atol=1e-4, rtol=0)
+
+
+def test_onnx_files_carry_their_conventions(exported):
+    _, result = exported
+    meta = {p.key: p.value for p in onnx.load(str(result.pose_net)).metadata_props}
+    assert meta["rotation"] == "euler" and meta["height"] == str(H) and meta["width"] == str(W)
+    names = [o.name for o in _session(result.disp_net).get_outputs()]
+    assert names == ["disp"] + [f"alpha_{k}" for k in range(6)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant,rotation,exporter", [
+    ("baseline", "quat", "torchscript"),
+    ("bf", "axis_angle", "dynamo"),
+    ("attention", "6d", "torchscript"),
+])
+def test_parity_other_variants_rotations_exporters(tmp_path, variant, rotation, exporter):
+    ckpt = make_checkpoint(tmp_path / "m.pt", variant=variant, rotation=rotation)
+    result = export_onnx(ckpt, tmp_path / "onnx", exporter=exporter)
+    assert max(result.max_abs_diff.values()) <= 1e-4
+    if variant in ("baseline", "bf"):  # no gates: only the disparity comes out
+        assert [o.name for o in _session(result.disp_net).get_outputs()] == ["disp"]
+
+
+def test_export_bad_checkpoint_is_input_error(tmp_path, capsys):
+    with pytest.raises(InputError, match="absent.pt"):
+        export_onnx(tmp_path / "absent.pt", tmp_path / "onnx")
+    assert main(["export", "--checkpoint", str(tmp_path / "absent.pt"),
+                 "--onnx", str(tmp_path / "onnx")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "absent.pt" in err[0]
+
+
+def test_cli_export_torchscript(tmp_path, capsys):
+    ckpt = make_checkpoint(tmp_path / "m.pt", variant="baseline")
+    assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(tmp_path / "onnx"),
+                 "--exporter", "torchscript", "--height", "16", "--width", "32"]) == 0
+    assert "max |diff|" in capsys.readouterr().out
+    inp = _session(tmp_path / "onnx" / "disp_net.onnx").get_inputs()[0]
+    assert inp.name == "image" and inp.shape[1:] == [3, 16, 32]
