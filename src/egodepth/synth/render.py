@@ -1,0 +1,579 @@
+"""Exact ray casting of the world's analytic primitives, in PyTorch on the CPU.
+
+Rays are grouped into tiles (16x16 pixels; 8 beams x 25 azimuth steps for the
+velodyne). Each primitive's bounding corners are projected into a "culling camera"
+(the camera itself, or one of four 90-degree virtual cameras around the velodyne); a tile
+only tests the primitives whose projected box overlaps its own, so the work is about
+rays x (primitives per tile), not rays x primitives. Tiles are processed in groups of
+similar primitive count to keep padding small. Intersections are exact (slab test for
+oriented boxes, quadratics for cylinders and spheres, the plane z = 0 for the road).
+
+Coordinates are shifted to the ray origin before casting, so float32 keeps millimetres
+far from the world origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from egodepth.synth import world as W
+
+INF = float("inf")
+KIND_SKY, KIND_ROAD, KIND_BOX, KIND_CYL, KIND_SPH = -1, 0, 1, 2, 3
+
+
+@dataclass
+class Hits:
+    """Per-ray nearest hit: t [N] (inf = sky; t is in units of the ray direction's
+    length), kind [N] (KIND_*), index [N] into that kind's primitive array."""
+
+    t: Tensor
+    kind: Tensor
+    index: Tensor
+
+
+def _corners(prims: W.Primitives, origin: np.ndarray):
+    """Bounding corners [M,8,3] per primitive kind, relative to origin."""
+    out = []
+    b = prims.boxes
+    if len(b):
+        c, s = np.cos(b[:, 3]), np.sin(b[:, 3])
+        sg = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        loc = sg[None] * b[:, None, 4:7]
+        x = c[:, None] * loc[..., 0] - s[:, None] * loc[..., 1] + b[:, None, 0]
+        y = s[:, None] * loc[..., 0] + c[:, None] * loc[..., 1] + b[:, None, 1]
+        z = loc[..., 2] + b[:, None, 2]
+        out.append(np.stack([x, y, z], -1) - origin)
+    else:
+        out.append(np.zeros((0, 8, 3)))
+    cy = prims.cyls
+    if len(cy):
+        lo = np.stack([cy[:, 0] - cy[:, 2], cy[:, 1] - cy[:, 2], cy[:, 3]], -1)
+        hi = np.stack([cy[:, 0] + cy[:, 2], cy[:, 1] + cy[:, 2], cy[:, 4]], -1)
+        out.append(_aabb_corners(lo, hi) - origin)
+    else:
+        out.append(np.zeros((0, 8, 3)))
+    sp = prims.spheres
+    if len(sp):
+        out.append(_aabb_corners(sp[:, :3] - sp[:, 3:4], sp[:, :3] + sp[:, 3:4]) - origin)
+    else:
+        out.append(np.zeros((0, 8, 3)))
+    return out
+
+
+def _aabb_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    sel = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], bool)
+    return np.where(sel[None], hi[:, None], lo[:, None])
+
+
+def _screen_boxes(corners: np.ndarray, R_v_from_w: np.ndarray, max_t: float) -> np.ndarray:
+    """[M,4] (umin, umax, vmin, vmax) of primitives in the culling camera; NaN = culled.
+
+    A primitive that reaches behind the camera plane gets the whole plane (conservative)."""
+    if len(corners) == 0:
+        return np.zeros((0, 4))
+    pc = corners @ R_v_from_w.T  # [M,8,3]
+    z = pc[..., 2]
+    near = 1e-3
+    u = pc[..., 0] / np.maximum(z, near)
+    v = pc[..., 1] / np.maximum(z, near)
+    box = np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], -1)
+    behind = (z <= near).any(1)
+    box[behind] = [-INF, INF, -INF, INF]
+    dist = np.linalg.norm(corners, axis=-1).min(1)
+    culled = (z <= near).all(1) | (dist > max_t * 1.01 + 20.0)
+    box[culled] = np.nan
+    return box
+
+
+def _params(prims: W.Primitives, origin: np.ndarray):
+    """Intersection parameters relative to origin, float32 tensors."""
+    b = prims.boxes
+    c, s = np.cos(b[:, 3]), np.sin(b[:, 3])
+    cx, cy, cz = b[:, 0] - origin[0], b[:, 1] - origin[1], b[:, 2] - origin[2]
+    # ray origin (0) in box-local coordinates: R^T (0 - c)
+    box_p = np.stack([c, s, -(c * cx + s * cy), -(-s * cx + c * cy), -cz,
+                      b[:, 4], b[:, 5], b[:, 6]], -1)
+    cyl = prims.cyls
+    cyl_p = np.stack([cyl[:, 0] - origin[0], cyl[:, 1] - origin[1], cyl[:, 2],
+                      cyl[:, 3] - origin[2], cyl[:, 4] - origin[2]], -1)
+    sp = prims.spheres
+    sph_p = np.concatenate([sp[:, :3] - origin, sp[:, 3:4]], -1)
+    return [torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32).reshape(len(x), -1))
+            for x in (box_p, cyl_p, sph_p)]
+
+
+def _hit_boxes(d: Tensor, p: Tensor) -> Tensor:
+    """d [T,P,1,3] rays, p [T,1,K,8] boxes -> t [T,P,K] (inf = miss)."""
+    c, s = p[..., 0], p[..., 1]
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    dl = (c * dx + s * dy, -s * dx + c * dy, dz.expand_as(c * dx))
+    tnear = None
+    tfar = None
+    for a in range(3):
+        da = dl[a]
+        inv = torch.reciprocal(da)  # 1/0 = inf: the slab test still works
+        o, h = p[..., 2 + a], p[..., 5 + a]
+        t1 = (-h - o) * inv
+        t2 = (h - o) * inv
+        lo, hi = torch.minimum(t1, t2), torch.maximum(t1, t2)
+        tnear = lo if tnear is None else torch.maximum(tnear, lo)
+        tfar = hi if tfar is None else torch.minimum(tfar, hi)
+    ok = (tnear <= tfar) & (tnear > 1e-4)
+    return torch.where(ok, tnear, torch.full_like(tnear, INF))
+
+
+def _hit_cyls(d: Tensor, p: Tensor) -> Tensor:
+    """Vertical cylinders (side surface only): p [T,1,K,5] = cx, cy, r, z0, z1."""
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    cx, cy, r = p[..., 0], p[..., 1], p[..., 2]
+    a = dx * dx + dy * dy
+    bh = dx * cx + dy * cy  # -b/2
+    cc = cx * cx + cy * cy - r * r
+    disc = bh * bh - a * cc
+    t = (bh - disc.clamp(min=0).sqrt()) / a.clamp(min=1e-12)
+    z = t * dz
+    ok = (disc >= 0) & (t > 1e-4) & (z >= p[..., 3]) & (z <= p[..., 4])
+    return torch.where(ok, t, torch.full_like(t, INF))
+
+
+def _hit_spheres(d: Tensor, p: Tensor) -> Tensor:
+    """Spheres: p [T,1,K,4] = cx, cy, cz, r."""
+    a = (d * d).sum(-1)
+    bh = (d[..., 0] * p[..., 0] + d[..., 1] * p[..., 1] + d[..., 2] * p[..., 2])
+    cc = (p[..., :3] ** 2).sum(-1) - p[..., 3] ** 2
+    disc = bh * bh - a * cc
+    t = (bh - disc.clamp(min=0).sqrt()) / a
+    ok = (disc >= 0) & (t > 1e-4)
+    return torch.where(ok, t, torch.full_like(t, INF))
+
+
+_HIT = (_hit_boxes, _hit_cyls, _hit_spheres)
+# NaN parameters: every comparison in the hit tests is false, so no ray hits them
+_NAN = float("nan")
+_DUMMY = {
+    KIND_BOX: torch.tensor([1.0, 0.0, _NAN, _NAN, _NAN, 1.0, 1.0, 1.0]),
+    KIND_CYL: torch.tensor([_NAN, _NAN, 1.0, 0.0, 1.0]),
+    KIND_SPH: torch.tensor([_NAN, _NAN, _NAN, 1.0]),
+}
+
+
+def cast(
+    prims: W.Primitives,
+    origin: np.ndarray,
+    dirs: Tensor,
+    tile_uv: np.ndarray,
+    R_v_from_w: np.ndarray,
+    *,
+    max_t: float = INF,
+    groups: int = 8,
+) -> Hits:
+    """Nearest hits of tiled rays from a common origin.
+
+    prims: the frame's primitives (world); origin: [3] world ray origin; dirs: [T,P,3]
+    float32 world-aligned directions; tile_uv: [T,4] (umin, umax, vmin, vmax) of each
+    tile's rays in the culling camera whose rotation is R_v_from_w [3,3]. max_t: hits
+    farther than this count as misses. Returns Hits with [T*P] fields.
+    """
+    n_t, n_p, _ = dirs.shape
+    best_t = torch.full((n_t, n_p), INF)
+    best_kind = torch.full((n_t, n_p), KIND_SKY, dtype=torch.int64)
+    best_idx = torch.zeros((n_t, n_p), dtype=torch.int64)
+    # road plane z = 0, i.e. z = -origin_z relative to the origin
+    dz = dirs[..., 2]
+    t_road = torch.where(dz < -1e-9, (-float(origin[2])) / torch.where(dz < -1e-9, dz, -1.0),
+                         torch.full_like(dz, INF))
+    road = t_road < max_t
+    best_t = torch.where(road, t_road, best_t)
+    best_kind = torch.where(road, torch.full_like(best_kind, KIND_ROAD), best_kind)
+
+    params = _params(prims, origin)
+    tiles = torch.from_numpy(tile_uv.astype(np.float32))
+    for kind, (corners, par, hit) in enumerate(zip(_corners(prims, origin), params, _HIT,
+                                                   strict=True), start=KIND_BOX):
+        if len(par) == 0:
+            continue
+        sb = _screen_boxes(corners, R_v_from_w, max_t)
+        alive = ~np.isnan(sb[:, 0])
+        if not alive.any():
+            continue
+        ids = np.nonzero(alive)[0]
+        sbt = torch.from_numpy(sb[ids].astype(np.float32))
+        overlap = ((sbt[None, :, 0] <= tiles[:, None, 1]) & (sbt[None, :, 1] >= tiles[:, None, 0])
+                   & (sbt[None, :, 2] <= tiles[:, None, 3])
+                   & (sbt[None, :, 3] >= tiles[:, None, 2]))  # [T,M]
+        counts = overlap.sum(1)
+        order = torch.argsort(counts, stable=True)
+        # per tile, the overlapping primitives first
+        lists = torch.argsort((~overlap).to(torch.int8), dim=1, stable=True)
+        # padding slots point at a dummy primitive that no ray hits
+        par_alive = torch.cat([par[torch.from_numpy(ids)], _DUMMY[kind][None]])
+        ids_pad = torch.from_numpy(np.append(ids, 0))
+        lists = torch.where(torch.arange(lists.shape[1])[None] < counts[:, None], lists,
+                            torch.full_like(lists, len(ids)))
+        for g in torch.tensor_split(order, min(groups, n_t)):
+            if len(g) == 0:
+                continue
+            k = int(counts[g].max())
+            if k == 0:
+                continue
+            sel = lists[g, :k]  # [G,K]
+            pg = par_alive[sel][:, None]  # [G,1,K,C]
+            t = hit(dirs[g][:, :, None], pg)  # [G,P,K]
+            tmin, kmin = t.min(-1)
+            better = (tmin < best_t[g]) & (tmin < max_t)
+            gidx = ids_pad[sel.gather(1, kmin)]
+            best_t[g] = torch.where(better, tmin, best_t[g])
+            best_kind[g] = torch.where(better, torch.full_like(kmin, kind), best_kind[g])
+            best_idx[g] = torch.where(better, gidx, best_idx[g])
+    return Hits(t=best_t.reshape(-1), kind=best_kind.reshape(-1), index=best_idx.reshape(-1))
+
+
+def _tile_pixels(w: int, h: int, tile: int) -> tuple[np.ndarray, int, int]:
+    """Pixel indices [T,P] of tiles covering a WxH image (edge tiles repeat pixels)."""
+    ty, tx = -(-h // tile), -(-w // tile)
+    yy = np.minimum(np.arange(ty * tile), h - 1).reshape(ty, tile)
+    xx = np.minimum(np.arange(tx * tile), w - 1).reshape(tx, tile)
+    idx = yy[:, None, :, None] * w + xx[None, :, None, :]  # [ty,tx,tile,tile]
+    return idx.reshape(ty * tx, tile * tile), ty, tx
+
+
+@dataclass
+class CameraRender:
+    """One rendered view. image [H,W,3] float32 in [0,1]; depth [H,W] float32 metres
+    (z in the camera frame; 0 = sky, no depth); motion [H,W] bool (moving vehicle)."""
+
+    image: np.ndarray
+    depth: np.ndarray
+    motion: np.ndarray
+
+
+def render_camera(
+    world: W.World,
+    frame: int,
+    T_world_from_cam: np.ndarray,
+    K: np.ndarray,
+    size: tuple[int, int],
+    *,
+    prims: W.Primitives | None = None,
+    supersample: int = 1,
+    tile: int = 16,
+) -> CameraRender:
+    """Render the world at `frame` seen by a pinhole camera.
+
+    T_world_from_cam: [4,4] (OpenCV axes); K: [3,3] at `size` = (W, H), pixel centres at
+    integer coordinates. supersample s renders s x s rays per pixel and averages colours
+    (depth and mask come from the centre-most ray).
+    """
+    w, h = size
+    if supersample < 1:
+        raise ValueError(f"supersample: expected >= 1, got {supersample}")
+    if prims is None:
+        prims = world.primitives(frame)
+    s = supersample
+    ws, hs = w * s, h * s
+    Ks = np.array(K, dtype=np.float64).copy()
+    Ks[0, 0] *= s
+    Ks[1, 1] *= s
+    Ks[0, 2] = (Ks[0, 2] + 0.5) * s - 0.5
+    Ks[1, 2] = (Ks[1, 2] + 0.5) * s - 0.5
+    idx, _, _ = _tile_pixels(ws, hs, tile)
+    u = (idx % ws).astype(np.float64)
+    v = (idx // ws).astype(np.float64)
+    xn = (u - Ks[0, 2]) / Ks[0, 0] - Ks[0, 1] * (v - Ks[1, 2]) / (Ks[0, 0] * Ks[1, 1])
+    yn = (v - Ks[1, 2]) / Ks[1, 1]
+    tile_uv = np.stack([xn.min(1), xn.max(1), yn.min(1), yn.max(1)], -1)
+    R = T_world_from_cam[:3, :3]
+    d_cam = np.stack([xn, yn, np.ones_like(xn)], -1)  # z = 1: hit t is the depth
+    dirs = torch.from_numpy((d_cam @ R.T).astype(np.float32))
+    origin = T_world_from_cam[:3, 3].astype(np.float64)
+    hits = cast(prims, origin, dirs, tile_uv, R.T)
+    flat = torch.from_numpy(idx.reshape(-1))
+    # edge tiles repeat pixels: scatter writes identical values, any one wins
+    npx = ws * hs
+    t_img = torch.full((npx,), INF)
+    kind_img = torch.full((npx,), KIND_SKY, dtype=torch.int64)
+    idx_img = torch.zeros(npx, dtype=torch.int64)
+    t_img[flat] = hits.t
+    kind_img[flat] = hits.kind
+    idx_img[flat] = hits.index
+    d_img = torch.zeros((npx, 3), dtype=torch.float32)
+    d_img[flat] = dirs.reshape(-1, 3)
+    color = shade(world, prims, origin, d_img, t_img, kind_img, idx_img, Ks[0, 0])
+    image = color.reshape(hs, ws, 3)
+    depth = torch.where(torch.isfinite(t_img), t_img, torch.zeros_like(t_img)).reshape(hs, ws)
+    dyn = torch.from_numpy(prims.box_dyn) if len(prims.box_dyn) else torch.zeros(1, dtype=bool)
+    motion = (kind_img == KIND_BOX) & dyn[idx_img.clamp(max=max(len(prims.box_dyn) - 1, 0))]
+    motion = motion.reshape(hs, ws)
+    if s > 1:
+        image = image.reshape(h, s, w, s, 3).mean((1, 3))
+        c = s // 2
+        depth = depth[c::s, c::s]
+        motion = motion[c::s, c::s]
+    return CameraRender(image=image.clamp(0, 1).numpy().astype(np.float32),
+                        depth=depth.numpy().astype(np.float32), motion=motion.numpy())
+
+
+def _hash(ix: Tensor, iy: Tensor, iz: Tensor, seed: int) -> Tensor:
+    """Integer lattice hash -> float in [0,1). int64 arithmetic wraps deterministically."""
+    h = ix * 73856093 ^ iy * 19349663 ^ iz * 83492791 ^ (seed * 2654435761)
+    h = (h ^ (h >> 13)) * 1274126177
+    h = h ^ (h >> 16)
+    return (h & 0xFFFFFF).to(torch.float32) / float(0x1000000)
+
+
+def value_noise(p: Tensor, seed: int) -> Tensor:
+    """Smooth value noise in [0,1] at points p [N,3] (lattice spacing 1)."""
+    f0 = torch.floor(p)
+    f = p - f0
+    w = f * f * (3 - 2 * f)
+    i = f0.to(torch.int64)
+    out = torch.zeros(len(p))
+    for cx in (0, 1):
+        wx = w[:, 0] if cx else 1 - w[:, 0]
+        for cy in (0, 1):
+            wy = w[:, 1] if cy else 1 - w[:, 1]
+            for cz in (0, 1):
+                wz = w[:, 2] if cz else 1 - w[:, 2]
+                out += wx * wy * wz * _hash(i[:, 0] + cx, i[:, 1] + cy, i[:, 2] + cz, seed)
+    return out
+
+
+def fbm(p: Tensor, footprint: Tensor, seed: int, freqs=(0.7, 2.3, 7.0)) -> Tensor:
+    """Octaves of value noise in [0,1], each faded out once its wavelength nears the
+    pixel footprint (metres) so distant texture does not alias and flicker."""
+    out = torch.zeros(len(p))
+    norm = 0.0
+    for k, fr in enumerate(freqs):
+        amp = 0.5**k
+        fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
+        n = value_noise(p * fr, seed + 101 * k)
+        out += amp * (0.5 + fade * (n - 0.5))
+        norm += amp
+    return out / norm
+
+
+def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
+    """Colour [N,3] of rays d [N,3] hitting at t [N] primitives (kind, idx) [N]."""
+    n = len(t)
+    lt = world.lighting
+    color = torch.zeros((n, 3))
+    dn = d / d.norm(dim=1, keepdim=True)
+    # sky: gradient with elevation only (at infinity, so constant under translation)
+    sky = kind == KIND_SKY
+    if sky.any():
+        el = dn[sky, 2].clamp(0, 1)[:, None] ** 0.6
+        hz = torch.tensor(lt.sky_horizon, dtype=torch.float32)
+        zn = torch.tensor(lt.sky_zenith, dtype=torch.float32)
+        color[sky] = hz * (1 - el) + zn * el
+    hit = ~sky
+    if not hit.any():
+        return color
+    hi = torch.nonzero(hit)[:, 0]
+    th = t[hi]
+    rel = d[hi] * th[:, None]
+    pw = rel.double() + torch.from_numpy(origin)[None]  # world point
+    k = kind[hi]
+    j = idx[hi]
+    normal = torch.zeros((len(hi), 3))
+    normal[:, 2] = 1.0
+    albedo = torch.zeros((len(hi), 3))
+    mat = torch.zeros(len(hi), dtype=torch.int64)
+    tex = torch.zeros((len(hi), 3))  # texture coordinates (surface-fixed)
+    seed_off = torch.zeros(len(hi))
+    along = torch.zeros(len(hi))  # facade: horizontal coordinate on the face
+    height = pw[:, 2].float()
+    seed = world.texture_seed
+
+    # road: texture in world xy; markings in road coordinates
+    m = k == KIND_ROAD
+    if m.any():
+        p2 = pw[m, :2].numpy()
+        s_r, d_r = world.road.frame_coords(p2)
+        s_r = torch.from_numpy(s_r).float()
+        d_r = torch.from_numpy(d_r).float()
+        base = torch.tensor([0.33, 0.33, 0.34]) * torch.tensor(lt.road_tint, dtype=torch.float32)
+        alb = base.expand(int(m.sum()), 3).clone()
+        ad = d_r.abs()
+        verge = ad > W.PARK_EDGE + 0.2
+        alb[verge] = torch.tensor([0.32, 0.36, 0.2])
+        dash = (ad < 0.08) & (torch.remainder(s_r, 9.0) < 3.0)
+        edge = (ad - 3.5).abs() < 0.07
+        alb[dash | edge] = torch.tensor([0.85, 0.85, 0.8])
+        albedo[m] = alb
+        tex[m] = torch.stack([pw[m, 0].float(), pw[m, 1].float(), torch.zeros(int(m.sum()))], -1)
+        # world xy are large: fold them so float32 keeps texture detail
+        tex[m, :2] = torch.remainder(pw[m, :2], 4096.0).float()
+
+    m = k == KIND_BOX
+    if m.any():
+        b = torch.from_numpy(prims.boxes[j[m].numpy()])
+        c, s = torch.cos(b[:, 3]), torch.sin(b[:, 3])
+        q = pw[m] - b[:, :3]
+        lx = c * q[:, 0] + s * q[:, 1]
+        ly = -s * q[:, 0] + c * q[:, 1]
+        lz = q[:, 2]
+        loc = torch.stack([lx, ly, lz], -1)
+        rel_l = (loc / b[:, 4:7]).abs()
+        face = rel_l.argmax(1)
+        sign = torch.sign(torch.gather(loc, 1, face[:, None]))[:, 0]
+        nl = torch.zeros_like(loc)
+        nl[torch.arange(len(face)), face] = sign
+        nw = torch.stack([c * nl[:, 0] - s * nl[:, 1], s * nl[:, 0] + c * nl[:, 1], nl[:, 2]], -1)
+        normal[m] = nw.float()
+        albedo[m] = torch.from_numpy(prims.box_color[j[m].numpy()]).float()
+        mat[m] = torch.from_numpy(prims.box_mat[j[m].numpy()])
+        tex[m] = loc.float()
+        seed_off[m] = b[:, 7].float()
+        along[m] = torch.where(face == 0, ly, lx).float() + b[:, 4 + 1].float() * 0
+        height[m] = (lz + b[:, 2]).float()
+    m = k == KIND_CYL
+    if m.any():
+        cy = torch.from_numpy(prims.cyls[j[m].numpy()])
+        q = pw[m] - torch.stack([cy[:, 0], cy[:, 1], torch.zeros(len(cy), dtype=cy.dtype)], -1)
+        nrm = torch.stack([q[:, 0], q[:, 1], torch.zeros(len(q), dtype=q.dtype)], -1)
+        normal[m] = (nrm / nrm.norm(dim=1, keepdim=True).clamp(min=1e-9)).float()
+        albedo[m] = torch.from_numpy(prims.cyl_color[j[m].numpy()]).float()
+        mat[m] = torch.from_numpy(prims.cyl_mat[j[m].numpy()])
+        ang = torch.atan2(q[:, 1], q[:, 0])
+        tex[m] = torch.stack([ang * 0.5, ang * 0.5, q[:, 2]], -1).float()
+        tex[m, 0] = (ang * cy[:, 2] * 4).float()
+        seed_off[m] = cy[:, 5].float()
+    m = k == KIND_SPH
+    if m.any():
+        sp = torch.from_numpy(prims.spheres[j[m].numpy()])
+        q = pw[m] - sp[:, :3]
+        normal[m] = (q / sp[:, 3:4]).float()
+        albedo[m] = torch.from_numpy(prims.sph_color[j[m].numpy()]).float()
+        mat[m] = torch.from_numpy(prims.sph_mat[j[m].numpy()])
+        tex[m] = q.float()
+        seed_off[m] = sp[:, 4].float()
+
+    cos_inc = (normal * dn[hi]).sum(1).abs().clamp(min=0.15)
+    footprint = th / (focal * cos_inc)
+    ptex = tex + seed_off[:, None] * 7.31
+    noise = fbm(ptex, footprint, seed)
+    fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, seed + 7, freqs=(3.0,))
+    pattern = torch.ones(len(hi))
+    # facades: a window grid in face coordinates (storeys 3 m)
+    fm = mat == W.M_FACADE
+    if fm.any():
+        a = along[fm] + seed_off[fm]
+        z = height[fm]
+        cell_a = torch.remainder(a, 3.2)
+        cell_z = torch.remainder(z, 3.0)
+        win = (cell_a > 0.8) & (cell_a < 2.4) & (cell_z > 0.9) & (cell_z < 2.4) & (z > 1.0)
+        frame = ((cell_a > 0.65) & (cell_a < 2.55) & (cell_z > 0.75) & (cell_z < 2.55)
+                 & (z > 1.0) & ~win)
+        alb = albedo[fm]
+        alb[win] = torch.tensor([0.16, 0.2, 0.26]) + 0.25 * noise[fm][win, None]
+        alb[frame] = alb[frame] * 0.5 + 0.35
+        albedo[fm] = alb
+        vertical = normal[fm, 2].abs() < 0.5
+        pattern[fm] = torch.where(vertical, pattern[fm], torch.full_like(pattern[fm], 0.6))
+    sm = mat == W.M_SIDEWALK
+    if sm.any():
+        pp = tex[sm]
+        g = torch.remainder(pp[:, :2] + seed_off[sm, None], 0.6)
+        grout = ((g < 0.04).any(1)) & (normal[sm, 2] > 0.5)
+        pattern[sm] = torch.where(grout, torch.full_like(pattern[sm], 0.65), pattern[sm])
+    cm = mat == W.M_CAR
+    if cm.any():
+        low = height[cm] < 0.45
+        pattern[cm] = torch.where(low, torch.full_like(pattern[cm], 0.25), pattern[cm])
+    leaf = mat == W.M_FOLIAGE
+    strength = torch.full((len(hi),), 0.55)
+    strength[leaf] = 1.1
+    strength[mat == W.M_GLASS] = 0.3
+    tone = (1.0 + strength * (noise - 0.5) * 1.6 + 0.35 * (fine - 0.5)).clamp(0.2, 1.8)
+    # a slow colour drift so no two patches look alike
+    hue = value_noise(ptex * 0.15 + 3.0, seed + 55)[:, None]
+    alb = albedo * tone[:, None] * pattern[:, None] * (0.85 + 0.3 * hue)
+    sun = torch.tensor(lt.sun_dir, dtype=torch.float32)
+    lam = (normal * sun).sum(1).clamp(min=0)[:, None]
+    light = (torch.tensor(lt.ambient, dtype=torch.float32)
+             + lam * torch.tensor(lt.sun_color, dtype=torch.float32))
+    color[hi] = (alb * light * lt.exposure * 1.5).clamp(0, 1)
+    return color
+
+
+def velodyne_rays(azimuth_step_deg: float = 0.08, beams: int = 64,
+                  elev_top: float = 2.0, elev_bottom: float = -24.8) -> np.ndarray:
+    """Unit ray directions [beams, n_az, 3] in the velodyne frame (x fwd, y left, z up),
+    KITTI's HDL-64E field of view; azimuth counter-clockwise from +x."""
+    if not (0.0 < azimuth_step_deg <= 10.0):
+        raise ValueError(f"azimuth_step_deg: expected in (0, 10], got {azimuth_step_deg}")
+    n_az = int(round(360.0 / azimuth_step_deg))
+    n_az -= n_az % 4  # four culling sectors
+    az = np.deg2rad(-180.0 + (np.arange(n_az) + 0.5) * 360.0 / n_az)
+    el = np.deg2rad(np.linspace(elev_top, elev_bottom, beams))
+    ce = np.cos(el)[:, None]
+    return np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
+                     np.sin(el)[:, None].repeat(n_az, 1)], -1)
+
+
+def render_velodyne(
+    world: W.World,
+    frame: int,
+    T_world_from_velo: np.ndarray,
+    *,
+    prims: W.Primitives | None = None,
+    azimuth_step_deg: float = 0.08,
+    max_range: float = 120.0,
+) -> np.ndarray:
+    """Simulated 64-beam scan at `frame` (one instant, no rolling sweep).
+
+    Returns [N,4] float32 x, y, z, reflectance in the velodyne frame, one point per beam
+    and azimuth that hits something within max_range.
+    """
+    if prims is None:
+        prims = world.primitives(frame)
+    rays = velodyne_rays(azimuth_step_deg)  # [B,A,3]
+    beams, n_az, _ = rays.shape
+    q = n_az // 4
+    tb, ta = 8, 25
+    R_wv = T_world_from_velo[:3, :3]
+    out_pts = []
+    for sec in range(4):
+        # virtual camera looking along the sector's middle azimuth (OpenCV axes)
+        phi = -np.pi + (sec + 0.5) * np.pi / 2
+        fwd = np.array([np.cos(phi), np.sin(phi), 0.0])
+        right = np.array([np.sin(phi), -np.cos(phi), 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        R_c_from_velo = np.stack([right, down, fwd])
+        r = rays[:, sec * q:(sec + 1) * q]  # [B,q,3]
+        nb, na = -(-beams // tb), -(-q // ta)
+        bi = np.minimum(np.arange(nb * tb), beams - 1)
+        ai = np.minimum(np.arange(na * ta), q - 1)
+        rr = r[bi][:, ai].reshape(nb, tb, na, ta, 3).transpose(0, 2, 1, 3, 4)
+        rr = rr.reshape(nb * na, tb * ta, 3)
+        pc = rr @ R_c_from_velo.T
+        u, v = pc[..., 0] / pc[..., 2], pc[..., 1] / pc[..., 2]
+        tile_uv = np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], -1)
+        dirs = torch.from_numpy((rr @ R_wv.T).astype(np.float32))
+        hits = cast(prims, T_world_from_velo[:3, 3], dirs, tile_uv,
+                    R_c_from_velo @ R_wv.T, max_t=max_range)
+        # unique rays only (edge tiles repeat beams / azimuths)
+        key = (bi.reshape(nb, tb)[:, None, :, None] * 100000
+               + ai.reshape(na, ta)[None, :, None, :] + sec * q)
+        key = np.broadcast_to(key, (nb, na, tb, ta)).reshape(-1)
+        _, first = np.unique(key, return_index=True)
+        t = hits.t.numpy()[first]
+        ok = np.isfinite(t)
+        d_v = rr.reshape(-1, 3)[first][ok]
+        xyz = d_v * t[ok, None]
+        kind = hits.kind.numpy()[first][ok]
+        idx = hits.index.numpy()[first][ok]
+        mats = np.zeros(len(kind), dtype=np.int64)
+        for kk, arr in ((KIND_BOX, prims.box_mat), (KIND_CYL, prims.cyl_mat),
+                        (KIND_SPH, prims.sph_mat)):
+            sel = kind == kk
+            if sel.any():
+                mats[sel] = arr[idx[sel]]
+        refl = W.REFLECTANCE[mats]
+        out_pts.append(np.concatenate([xyz, refl[:, None]], 1).astype(np.float32))
+    return np.concatenate(out_pts, 0)
