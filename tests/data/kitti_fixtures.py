@@ -119,11 +119,16 @@ def render_plane(K: np.ndarray, T_world_from_cam: np.ndarray, h: int, w: int):
     n = np.array([[0.2, 0.0, 1.0]])
     s = (10.0 - n @ t) / (n @ d)  # ray parameter = camera depth since rays have z = 1
     X = t + d * s
-    x, y = X[0], X[1]
-    img = np.stack([
-        0.5 + 0.35 * np.sin(1.3 * x) * np.cos(0.9 * y),
-        0.5 + 0.35 * np.cos(0.7 * x + 0.4 * y),
-        0.5 + 0.35 * np.sin(0.5 * y - 0.8 * x),
-    ]).reshape(3, h, w)
+    img = plane_texture(X).reshape(3, h, w)
     depth = s.reshape(1, h, w)
     return img.astype(np.float32), depth.astype(np.float32)
+
+
+def plane_texture(X: np.ndarray) -> np.ndarray:
+    """RGB [3,N] of world points X [3,N] (a smooth function of world x, y)."""
+    x, y = X[0], X[1]
+    return np.stack([
+        0.5 + 0.35 * np.sin(3.9 * x) * np.cos(2.7 * y),
+        0.5 + 0.35 * np.cos(2.1 * x + 1.2 * y),
+        0.5 + 0.35 * np.sin(1.5 * y - 2.4 * x),
+    ])
