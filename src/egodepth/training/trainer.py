@@ -237,8 +237,12 @@ def _pose_errors(gt_T: Tensor, pred_T: Tensor) -> dict[str, Tensor]:
     scale = (t_gt * t_pr).sum((1, 2)) / (t_pr**2).sum((1, 2)).clamp_min(1e-12)
     trans = ((scale[:, None, None] * t_pr - t_gt) ** 2).sum(-1).mean(-1).sqrt()
     R = gt_T[..., :3, :3].transpose(-1, -2) @ pred_T[..., :3, :3]
-    cos = ((R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
-    rot = torch.rad2deg(torch.acos(cos)).mean(-1)
+    # atan2(sin, cos) keeps small angles that acos(trace) rounds to 0
+    cos = (R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
+    skew = torch.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    rot = torch.rad2deg(torch.atan2(skew.norm(dim=-1) / 2, cos)).mean(-1)
     return {"pose_trans_rmse": trans, "pose_rot_deg": rot}
 
 
@@ -403,6 +407,7 @@ class _Trainer:
             shuffle=False,
             collate_fn=collate,
             num_workers=self.cfg.data.num_workers,
+            generator=torch.Generator().manual_seed(self.cfg.train.seed),
         )
         sums: dict[str, float] = defaultdict(float)
         n_batches = 0
@@ -441,7 +446,9 @@ class _Trainer:
         if self.val_ds is None:
             return
         if self.info.is_main:
+            rng = get_rng_state()
             self.metrics = self.validate()
+            set_rng_state(rng)  # validation must not shift the training streams (exact resume)
             if not self.best_metric_name:
                 # Depth error when the val split has ground truth (synthetic), else the
                 # self-supervised objective itself.
@@ -467,16 +474,17 @@ class _Trainer:
 
         t0 = time.monotonic()
         cfg, t = self.cfg, self.cfg.train
-        if resume:
-            self.restore()
-        else:
-            seed_everything(t.seed + self.info.rank)  # augmentations differ between ranks
         if self.info.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             save_config(cfg, self.out_dir / "config.yaml")
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(log_dir=str(self.out_dir))
+        # RNG streams are set last, so nothing above can shift them between a run and its resume
+        if resume:
+            self.restore()
+        else:
+            seed_everything(t.seed + self.info.rank)  # augmentations differ between ranks
         total = self.total_steps()
         eff = cfg.optim.batch_size * self.info.world_size
         if self.info.is_main and self.progress:
@@ -531,7 +539,7 @@ class _Trainer:
                             log_t, log_step = now, self.step
                             self.writer.add_scalar("train/total", loss, self.step)
                             for k, v in out.terms.items():
-                                self.writer.add_scalar(f"train/{k}", float(v), self.step)
+                                self.writer.add_scalar(f"train/{k}", float(v.detach()), self.step)
                             lr = self.optimizer.param_groups[0]["lr"]
                             self.writer.add_scalar("train/lr", lr, self.step)
                             self.writer.add_scalar("train/samples_per_s", sps, self.step)

@@ -1,0 +1,238 @@
+import math
+import os
+import shutil
+import signal
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+from tiny_data import fake_datasets, tiny_config
+
+from egodepth.checkpoint import load_checkpoint, load_models
+from egodepth.cli import main
+from egodepth.config import load_config
+from egodepth.training import trainer
+from egodepth.training.sampler import EpochBatchSampler
+from egodepth.training.system import DepthPoseSystem
+from egodepth.training.trainer import TrainingDiverged, train
+
+
+@pytest.fixture
+def fake_data(monkeypatch):
+    monkeypatch.setattr(trainer, "build_datasets", fake_datasets())
+
+
+def _weights(path):
+    p = load_checkpoint(path)
+    return {f"{net}.{k}": v for net in ("disp_net", "pose_net") for k, v in p[net].items()}
+
+
+def test_sampler_epochs_are_permutations_sharded_and_resumable():
+    s = EpochBatchSampler(10, 2, seed=3)
+    s.set_epoch(0)
+    e0 = [i for b in s for i in b]
+    assert sorted(e0) == list(range(10)) and e0 != list(range(10))
+    s.set_epoch(1)
+    assert [i for b in s for i in b] != e0  # a fresh order each epoch
+    s.set_epoch(0, start_batch=3)
+    assert [i for b in s for i in b] == e0[6:]  # position (epoch, batch) resumes exactly
+    shards = [EpochBatchSampler(10, 2, seed=3, rank=r, world_size=3) for r in range(3)]
+    for sh in shards:
+        sh.set_epoch(0)
+    got = [[i for b in sh for i in b] for sh in shards]
+    assert all(len(g) == 4 for g in got)  # ceil(10/3)=4 per rank, 2 batches each
+    assert set().union(*map(set, got)) <= set(range(10))
+    assert len({i for g in got for i in g}) >= 9  # padding repeats at most 2 samples
+
+
+@pytest.mark.parametrize("variant", ["baseline", "bf", "attention", "bf_attention"])
+def test_each_variant_trains_and_writes_loadable_checkpoints(fake_data, tmp_path, variant):
+    cfg = tiny_config(variant, "train.val_every=2")
+    result = train(cfg, tmp_path, progress=False)
+    assert result.steps == 3 and result.stopped_by == "steps"
+    assert result.last_checkpoint == tmp_path / "last.pt"
+    assert result.best_checkpoint == tmp_path / "best.pt"
+    assert load_config(tmp_path / "config.yaml") == cfg
+    payload = load_checkpoint(result.last_checkpoint)
+    assert payload["step"] == 3 and payload["data_position"] == {"epoch": 1, "batch": 0}
+    disp_net, pose_net, cfg2 = load_models(result.last_checkpoint)
+    assert cfg2.variant == variant
+    # the saved weights are trained ones, not the seeded initialisation
+    torch.manual_seed(cfg.train.seed)
+    init_system, init_disp, _ = trainer.build_system(cfg)
+    changed = [
+        not torch.equal(a, b)
+        for a, b in zip(
+            init_disp.state_dict().values(), disp_net.state_dict().values(), strict=True
+        )
+    ]
+    assert any(changed)
+    assert ("val/bf" in result.metrics) == cfg.uses_bf
+    for key in ("val/total", "val/photometric", "val/abs_rel", "val/pose_trans_rmse"):
+        assert math.isfinite(result.metrics[key]), key
+    assert list(tmp_path.glob("events.out.tfevents.*"))
+
+
+def test_resume_is_exact_and_needs_the_rng(fake_data, tmp_path, monkeypatch):
+    # 6 snippets, batch 2: 3 batches an epoch, so stopping at step 2 is mid-epoch and the
+    # straight run crosses an epoch boundary; the brightness augmentation draws from the
+    # global RNG, which the checkpoint must restore; the lr decays at step 3.
+    base = ["train.checkpoint_every=2", "optim.lr_decay_steps=3"]
+    straight = train(tiny_config("bf", *base, "train.max_steps=4"), tmp_path / "a", progress=False)
+    first = train(tiny_config("bf", *base, "train.max_steps=2"), tmp_path / "b", progress=False)
+    assert first.steps == 2
+    assert load_checkpoint(tmp_path / "b" / "last.pt")["data_position"] == {
+        "epoch": 0,
+        "batch": 2,
+    }
+    shutil.copytree(tmp_path / "b", tmp_path / "c")
+    resumed = train(
+        tiny_config("bf", *base, "train.max_steps=4"), tmp_path / "b", resume=True, progress=False
+    )
+    assert straight.steps == resumed.steps == 4
+    wa, wb = _weights(straight.last_checkpoint), _weights(resumed.last_checkpoint)
+    assert max(float((wa[k] - wb[k]).abs().max()) for k in wa) <= 1e-7
+    pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
+    assert pa["scheduler"] == pb["scheduler"] and pa["scheduler"]["last_epoch"] == 4
+    assert torch.equal(pa["rng"][0]["torch"], pb["rng"][0]["torch"])
+
+    # the check can fail: resume without restoring the RNG and the weights diverge
+    monkeypatch.setattr(trainer, "set_rng_state", lambda state: None)
+    unseeded = train(
+        tiny_config("bf", *base, "train.max_steps=4"), tmp_path / "c", resume=True, progress=False
+    )
+    wc = _weights(unseeded.last_checkpoint)
+    assert max(float((wa[k] - wc[k]).abs().max()) for k in wa) > 1e-6
+
+
+def _nan_at(monkeypatch, step: int, term: str):
+    calls = {"n": 0}
+    forward = DepthPoseSystem.forward
+
+    def poisoned(self, batch):
+        out = forward(self, batch)
+        if self.training:
+            calls["n"] += 1
+            if calls["n"] == step:
+                out.terms[term] = out.terms[term] * float("nan")
+                out.total = out.total + out.terms[term]
+        return out
+
+    monkeypatch.setattr(DepthPoseSystem, "forward", poisoned)
+
+
+def test_nan_guard_names_step_and_term_and_keeps_last_good_checkpoint(
+    fake_data, tmp_path, monkeypatch
+):
+    _nan_at(monkeypatch, step=3, term="smoothness")
+    cfg = tiny_config("baseline", "train.max_steps=4", "train.checkpoint_every=2")
+    with pytest.raises(TrainingDiverged) as err:
+        train(cfg, tmp_path, progress=False)
+    assert err.value.step == 3 and err.value.term == "smoothness"
+    assert "step 3" in str(err.value) and "smoothness" in str(err.value)
+    assert load_checkpoint(tmp_path / "last.pt")["step"] == 2
+
+
+def test_cli_nan_exit_is_one_line_and_nonzero(fake_data, tmp_path, monkeypatch, capsys):
+    _nan_at(monkeypatch, step=2, term="photometric")
+    args = ["train", "--config", "cpu_small", "--data", str(tmp_path), "--out"]
+    args += [str(tmp_path / "run"), "--device", "cpu", "--no-progress"]
+    args += ["model.width=0.25", "data.height=32", "data.width=96", "data.num_workers=0"]
+    args += ["optim.batch_size=2", "train.max_steps=3"]
+    assert main(args) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "step 2" in err and "photometric" in err
+
+
+def test_interrupt_saves_and_resumes(fake_data, tmp_path, monkeypatch):
+    calls = {"n": 0}
+    forward = DepthPoseSystem.forward
+
+    def ctrl_c_at_step_2(self, batch):
+        if self.training:
+            calls["n"] += 1
+            if calls["n"] == 2:
+                os.kill(os.getpid(), signal.SIGINT)
+        return forward(self, batch)
+
+    monkeypatch.setattr(DepthPoseSystem, "forward", ctrl_c_at_step_2)
+    cfg = tiny_config("attention", "train.max_steps=3")
+    result = train(cfg, tmp_path, progress=False)
+    assert result.stopped_by == "interrupt" and result.steps == 2
+    assert load_checkpoint(tmp_path / "last.pt")["step"] == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    monkeypatch.setattr(DepthPoseSystem, "forward", forward)
+    assert train(cfg, tmp_path, resume=True, progress=False).steps == 3
+
+
+def test_cli_presets_and_errors(tmp_path, capsys):
+    from egodepth.commands.train import preset_path
+
+    assert preset_path("bf_attention").name == "bf_attention.yaml"
+    assert load_config(preset_path("baseline.yaml")).variant == "baseline"
+    paper = load_config(preset_path("bf"))
+    assert (paper.optim.lr, paper.optim.beta1, paper.optim.batch_size) == (2e-4, 0.9, 4)
+    assert (paper.data.height, paper.data.width, paper.data.snippet_length) == (128, 416, 3)
+    assert paper.loss.smooth_weight == paper.loss.mask_reg_weight == paper.loss.bf_weight == 0.1
+    assert main(["train", "--config", "nope", "--out", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path / "missing")]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--out",
+                str(tmp_path),
+                "--precision",
+                "16",
+                "--device",
+                "cpu",
+                "--data",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
+    assert "float16" in capsys.readouterr().err
+
+
+def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
+    os.environ.update(
+        RANK=str(rank),
+        WORLD_SIZE=str(world),
+        LOCAL_RANK=str(rank),
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+    )
+    torch.set_num_threads(1)
+    trainer.build_datasets = fake_datasets(n_train=8, augment=False)
+    train(tiny_config("bf_attention", "train.val_every=2"), Path(out_dir), progress=False)
+
+
+def test_ddp_two_processes_gloo(tmp_path, monkeypatch):
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ddp_dir = tmp_path / "ddp"
+    mp.spawn(_ddp_worker, args=(2, port, str(ddp_dir)), nprocs=2, join=True)
+    assert sorted(p.name for p in ddp_dir.glob("*.pt")) == ["best.pt", "last.pt"]
+    assert not list(ddp_dir.glob(".*.tmp"))
+    assert len(list(ddp_dir.glob("events.out.tfevents.*"))) == 1  # rank 0 logs alone
+    payload = load_checkpoint(ddp_dir / "last.pt")
+    assert payload["step"] == 3 and payload["world_size"] == 2 and len(payload["rng"]) == 2
+    # 8 snippets over 2 ranks of batch 2: 2 batches an epoch, so step 3 is (epoch 1, batch 1)
+    assert payload["data_position"] == {"epoch": 1, "batch": 1}
+    # 2 ranks x batch 2 see the same 4 snippets a step as one process with batch 4, and DDP
+    # averages the gradients: the weights must match that single-process run.
+    monkeypatch.setattr(trainer, "build_datasets", fake_datasets(n_train=8, augment=False))
+    single = train(
+        tiny_config("bf_attention", "train.val_every=2", "optim.batch_size=4"),
+        tmp_path / "single",
+        progress=False,
+    )
+    wa, wb = _weights(ddp_dir / "last.pt"), _weights(single.last_checkpoint)
+    assert max(float((wa[k] - wb[k]).abs().max()) for k in wa) < 1e-5
