@@ -56,7 +56,7 @@ def test_eval_pose_cli_gt_predictions_score_zero(kitti_odometry, tmp_path):
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())["sequences"]["09"]
     assert m["snippet"]["n_snippets"] == 26 and m["snippet"]["ate_mean"] < 1e-5
-    assert m["trajectory"]["ate_rmse"] < 1e-4
+    assert m["trajectory"]["ate_rmse"] < 1e-4 and m["trajectory"]["t_err"] is None  # < 100 m
     assert (out / "snippets" / "09" / "000025.txt").is_file()
     assert (out / "figures" / "09_six_dof.png").is_file()
     from evo.tools import file_interface

@@ -41,7 +41,7 @@ def run(args) -> int:
 
     from egodepth.errors import InputError
     from egodepth.evaluation import depth as D
-    from egodepth.evaluation.report import depth_table
+    from egodepth.evaluation.report import depth_table, json_safe
 
     root = Path(args.kitti_raw)
     if not root.is_dir():
@@ -116,7 +116,7 @@ def run(args) -> int:
 
         summary["attention_motion"] = attention_motion_auc(alphas, moving)
 
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     keys = list(dict.fromkeys(k for row in per_frame for k in row))
     with open(out / "per_frame.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)

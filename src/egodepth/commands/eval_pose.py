@@ -39,7 +39,7 @@ def run(args) -> int:
     from egodepth.data.kitti_odometry import image_paths, read_poses, read_times
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
-    from egodepth.evaluation.report import pose_table, trajectory_table
+    from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
     from egodepth.visualize import six_dof_figure, trajectory_figure
 
     root = Path(args.kitti_odometry)
@@ -120,7 +120,7 @@ def run(args) -> int:
         table_rows[seq] = (snip.ate_mean, snip.ate_std)
         traj_rows[seq] = P.result_dict(tres)
 
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     with open(out / "per_snippet.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["sequence", "first_frame", "ate", "rmse"])
         w.writeheader()

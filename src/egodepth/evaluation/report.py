@@ -60,3 +60,16 @@ def trajectory_table(rows: Mapping[str, Mapping[str, float]]) -> str:
     for name, m in rows.items():
         lines.append(f"| {name} | " + " | ".join(f"{m[k]:.4f}" for k, _ in cols) + " |")
     return "\n".join(lines)
+
+
+def json_safe(obj):
+    """NaN / inf -> None, recursively, so metrics.json is strict JSON."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
