@@ -231,6 +231,15 @@ def test_color_jitter_identical_across_frames():
     assert 0.0 <= out.min() and out.max() <= 1.0
     grey = torch.full((1, 3, 2, 2), 0.5)
     assert transforms.color_jitter(grey, 1.2, 1.0, 1.0) == pytest.approx(0.6)
+    # against the textbook steps: brightness, contrast about the mean grey, saturation
+    x = torch.rand(2, 3, 5, 7) * 0.6 + 0.2
+    w = torch.tensor([0.299, 0.587, 0.114])[:, None, None]
+    ref = x * 1.1
+    m = (ref * w).sum(-3, keepdim=True).mean((-2, -1), keepdim=True)
+    ref = (ref - m) * 0.9 + m
+    g = (ref * w).sum(-3, keepdim=True)
+    ref = ((ref - g) * 1.15 + g).clamp(0, 1)
+    torch.testing.assert_close(transforms.color_jitter(x, 1.1, 0.9, 1.15), ref)
 
 
 def test_augmentation_draws_change_with_torch_seed(tmp_path):

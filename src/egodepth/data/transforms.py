@@ -154,12 +154,13 @@ def color_jitter(images: Tensor, brightness: float, contrast: float, saturation:
     Each frame's contrast pivots on its own mean grey level, as torchvision's does.
     """
     weights = torch.tensor([0.299, 0.587, 0.114], dtype=images.dtype, device=images.device)
-    out = images * brightness
-    grey_mean = (out * weights[:, None, None]).sum(-3, keepdim=True).mean((-2, -1), keepdim=True)
-    out = (out - grey_mean) * contrast + grey_mean
-    grey = (out * weights[:, None, None]).sum(-3, keepdim=True)
-    out = (out - grey) * saturation + grey
-    return out.clamp(0.0, 1.0)
+    # brightness then contrast in one pass: (b x - b m) c + b m = (b c) x + b m (1 - c)
+    grey_mean = torch.einsum("...chw,c->...", images, weights) / images[0, 0].numel()
+    offset = (brightness * (1.0 - contrast)) * grey_mean
+    out = images * (brightness * contrast) + offset[..., None, None, None]
+    grey = torch.einsum("...chw,c->...hw", out, weights).unsqueeze(-3)
+    out.mul_(saturation).add_(grey, alpha=1.0 - saturation)
+    return out.clamp_(0.0, 1.0)
 
 
 def apply(
