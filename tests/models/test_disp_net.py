@@ -24,12 +24,12 @@ def test_shapes_and_ranges(hw):
     torch.manual_seed(0)
     net = DispNet(width=0.25, attention=True)
     h, w = hw
-    out = net(torch.rand(2, 3, h, w))
+    out = net(torch.rand(1, 3, h, w))
     expected = [(h, w), *ceil_sizes(h, w, 3)]
-    assert [tuple(d.shape) for d in out.disps] == [(2, 1, *s) for s in expected]
+    assert [tuple(d.shape) for d in out.disps] == [(1, 1, *s) for s in expected]
     for d in out.disps:
         assert d.min() >= 0.01 and d.max() <= 10.01
-    assert [tuple(a.shape) for a in out.attention] == [(2, 1, *s) for s in ceil_sizes(h, w, 6)]
+    assert [tuple(a.shape) for a in out.attention] == [(1, 1, *s) for s in ceil_sizes(h, w, 6)]
     for a in out.attention:
         assert a.min() >= 0 and a.max() <= 1
     masks = out.alpha_at_disp_scales()

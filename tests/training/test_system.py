@@ -1,0 +1,222 @@
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from egodepth.config import Config
+from egodepth.data.batch import Batch
+from egodepth.geometry import pose_vec_to_mat, scale_intrinsics
+from egodepth.models import DispOutput, PoseOutput, build_disp_net, build_pose_net
+from egodepth.training.system import DepthPoseSystem
+
+H, W = 64, 192
+PLANE_Z = 5.0
+TRUE_POSES = torch.tensor(
+    [  # T_src_from_tgt of (t-1, t+1): [t, euler]
+        [-0.25, 0.02, -0.4, 0.005, -0.02, 0.003],
+        [0.3, -0.03, 0.5, -0.004, 0.015, -0.002],
+    ]
+)
+
+
+def texture(x, y):
+    """Smooth RGB texture on the plane, x, y in metres -> [3, ...] in [0, 1]."""
+    two_pi = 2 * math.pi
+    base = 0.5 + 0.2 * torch.sin(two_pi * x / 2.8) * torch.cos(two_pi * y / 2.0)
+    return torch.stack(
+        [
+            base + 0.15 * torch.sin(two_pi * (x + y) / 3.6),
+            base - 0.1 * torch.cos(two_pi * (x - 0.5 * y) / 2.4),
+            base + 0.1 * torch.sin(two_pi * y / 1.6),
+        ]
+    )
+
+
+def render(K, T_cam_from_tgt, h=H, w=W):
+    """Image of the plane z = PLANE_Z (target frame) seen by a camera with pose T_cam_from_tgt,
+    by exact ray-plane intersection: [3,h,w]."""
+    v, u = torch.meshgrid(
+        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
+    )
+    rays = torch.linalg.inv(K) @ torch.stack([u, v, torch.ones_like(u)]).reshape(3, -1)
+    R, t = T_cam_from_tgt[:3, :3], T_cam_from_tgt[:3, 3:]
+    d_tgt, c_tgt = R.T @ rays, -R.T @ t  # ray direction and camera centre in the target frame
+    lam = (PLANE_Z - c_tgt[2]) / d_tgt[2]
+    p = c_tgt + lam * d_tgt
+    return texture(p[0], p[1]).reshape(3, h, w).float()
+
+
+def plane_scene(batch_size=2, scale=1):
+    """Target and two sources of the textured plane, rendered at 64x192 / scale."""
+    h, w = H // scale, W // scale
+    K = torch.tensor([[100.0, 0, 95.5], [0, 100.0, 31.5], [0, 0, 1]], dtype=torch.float64)
+    K = scale_intrinsics(K, 1 / scale, 1 / scale)
+    T = pose_vec_to_mat(TRUE_POSES.double())
+    tgt = render(K, torch.eye(4, dtype=torch.float64), h, w)
+    srcs = torch.stack([render(K, T[s], h, w) for s in range(2)])
+    return Batch(
+        tgt=tgt.expand(batch_size, 3, h, w).clone(),
+        srcs=srcs.expand(batch_size, 2, 3, h, w).clone(),
+        K=K.float().expand(batch_size, 3, 3).clone(),
+    )
+
+
+class FixedDisp(nn.Module):
+    """Stands in for DispNet: a constant disparity (a fronto-parallel plane) at 4 scales."""
+
+    attention = False
+
+    def __init__(self, depth):
+        super().__init__()
+        self.depth = depth
+
+    def forward(self, img):
+        b, _, h, w = img.shape
+        sizes = [(h >> k, w >> k) for k in range(4)]
+        return DispOutput(disps=[torch.full((b, 1, *s), 1 / self.depth) for s in sizes])
+
+
+class FixedPose(nn.Module):
+    """Stands in for PoseNet: fixed pose vectors and all-ones explainability masks."""
+
+    explainability = True
+    num_sources = 2
+
+    def __init__(self, pose_vec):
+        super().__init__()
+        self.pose_vec = pose_vec
+
+    def forward(self, tgt, srcs, *, with_masks=True):
+        b, _, h, w = tgt.shape
+        masks = [torch.ones(b, 2, h >> k, w >> k) for k in range(4)]
+        return PoseOutput(pose_vec=self.pose_vec.expand(b, 2, 6), exp_masks=masks)
+
+
+def test_true_depth_and_pose_reconstruct_the_target():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    good = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)(batch)
+    wrong_pose = TRUE_POSES.clone()
+    wrong_pose[:, 0] += 0.2  # 0.2 m lateral error: 4 px at 5 m
+    bad = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(wrong_pose), cfg)(batch)
+    bad_depth = DepthPoseSystem(FixedDisp(2.0), FixedPose(TRUE_POSES), cfg)(batch)
+
+    # finest scale: residual is bilinear interpolation of the smooth texture only
+    err_good = (good.photo_error.sum() / good.valid.sum()).item()
+    err_bad = (bad.photo_error.sum() / bad.valid.sum()).item()
+    assert err_good < 0.002
+    assert err_bad > 20 * err_good
+    # all 4 scales summed: coarser scales see fewer pixels per texture period, so their
+    # interpolation residual grows (about 4x per scale), still far below a wrong pose
+    assert good.terms["photometric"] < 0.06
+    assert bad.terms["photometric"] > 5 * good.terms["photometric"]
+    assert bad_depth.terms["photometric"] > 5 * good.terms["photometric"]
+    # constant disparity and all-ones masks: those terms vanish exactly
+    assert good.terms["smoothness"] == 0 and good.terms["mask_reg"] == 0
+    assert torch.isclose(good.total, good.terms["photometric"])
+    assert good.warped.shape == (2, 2, 3, H, W) and good.masks.shape == (2, 2, H, W)
+    valid_frac = good.valid.mean().item()
+    assert 0.6 < valid_frac < 1.0  # the moving cameras lose a border, not the image
+
+
+def tiny_system(variant, **cfg_overrides):
+    cfg = Config(variant=variant)
+    cfg.model.width = 0.25
+    for k, v in cfg_overrides.items():
+        setattr(cfg.loss, k, v)
+    torch.manual_seed(0)
+    return DepthPoseSystem(build_disp_net(cfg), build_pose_net(cfg), cfg)
+
+
+@pytest.mark.parametrize(
+    "variant,terms",
+    [
+        ("baseline", {"photometric", "smoothness", "mask_reg"}),
+        ("bf", {"photometric", "smoothness", "mask_reg", "bf"}),
+        ("attention", {"photometric", "smoothness", "mask_reg"}),
+        ("bf_attention", {"photometric", "smoothness", "mask_reg", "bf"}),
+    ],
+)
+def test_terms_and_total_follow_eq_full(variant, terms):
+    system = tiny_system(variant)
+    out = system(plane_scene(1, scale=2))
+    assert set(out.terms) == terms
+    lw = system.cfg.loss
+    lam = {
+        "photometric": 1.0,
+        "smoothness": lw.smooth_weight,
+        "mask_reg": lw.mask_reg_weight,
+        "bf": lw.bf_weight,
+    }
+    assert torch.isclose(out.total, sum(lam[k] * v for k, v in out.terms.items()))
+    assert out.T_src_from_tgt.shape == (1, 2, 4, 4)
+    assert out.warped.shape == (1, 2, 3, H // 2, W // 2)
+    assert (out.T_tgt_from_src is not None) == ("bf" in terms)
+    assert len(out.attention) == (6 if "attention" in variant else 0)
+    if "attention" in variant:  # alpha is one map of the target, shared by both sources
+        assert torch.equal(out.masks[:, 0], out.masks[:, 1])
+
+
+def test_backward_poses_swap_target_and_source():
+    system = tiny_system("bf")
+    batch = plane_scene(1, scale=2)
+    out = system(batch)
+    t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
+    net = system.pose_net
+    # source 0: target slot <- I_{t-1}, slot 0 <- I_t; output slot 0 is T_tgt_from_src0
+    T0 = net(s0, torch.stack([t, s1], 1)).T_src_from_tgt()[:, 0]
+    T1 = net(s1, torch.stack([s0, t], 1)).T_src_from_tgt()[:, 1]
+    assert torch.allclose(out.T_tgt_from_src[:, 0], T0, atol=1e-6)
+    assert torch.allclose(out.T_tgt_from_src[:, 1], T1, atol=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["baseline", "bf_attention"])
+def test_gradients_reach_both_networks(variant):
+    system = tiny_system(variant)
+    batch = plane_scene(1, scale=2)
+    system(batch).total.backward()
+    for name, p in system.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+    if variant == "bf_attention":
+        assert any("gates" in n for n, _ in system.named_parameters())
+
+
+@pytest.mark.parametrize("variant", ["baseline", "bf", "attention", "bf_attention"])
+def test_adam_steps_lower_the_loss(variant):
+    system = tiny_system(variant)
+    batch = plane_scene(1, scale=2)
+    opt = torch.optim.Adam(system.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(5):
+        out = system(batch)
+        opt.zero_grad()
+        out.total.backward()
+        opt.step()
+        losses.append(out.total.item())
+    with torch.no_grad():
+        final = system(batch).total.item()
+    assert final < 0.95 * losses[0], losses
+
+
+def test_bf16_autocast_keeps_losses_in_float32():
+    system = tiny_system("bf_attention")
+    batch = plane_scene(1, scale=2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = system(batch)
+    assert out.total.dtype == torch.float32 and torch.isfinite(out.total)
+    assert all(d.dtype == torch.float32 for d in out.disps)
+    assert out.warped.dtype == torch.float32 and out.T_src_from_tgt.dtype == torch.float32
+
+
+def test_mismatched_networks_raise():
+    cfg = Config(variant="attention")
+    cfg.model.width = 0.25
+    plain = build_disp_net(Config(variant="baseline"))
+    with pytest.raises(ValueError, match="disp_net"):
+        DepthPoseSystem(plain, build_pose_net(cfg), cfg)
+    system = tiny_system("baseline")
+    bad = plane_scene(1, scale=2)
+    bad.K = bad.K[:, :2]
+    with pytest.raises(ValueError, match="batch.K"):
+        system(bad)
