@@ -1,10 +1,66 @@
-"""Not yet available."""
+"""Render a synthetic driving world with exact depth, poses and moving-object masks,
+written in the real KITTI raw and/or odometry layouts (see egodepth.synth)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from egodepth.errors import InputError
 
 
-def add_arguments(parser):
-    pass
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: expected WxH like 416x128, got {text!r}") from None
+    if w < 8 or h < 8:
+        raise InputError(f"--size: expected W, H >= 8, got {text!r}")
+    return w, h
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
+def add_arguments(parser) -> None:
+    parser.add_argument("--out", type=Path, required=True, help="output folder (empty or new)")
+    parser.add_argument("--layout", choices=["raw", "odometry", "both"], default="raw",
+                        help="KITTI raw, odometry, or both (then OUT/raw and OUT/odometry)")
+    parser.add_argument("--drives", type=int, default=4, help="number of drives / sequences")
+    parser.add_argument("--frames", type=int, default=200, help="frames per drive (10 Hz)")
+    parser.add_argument("--size", default="416x128", help="render size WxH (default 416x128)")
+    parser.add_argument("--seed", type=int, default=0, help="world seed: same seed, same bytes")
+    parser.add_argument("--trajectory", type=Path, default=None,
+                        help="KITTI odometry poses file to drive along (default procedural)")
+    parser.add_argument("--stereo", action="store_true", help="also render image_03 / image_3")
+    parser.add_argument("--no-velodyne", action="store_true", help="skip the velodyne scans")
+    parser.add_argument("--velo-azimuth-step", type=float, default=0.08,
+                        help="degrees between velodyne firings (KITTI: 0.08)")
+    parser.add_argument("--depth-png", action="store_true",
+                        help="also write 16-bit depth PNGs in millimetres")
+    parser.add_argument("--supersample", type=int, default=1,
+                        help="rays per pixel side for anti-aliasing (default 1)")
+    parser.add_argument("--force", action="store_true", help="write into a non-empty folder")
+    parser.add_argument("--preview", action="store_true",
+                        help="write OUT/synth_preview.png: frames, depth, motion masks")
+
+
+def run(args) -> int:
+    from egodepth.synth import synthesize
+
+    size = _size(args.size)
+    for name in ("drives", "frames", "supersample"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name}: expected >= 1, got {getattr(args, name)}")
+    if not 0 < args.velo_azimuth_step <= 10:
+        raise InputError(f"--velo-azimuth-step: expected in (0, 10], got {args.velo_azimuth_step}")
+    s = synthesize(
+        args.out, layout=args.layout, drives=args.drives, frames=args.frames, size=size,
+        seed=args.seed, trajectory=args.trajectory, stereo=args.stereo, force=args.force,
+        progress=True, velodyne=not args.no_velodyne, velo_azimuth_step=args.velo_azimuth_step,
+        depth_png=args.depth_png, supersample=args.supersample, preview=args.preview,
+    )
+    for label, root in (("raw", s.raw_root), ("odometry", s.odometry_root)):
+        if root is not None:
+            print(f"{label}: {root}")
+    if s.test_scenes is not None:
+        print(f"test scenes: {s.test_scenes} ({', '.join(s.test_drives) or 'none'})")
+    if s.preview is not None:
+        print(f"preview: {s.preview}")
     return 0

@@ -318,32 +318,37 @@ def render_camera(
                         depth=depth.numpy().astype(np.float32), motion=motion.numpy())
 
 
-def _hash(ix: Tensor, iy: Tensor, iz: Tensor, seed: int) -> Tensor:
-    """Integer lattice hash -> float in [0,1). int64 arithmetic wraps deterministically."""
-    h = ix * 73856093 ^ iy * 19349663 ^ iz * 83492791 ^ (seed * 2654435761)
-    h = (h ^ (h >> 13)) * 1274126177
-    h = h ^ (h >> 16)
-    return (h & 0xFFFFFF).to(torch.float32) / float(0x1000000)
+def _hash_table(seed: int) -> Tensor:
+    """65536 random lattice values for `value_noise`, fixed by the seed."""
+    return torch.from_numpy(np.random.default_rng(seed).random(1 << 16, dtype=np.float32))
 
 
-def value_noise(p: Tensor, seed: int) -> Tensor:
-    """Smooth value noise in [0,1] at points p [N,3] (lattice spacing 1)."""
+def value_noise(p: Tensor, table: Tensor) -> Tensor:
+    """Smooth value noise in [0,1] at points p [N,3] (lattice spacing 1). A lattice point's
+    value is table[hash(i, j, k) mod 2^16]: non-repeating at street scale, and cheaper
+    than a full integer hash."""
     f0 = torch.floor(p)
     f = p - f0
     w = f * f * (3 - 2 * f)
     i = f0.to(torch.int64)
+    hx = (i[:, 0] * 73856093, (i[:, 0] + 1) * 73856093)
+    hy = (i[:, 1] * 19349663, (i[:, 1] + 1) * 19349663)
+    hz = (i[:, 2] * 83492791, (i[:, 2] + 1) * 83492791)
+    wx = (1 - w[:, 0], w[:, 0])
+    wy = (1 - w[:, 1], w[:, 1])
+    wz = (1 - w[:, 2], w[:, 2])
     out = torch.zeros(len(p))
     for cx in (0, 1):
-        wx = w[:, 0] if cx else 1 - w[:, 0]
         for cy in (0, 1):
-            wy = w[:, 1] if cy else 1 - w[:, 1]
+            hxy = hx[cx] ^ hy[cy]
+            wxy = wx[cx] * wy[cy]
             for cz in (0, 1):
-                wz = w[:, 2] if cz else 1 - w[:, 2]
-                out += wx * wy * wz * _hash(i[:, 0] + cx, i[:, 1] + cy, i[:, 2] + cz, seed)
+                h = (hxy ^ hz[cz]) & 0xFFFF
+                out += wxy * wz[cz] * table[h]
     return out
 
 
-def fbm(p: Tensor, footprint: Tensor, seed: int, freqs=(0.7, 2.3, 7.0)) -> Tensor:
+def fbm(p: Tensor, footprint: Tensor, table: Tensor, freqs=(0.7, 2.3, 7.0)) -> Tensor:
     """Octaves of value noise in [0,1], each faded out once its wavelength nears the
     pixel footprint (metres) so distant texture does not alias and flicker."""
     out = torch.zeros(len(p))
@@ -351,7 +356,7 @@ def fbm(p: Tensor, footprint: Tensor, seed: int, freqs=(0.7, 2.3, 7.0)) -> Tenso
     for k, fr in enumerate(freqs):
         amp = 0.5**k
         fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
-        n = value_noise(p * fr, seed + 101 * k)
+        n = value_noise(p * fr + 17.3 * k, table)
         out += amp * (0.5 + fade * (n - 0.5))
         norm += amp
     return out / norm
@@ -456,8 +461,9 @@ def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
     cos_inc = (normal * dn[hi]).sum(1).abs().clamp(min=0.15)
     footprint = th / (focal * cos_inc)
     ptex = tex + seed_off[:, None] * 7.31
-    noise = fbm(ptex, footprint, seed)
-    fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, seed + 7, freqs=(3.0,))
+    table = _hash_table(seed)
+    noise = fbm(ptex, footprint, table)
+    fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, table, freqs=(3.0,))
     pattern = torch.ones(len(hi))
     # facades: a window grid in face coordinates (storeys 3 m)
     fm = mat == W.M_FACADE
@@ -491,7 +497,7 @@ def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
     strength[mat == W.M_GLASS] = 0.3
     tone = (1.0 + strength * (noise - 0.5) * 1.6 + 0.35 * (fine - 0.5)).clamp(0.2, 1.8)
     # a slow colour drift so no two patches look alike
-    hue = value_noise(ptex * 0.15 + 3.0, seed + 55)[:, None]
+    hue = value_noise(ptex * 0.15 + 3.0, table)[:, None]
     alb = albedo * tone[:, None] * pattern[:, None] * (0.85 + 0.3 * hue)
     sun = torch.tensor(lt.sun_dir, dtype=torch.float32)
     lam = (normal * sun).sum(1).clamp(min=0)[:, None]

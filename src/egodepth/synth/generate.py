@@ -1,0 +1,266 @@
+"""`synthesize`: render drives of the synthetic world and write them as KITTI raw/odometry."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from egodepth.errors import InputError
+from egodepth.synth import render as R
+from egodepth.synth import trajectory as tr
+from egodepth.synth import writers as wr
+from egodepth.synth.calib import kitti_rig
+from egodepth.synth.world import build_world
+
+LAYOUTS = ("raw", "odometry", "both")
+
+
+@dataclass
+class SynthSummary:
+    """What `synthesize` wrote. Paths are absolute; `drives` are raw folder names
+    (`2011_09_26_drive_0001_sync`), `sequences` odometry ids (`00`); drive i and
+    sequence i are the same rendering."""
+
+    out: Path
+    layout: str
+    raw_root: Path | None
+    odometry_root: Path | None
+    drives: list[str] = field(default_factory=list)
+    sequences: list[str] = field(default_factory=list)
+    test_drives: list[str] = field(default_factory=list)  # `2011_09_26_drive_NNNN`
+    test_sequences: list[str] = field(default_factory=list)
+    test_files: Path | None = None  # raw: Eigen-style test_files_eigen.txt
+    test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (for prepare --test-scenes)
+    frames: int = 0
+    size: tuple[int, int] = (416, 128)
+    seed: int = 0
+    stereo: bool = False
+    velodyne: bool = True
+    preview: Path | None = None
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, Path):
+                d[k] = str(v.relative_to(self.out)) if v != self.out else "."
+        d["out"] = "."
+        d["size"] = list(self.size)
+        return d
+
+
+def _check(layout, drives, frames, size, supersample, velo_azimuth_step):
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
+    if drives < 1:
+        raise ValueError(f"drives: expected >= 1, got {drives}")
+    if frames < 1:
+        raise ValueError(f"frames: expected >= 1, got {frames}")
+    if len(size) != 2 or min(size) < 8:
+        raise ValueError(f"size: expected (W, H) with W, H >= 8, got {size}")
+    if supersample < 1:
+        raise ValueError(f"supersample: expected >= 1, got {supersample}")
+    if not 0 < velo_azimuth_step <= 10:
+        raise ValueError(f"velo_azimuth_step: expected in (0, 10] degrees, got {velo_azimuth_step}")
+
+
+def synthesize(
+    out: Path,
+    *,
+    layout: str = "raw",
+    drives: int = 4,
+    frames: int = 200,
+    size: tuple[int, int] = (416, 128),
+    seed: int = 0,
+    trajectory: Path | None = None,
+    stereo: bool = False,
+    force: bool = False,
+    progress: bool = False,
+    velodyne: bool = True,
+    velo_azimuth_step: float = 0.08,
+    depth_png: bool = False,
+    supersample: int = 1,
+    preview: bool = False,
+    threads: int = 1,
+) -> SynthSummary:
+    """Render `drives` drives of `frames` frames at `size` = (W, H) and write them.
+
+    layout "raw" writes the KITTI raw layout in `out`, "odometry" the odometry layout in
+    `out`, "both" writes `out/raw` and `out/odometry` from the same renderings.
+    trajectory: a KITTI odometry poses file to drive along (drive i starts at pose
+    i * frames); default procedural. velo_azimuth_step: degrees between velodyne firings
+    (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
+    threads: torch intra-op threads while rendering (restored afterwards); the per-tile
+    tensors are small, and one thread was ~10x faster than two on the shared 2-core box.
+    Raises InputError when `out` is a non-empty folder and not `force`.
+    """
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(threads)))
+    try:
+        return _synthesize(out, layout=layout, drives=drives, frames=frames, size=size,
+                           seed=seed, trajectory=trajectory, stereo=stereo, force=force,
+                           progress=progress, velodyne=velodyne,
+                           velo_azimuth_step=velo_azimuth_step, depth_png=depth_png,
+                           supersample=supersample, preview=preview)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, force,
+                progress, velodyne, velo_azimuth_step, depth_png, supersample, preview):
+    out = Path(out)
+    _check(layout, drives, frames, tuple(size), supersample, velo_azimuth_step)
+    size = (int(size[0]), int(size[1]))
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise InputError(f"{out}: folder is not empty (use --force to overwrite)")
+        _clear_own(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if layout == "both":
+        raw_root, odo_root = out / "raw", out / "odometry"
+    else:
+        raw_root = out if layout == "raw" else None
+        odo_root = out if layout == "odometry" else None
+
+    rig = kitti_rig(size)
+    file_poses = tr.read_kitti_poses(trajectory) if trajectory is not None else None
+    cams = (2, 3) if stereo else (2,)
+    n_test = 0 if drives < 2 else max(1, drives // 4)
+    summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
+                           odometry_root=_abs(odo_root), frames=frames, size=size, seed=seed,
+                           stereo=stereo, velodyne=velodyne)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=drives * frames, desc="synth", unit="frame")
+    preview_frames = []
+    for d in range(drives):
+        rng = np.random.default_rng([seed, d])
+        if file_poses is None:
+            T_imu = tr.procedural_trajectory(frames, rng)
+        else:
+            n_avail = len(file_poses) - frames + 1
+            if n_avail < 1:
+                raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
+            start = (d * frames) % n_avail
+            T_imu = tr.trajectory_from_kitti_poses(file_poses, rig.T_cam_from_imu(0), start,
+                                                   frames)
+        world = build_world(T_imu, rng)
+        T_cam = {c: T_imu @ np.linalg.inv(rig.T_cam_from_imu(c)) for c in (0, 2, 3)}
+        T_velo = T_imu @ np.linalg.inv(rig.T_velo_from_imu)
+        drive = f"{wr.DATE}_drive_{d + 1:04d}_sync"
+        seq = f"{d:02d}"
+        summary.drives.append(drive)
+        summary.sequences.append(seq)
+        if d >= drives - n_test:
+            summary.test_drives.append(drive[:-5])
+            summary.test_sequences.append(seq)
+        raw_dir = raw_root / wr.DATE / drive if raw_root is not None else None
+        odo_dir = odo_root / "sequences" / seq if odo_root is not None else None
+        for f in range(frames):
+            prims = world.primitives(f)
+            for c in cams:
+                view = R.render_camera(world, f, T_cam[c][f], rig.K, size, prims=prims,
+                                       supersample=supersample)
+                png = wr.png_bytes(wr.to_uint8(view.image))
+                mask = wr.png_bytes(np.where(view.motion, 255, 0).astype(np.uint8))
+                if raw_dir is not None:
+                    _write_gt(raw_dir / "egodepth_gt", f"{f:010d}", f"_0{c}", view, mask,
+                              depth_png)
+                    wr.atomic_write(raw_dir / f"image_0{c}" / "data" / f"{f:010d}.png", png)
+                if odo_dir is not None:
+                    _write_gt(odo_dir / "egodepth_gt", f"{f:06d}", f"_{c}", view, mask,
+                              depth_png)
+                    wr.atomic_write(odo_dir / f"image_{c}" / f"{f:06d}.png", png)
+                if c == 2 and d == 0 and preview and f in _preview_ids(frames):
+                    preview_frames.append(view)
+            if raw_dir is not None and velodyne:
+                pts = R.render_velodyne(world, f, T_velo[f], prims=prims,
+                                        azimuth_step_deg=velo_azimuth_step)
+                wr.atomic_write(raw_dir / "velodyne_points" / "data" / f"{f:010d}.bin",
+                                wr.velodyne_bytes(pts))
+            if bar is not None:
+                bar.update(1)
+        oxts = tr.poses_to_oxts(T_imu)
+        if raw_dir is not None:
+            for f in range(frames):
+                wr.write_text(raw_dir / "oxts" / "data" / f"{f:010d}.txt",
+                              wr.oxts_line(oxts[f]) + "\n")
+            wr.write_text(raw_dir / "oxts" / "dataformat.txt", wr.OXTS_DATAFORMAT)
+            wr.write_text(raw_dir / "oxts" / "timestamps.txt", wr.timestamps_text(frames))
+            for c in cams:
+                wr.write_text(raw_dir / f"image_0{c}" / "timestamps.txt",
+                              wr.timestamps_text(frames))
+                rel = np.linalg.inv(T_cam[c][0]) @ T_cam[c]
+                wr.write_text(raw_dir / "egodepth_gt" / f"poses_0{c}.txt", wr.poses_text(rel))
+            if velodyne:
+                vdir = raw_dir / "velodyne_points"
+                wr.write_text(vdir / "timestamps.txt", wr.timestamps_text(frames))
+                wr.write_text(vdir / "timestamps_start.txt", wr.timestamps_text(frames, -0.05))
+                wr.write_text(vdir / "timestamps_end.txt", wr.timestamps_text(frames, 0.05))
+        if odo_dir is not None:
+            wr.write_text(odo_dir / "calib.txt", wr.odometry_calib_text(rig))
+            wr.write_text(odo_dir / "times.txt", wr.times_text(frames))
+            for c in cams:
+                rel = np.linalg.inv(T_cam[c][0]) @ T_cam[c]
+                wr.write_text(odo_dir / "egodepth_gt" / f"poses_{c}.txt", wr.poses_text(rel))
+            rel0 = np.linalg.inv(T_cam[0][0]) @ T_cam[0]
+            wr.write_text(odo_root / "poses" / f"{seq}.txt", wr.poses_text(rel0))
+    if bar is not None:
+        bar.close()
+    if raw_root is not None:
+        date_dir = raw_root / wr.DATE
+        wr.write_text(date_dir / "calib_cam_to_cam.txt", wr.calib_cam_to_cam_text(rig))
+        wr.write_text(date_dir / "calib_velo_to_cam.txt", wr.calib_velo_to_cam_text())
+        wr.write_text(date_dir / "calib_imu_to_velo.txt", wr.calib_imu_to_velo_text())
+        lines = [f"{wr.DATE}/{t}_sync/image_02/data/{f:010d}.png\n"
+                 for t in summary.test_drives for f in range(frames)]
+        summary.test_files = (raw_root / "test_files_eigen.txt").resolve()
+        summary.test_scenes = (raw_root / "test_scenes_eigen.txt").resolve()
+        wr.write_text(summary.test_files, "".join(lines))
+        wr.write_text(summary.test_scenes, "".join(t + "\n" for t in summary.test_drives))
+    if preview_frames:
+        from egodepth.synth.preview import contact_sheet
+
+        summary.preview = (out / "synth_preview.png").resolve()
+        wr.write_png(summary.preview, contact_sheet(preview_frames))
+    wr.write_text(out / "synth_summary.json", json.dumps(summary.to_json(), indent=2) + "\n")
+    return summary
+
+
+def _abs(p: Path | None) -> Path | None:
+    return None if p is None else p.resolve()
+
+
+def _preview_ids(frames: int) -> set[int]:
+    return {int(round(x)) for x in np.linspace(0, frames - 1, min(4, frames))}
+
+
+def _write_gt(gt: Path, name: str, suffix: str, view, mask: bytes, depth_png: bool) -> None:
+    wr.write_npy(gt / f"depth{suffix}" / f"{name}.npy", view.depth)
+    if depth_png:
+        mm = np.clip(np.round(view.depth * 1000.0), 0, 65535).astype(np.uint16)
+        wr.write_png(gt / f"depth{suffix}" / f"{name}.png", mm)
+    wr.atomic_write(gt / f"motion{suffix}" / f"{name}.png", mask)
+
+
+def _clear_own(out: Path) -> None:
+    """--force: remove only what a previous synth run writes here."""
+    for sub in ("raw", "odometry"):
+        if (out / sub / wr.DATE).is_dir() or (out / sub / "sequences").is_dir():
+            shutil.rmtree(out / sub)
+    for name in (wr.DATE, "sequences", "poses"):
+        if (out / name).is_dir():
+            shutil.rmtree(out / name)
+    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "synth_summary.json",
+                 "synth_preview.png"):
+        if (out / name).exists():
+            (out / name).unlink()
