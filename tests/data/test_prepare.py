@@ -266,3 +266,26 @@ def test_never_writes_into_a_file(tmp_path, raw_root):
         prepare_kitti_raw(raw_root, tmp_path / "afile", size=SIZE)
     assert (tmp_path / "afile").read_text() == "keep me"
     assert os.path.isfile(tmp_path / "afile")
+
+
+def test_cli_odometry_and_images(tmp_path, capsys):
+    make_odometry(tmp_path / "odo", "00", frames=6)
+    assert main(["prepare", "kitti-odometry", "--root", str(tmp_path / "odo"), "--out",
+                 str(tmp_path / "o1"), "--sequences", "00", "--size", "12x39"]) == 0
+    assert (tmp_path / "o1" / "00_2" / ".done").exists()
+    for i in range(5):
+        write_image(tmp_path / "vid" / f"{i}.png", np.zeros((10, 20, 3), np.uint8))
+    (tmp_path / "K.txt").write_text("10 0 9.5 0 10 4.5 0 0 1\n")
+    assert main(["prepare", "images", "--folder", str(tmp_path / "vid"), "--out",
+                 str(tmp_path / "o2"), "--calib", str(tmp_path / "K.txt"), "--size", "5x10"]) == 0
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "o2" / "vid" / "cam.txt"),
+                               [[5, 0, 4.5], [0, 5, 2], [0, 0, 1]])
+    make_drive(tmp_path / "raw", "2011_09_26", 1, frames=5)
+    capsys.readouterr()
+    assert main(["prepare", "kitti-raw", "--root", str(tmp_path / "raw"), "--out",
+                 str(tmp_path / "o3"), "--static-frames", str(tmp_path / "nope.txt")]) == 2
+    assert main(["prepare", "kitti-raw", "--root", str(tmp_path / "raw"), "--out",
+                 str(tmp_path / "o3"), "--size", "12"]) == 2
+    errs = capsys.readouterr().err.splitlines()
+    assert len(errs) == 2 and "nope.txt: split list not found" in errs[0]
+    assert "--size" in errs[1] and not (tmp_path / "o3").exists()
