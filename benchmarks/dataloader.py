@@ -3,7 +3,7 @@
 Builds a throw-away prepared folder (random-texture frames, depth, poses, as a synthetic
 world has) so it needs no data. Prints one JSON object.
 
-    .venv/bin/python benchmarks/dataloader.py [--batches 40] [--augment/--no-augment]
+    .venv/bin/python benchmarks/dataloader.py [--batches 40] [--no-augment] [--workers 0,2]
 """
 
 from __future__ import annotations
@@ -66,6 +66,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batches", type=int, default=40)
     parser.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--workers", default="0,2", help="comma-separated worker counts (0,2)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,7 +81,8 @@ def main() -> None:
             "snippet_length": 3,
             "augment": args.augment,
             "batches_per_s": {
-                f"workers_{w}": round(measure(ds, w, args.batches), 2) for w in (0, 2)
+                f"workers_{w}": round(measure(ds, w, args.batches), 2)
+                for w in (int(v) for v in args.workers.split(","))
             },
             "torch_threads": torch.get_num_threads(),
         }
