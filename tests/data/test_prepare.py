@@ -92,6 +92,8 @@ def test_val_split_is_seeded_and_can_hold_out_sequences(raw_root, tmp_path):
         "2011_09_26_drive_0005_sync_02", "2011_09_26_drive_0005_sync_03"
     }
     assert c.val == 6 and c.train == 8
+    d = prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE, val_sequences=["drive_9"])
+    assert any("drive_9" in w for w in d.warnings)
 
 
 def test_resume_keeps_finished_and_redoes_half_written(raw_root, tmp_path):

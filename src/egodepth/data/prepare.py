@@ -310,6 +310,10 @@ def _finish(
             # reshuffle the split of the others.
             to_val = rng.rand() < val_fraction
             (val if whole_val or to_val else train).append(f"{job.name} {t}")
+    names = [j.name for j in jobs]
+    for v in held_out:
+        if not any(n == v or n.startswith(v + "_") for n in names):
+            warnings = warnings + [f"--val-sequences {v}: no such sequence; nothing held out"]
     summary = PrepareSummary(
         dataset=dataset,
         out=str(out),
