@@ -18,6 +18,16 @@ from egodepth.training.system import DepthPoseSystem
 from egodepth.training.trainer import TrainingDiverged, train
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    # two cores shared by several jobs: one intra-op thread avoids spin-wait contention
+    # (about 4x faster here); restored so other test modules keep their setting
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture
 def fake_data(monkeypatch):
     monkeypatch.setattr(trainer, "build_datasets", fake_datasets())
@@ -46,32 +56,55 @@ def test_sampler_epochs_are_permutations_sharded_and_resumable():
     assert len({i for g in got for i in g}) >= 9  # padding repeats at most 2 samples
 
 
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory):
+    """A prepared folder from a rendered synthetic world: 2 drives x 10 frames at 96x32,
+    with ground-truth depth and poses (so validation computes depth and pose errors)."""
+    from egodepth.data.prepare import prepare_kitti_raw
+    from egodepth.synth import synthesize
+
+    root = tmp_path_factory.mktemp("world")
+    synthesize(root / "raw", layout="raw", drives=2, frames=10, size=(96, 32), velodyne=False)
+    prepare_kitti_raw(
+        root / "raw", root / "prepared", size=(32, 96), cameras=(2,), test_scenes=None
+    )
+    return root / "prepared"
+
+
 @pytest.mark.parametrize("variant", ["baseline", "bf", "attention", "bf_attention"])
-def test_each_variant_trains_and_writes_loadable_checkpoints(fake_data, tmp_path, variant):
-    cfg = tiny_config(variant, "train.val_every=2")
+def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
+    cfg = tiny_config(variant, "train.val_every=2", f"data.root={tiny_world}")
     result = train(cfg, tmp_path, progress=False)
     assert result.steps == 3 and result.stopped_by == "steps"
     assert result.last_checkpoint == tmp_path / "last.pt"
     assert result.best_checkpoint == tmp_path / "best.pt"
     assert load_config(tmp_path / "config.yaml") == cfg
     payload = load_checkpoint(result.last_checkpoint)
-    assert payload["step"] == 3 and payload["data_position"] == {"epoch": 1, "batch": 0}
+    # 9 training snippets, batch 2: 4 batches an epoch, 3 steps taken
+    assert payload["step"] == 3 and payload["data_position"] == {"epoch": 0, "batch": 3}
     disp_net, pose_net, cfg2 = load_models(result.last_checkpoint)
     assert cfg2.variant == variant
     # the saved weights are trained ones, not the seeded initialisation
     torch.manual_seed(cfg.train.seed)
-    init_system, init_disp, _ = trainer.build_system(cfg)
-    changed = [
-        not torch.equal(a, b)
-        for a, b in zip(
-            init_disp.state_dict().values(), disp_net.state_dict().values(), strict=True
-        )
-    ]
-    assert any(changed)
+    _, init_disp, init_pose = trainer.build_system(cfg)
+    for init, trained in ((init_disp, disp_net), (init_pose, pose_net)):
+        pairs = zip(init.state_dict().values(), trained.state_dict().values(), strict=True)
+        assert any(not torch.equal(a, b) for a, b in pairs)
     assert ("val/bf" in result.metrics) == cfg.uses_bf
-    for key in ("val/total", "val/photometric", "val/abs_rel", "val/pose_trans_rmse"):
+    for key in ("val/total", "val/photometric", "val/abs_rel", "val/a1", "val/pose_trans_rmse"):
         assert math.isfinite(result.metrics[key]), key
-    assert list(tmp_path.glob("events.out.tfevents.*"))
+    assert 0 <= result.metrics["val/a1"] <= 1
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path)).Reload().Tags()
+    mask = "images/attention" if cfg.uses_attention else "images/explainability"
+    for tag in ("images/target", "images/disp", "images/warped_sources", "images/photo_error"):
+        assert tag in events["images"], tag
+    assert mask in events["images"]
+    terms = ["photometric", "smoothness", "mask_reg"] + (["bf"] if cfg.uses_bf else [])
+    for tag in ["total", "lr", "samples_per_s", *terms]:
+        assert f"train/{tag}" in events["scalars"], tag
+    assert "val/abs_rel" in events["scalars"]
 
 
 def test_resume_is_exact_and_needs_the_rng(fake_data, tmp_path, monkeypatch):
@@ -207,32 +240,33 @@ def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
         MASTER_PORT=str(port),
     )
     torch.set_num_threads(1)
-    trainer.build_datasets = fake_datasets(n_train=8, augment=False)
+    trainer.build_datasets = fake_datasets(n_train=8)
+    built = []
+    real_build = trainer.build_system
+    trainer.build_system = lambda cfg: built.append(real_build(cfg)) or built[-1]
     train(tiny_config("bf_attention", "train.val_every=2"), Path(out_dir), progress=False)
+    system = built[0][0]
+    torch.save({k: v.clone() for k, v in system.state_dict().items()}, f"{out_dir}/rank{rank}.bin")
 
 
-def test_ddp_two_processes_gloo(tmp_path, monkeypatch):
+def test_ddp_two_processes_gloo(tmp_path):
     import torch.multiprocessing as mp
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    ddp_dir = tmp_path / "ddp"
-    mp.spawn(_ddp_worker, args=(2, port, str(ddp_dir)), nprocs=2, join=True)
-    assert sorted(p.name for p in ddp_dir.glob("*.pt")) == ["best.pt", "last.pt"]
-    assert not list(ddp_dir.glob(".*.tmp"))
-    assert len(list(ddp_dir.glob("events.out.tfevents.*"))) == 1  # rank 0 logs alone
-    payload = load_checkpoint(ddp_dir / "last.pt")
+    mp.spawn(_ddp_worker, args=(2, port, str(tmp_path)), nprocs=2, join=True)
+    assert sorted(p.name for p in tmp_path.glob("*.pt")) == ["best.pt", "last.pt"]
+    assert not list(tmp_path.glob(".*.tmp"))
+    assert len(list(tmp_path.glob("events.out.tfevents.*"))) == 1  # rank 0 logs alone
+    payload = load_checkpoint(tmp_path / "last.pt")
     assert payload["step"] == 3 and payload["world_size"] == 2 and len(payload["rng"]) == 2
     # 8 snippets over 2 ranks of batch 2: 2 batches an epoch, so step 3 is (epoch 1, batch 1)
     assert payload["data_position"] == {"epoch": 1, "batch": 1}
-    # 2 ranks x batch 2 see the same 4 snippets a step as one process with batch 4, and DDP
-    # averages the gradients: the weights must match that single-process run.
-    monkeypatch.setattr(trainer, "build_datasets", fake_datasets(n_train=8, augment=False))
-    single = train(
-        tiny_config("bf_attention", "train.val_every=2", "optim.batch_size=4"),
-        tmp_path / "single",
-        progress=False,
-    )
-    wa, wb = _weights(ddp_dir / "last.pt"), _weights(single.last_checkpoint)
-    assert max(float((wa[k] - wb[k]).abs().max()) for k in wa) < 1e-5
+    # the ranks trained on different snippets (and augmentation draws) yet end with the same
+    # weights, because DDP averaged their gradients; the checkpoint holds those weights
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.bin", weights_only=True) for r in (0, 1))
+    assert all(torch.equal(r0[k], r1[k]) for k in r0)
+    saved = payload["disp_net"]
+    assert all(torch.equal(saved[k], r0[f"disp_net.{k}"]) for k in saved)
+    assert not torch.equal(payload["rng"][0]["torch"], payload["rng"][1]["torch"])

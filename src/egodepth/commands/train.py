@@ -15,6 +15,7 @@ batch_size x N (scale optim.lr yourself if you want the paper's per-snippet rate
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -86,8 +87,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = train(cfg, out_dir, resume=bool(args.resume), progress=not args.no_progress)
     except TrainingDiverged as exc:
-        print(f"egodepth train: error: {exc}", file=sys.stderr)
+        if os.environ.get("RANK", "0") == "0":
+            print(f"egodepth train: error: {exc}", file=sys.stderr)
         return 3
+    if os.environ.get("RANK", "0") != "0":
+        return 0  # under torchrun, rank 0 speaks for the job
     if result.stopped_by == "interrupt":
         print(
             f"egodepth train: interrupted at step {result.steps}; saved {result.last_checkpoint}"

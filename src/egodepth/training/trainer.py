@@ -521,6 +521,7 @@ class _Trainer:
                             break
                         except Exception:
                             if stop.requested:  # workers died of the same Ctrl-C
+                                stopped_by = "interrupt"
                                 break
                             raise
                         out, loss = self._train_step(batch, stop, t0)
