@@ -103,8 +103,8 @@ def _params(prims: W.Primitives, origin: np.ndarray):
                       cyl[:, 3] - origin[2], cyl[:, 4] - origin[2]], -1)
     sp = prims.spheres
     sph_p = np.concatenate([sp[:, :3] - origin, sp[:, 3:4]], -1)
-    return [torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32).reshape(len(x), -1))
-            for x in (box_p, cyl_p, sph_p)]
+    return [torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32).reshape(len(x), c))
+            for x, c in ((box_p, 8), (cyl_p, 5), (sph_p, 4))]
 
 
 def _hit_boxes(d: Tensor, p: Tensor) -> Tensor:
@@ -494,6 +494,7 @@ def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
     leaf = mat == W.M_FOLIAGE
     strength = torch.full((len(hi),), 0.55)
     strength[leaf] = 1.1
+    strength[mat == W.M_CAR] = 1.0  # dirt and reflections: moving cars need texture too
     strength[mat == W.M_GLASS] = 0.3
     tone = (1.0 + strength * (noise - 0.5) * 1.6 + 0.35 * (fine - 0.5)).clamp(0.2, 1.8)
     # a slow colour drift so no two patches look alike
