@@ -172,6 +172,20 @@ def test_chain_snippet_poses_recovers_known_trajectory(length):
     np.testing.assert_allclose(got, expected, atol=1e-9)
 
 
+@pytest.mark.parametrize("length", [3, 5])
+def test_chaining_agrees_with_eval_pose(length):
+    # eval-pose chains the same network outputs; both must give the same trajectory.
+    from egodepth.evaluation.pose import trajectory_from_middle_poses
+
+    rng = np.random.default_rng(10 + length)
+    n, c = 8, length // 2
+    rel = np.array([[_se3(rng) for _ in range(length - 1)] for _ in range(n - length + 1)])
+    offsets = [k - c for k in range(length) if k != c]
+    middle = {s + c: dict(zip(offsets, rel[s], strict=True)) for s in range(n - length + 1)}
+    np.testing.assert_allclose(chain_snippet_poses(rel, n),
+                               trajectory_from_middle_poses(middle, n), atol=1e-9)
+
+
 class _BrightnessPoseNet(torch.nn.Module):
     """Stand-in PoseNet with a known answer: tx of T_src_from_tgt = mean(src) - mean(tgt)."""
 
