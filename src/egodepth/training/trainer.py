@@ -6,6 +6,11 @@ feeds it batches and owns everything around it. One process or many: under
 of each epoch with `optim.batch_size` snippets, so the effective batch is
 batch_size x world size; validation, logging and checkpoints happen on rank 0 only.
 
+Resume is exact (bit-identical weights on CPU fp32) with data.num_workers=0: the data
+order is always restored from (epoch, batch), and the augmentation draws come from the
+global RNG the checkpoint restores. With worker processes the order is still exact but the
+workers' augmentation seeds restart with the resumed epoch.
+
 Run folder:
     config.yaml     the resolved config of the run (rewritten on resume)
     last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position)
