@@ -3,8 +3,10 @@ and 10-25 % training time; BF adds a negligible time).
 
 For each variant: parameters of DispNet, PoseNet (+ExpNet) and their sum, and the median time
 of one training step (forward of DepthPoseSystem, backward, Adam step) on a random batch.
-Variants are timed round-robin (one step of each per round) so that load on a shared machine
-hits them alike. Prints JSON.
+The attention variants drop ExpNet, so their whole step can be cheaper than the baseline's;
+the gates' own cost is isolated by also timing DispNet alone (forward + backward of the sum of
+its disparities) with and without gates. Everything is timed round-robin (one step of each
+per round) so that load on a shared machine hits all alike. Prints JSON.
 
     .venv/bin/python benchmarks/model_overhead.py [--steps 5] [--device cpu]
 """
@@ -21,7 +23,7 @@ import torch
 
 from egodepth.config import VARIANTS, Config
 from egodepth.data.batch import Batch
-from egodepth.models import build_disp_net, build_pose_net
+from egodepth.models import DispNet, build_disp_net, build_pose_net
 from egodepth.training.system import DepthPoseSystem
 
 
@@ -70,9 +72,22 @@ def main() -> None:
             "params_total": n_params(system),
         }
     batch = make_batch(args.batch, args.height, args.width, 2, device)
+    torch.manual_seed(0)
+    disp_only = {
+        "disp_net_plain": DispNet(width=args.net_width).to(device),
+        "disp_net_gated": DispNet(width=args.net_width, attention=True).to(device),
+    }
 
-    times: dict[str, list[float]] = {v: [] for v in VARIANTS}
+    times: dict[str, list[float]] = {v: [] for v in [*VARIANTS, *disp_only]}
     for i in range(args.warmup + args.steps):
+        for name, net in disp_only.items():
+            sync(device)
+            t0 = time.perf_counter()
+            net.zero_grad(set_to_none=True)
+            sum(d.sum() for d in net(batch.tgt).disps).backward()
+            sync(device)
+            if i >= args.warmup:
+                times[name].append(time.perf_counter() - t0)
         for variant in VARIANTS:
             sync(device)
             t0 = time.perf_counter()
@@ -87,6 +102,12 @@ def main() -> None:
         result[variant]["step_s_median"] = round(statistics.median(times[variant]), 4)
         result[variant]["step_s_all"] = [round(t, 4) for t in times[variant]]
 
+    for name in disp_only:
+        result[name] = {
+            "step_s_median": round(statistics.median(times[name]), 4),
+            "step_s_all": [round(t, 4) for t in times[name]],
+        }
+
     def ratio(a: str, b: str, key: str) -> float:
         return round(result[a][key] / result[b][key], 4)
 
@@ -95,6 +116,9 @@ def main() -> None:
         "gate_params": gate_params,
         "gate_params_over_disp_net": round(gate_params / result["baseline"]["params_disp_net"], 4),
         "params_attention_over_baseline": ratio("attention", "baseline", "params_total"),
+        "disp_net_step_time_gated_over_plain": ratio(
+            "disp_net_gated", "disp_net_plain", "step_s_median"
+        ),
         "step_time_attention_over_baseline": ratio("attention", "baseline", "step_s_median"),
         "step_time_bf_over_baseline": ratio("bf", "baseline", "step_s_median"),
         "step_time_bf_attention_over_bf": ratio("bf_attention", "bf", "step_s_median"),
@@ -109,7 +133,7 @@ def main() -> None:
             "warmup": args.warmup, "steps": args.steps,
             "step": "DepthPoseSystem forward + backward + Adam step, float32",
         },
-        "variants": result,
+        "results": result,
         "overhead": overhead,
     }, indent=2))
 
