@@ -6,7 +6,10 @@ full-width networks (bf_attention variant: DispNet with gates, PoseNet without E
 same run on the same threads. Weights are random: latency does not depend on them. The
 ONNX files come from `egodepth.export.export_onnx`, parity-checked against PyTorch.
 
-    .venv/bin/python benchmarks/export_latency.py [--runs 30] [--threads N]
+    .venv/bin/python benchmarks/export_latency.py [--runs 20] [--threads N]
+
+On a machine busy with other work use --threads 1: with more threads than free cores,
+PyTorch's OpenMP workers spin-wait for each other and a 25 ms PoseNet pass takes 400 ms.
 """
 
 import argparse
