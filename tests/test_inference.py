@@ -52,6 +52,15 @@ def write_frames(folder, n=5, size=(IMG_W, IMG_H)):
     return paths
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny networks gain nothing from threads; on a busy machine OpenMP spin-waits cost 5x."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory):
     return make_checkpoint(tmp_path_factory.mktemp("ckpt") / "model.pt")
@@ -126,15 +135,15 @@ def test_trajectory_files_parse_back_with_evo(inferred):
 
 
 def test_batch_size_does_not_change_results(ckpt, frames, inferred, tmp_path):
-    # Snippets span batch boundaries; batch 1 and batch 3 must chain the same poses.
-    for bs in (1, 3):
-        res = infer(ckpt, frames, tmp_path / str(bs), batch_size=bs, progress=False,
-                    save_color=False, save_attention=False, device="cpu")
-        np.testing.assert_allclose(res.poses, inferred.poses, atol=1e-6)
-        for name in res.names:
-            np.testing.assert_allclose(np.load(res.depth_npy[res.names.index(name)]),
-                                       np.load(inferred.out_dir / "depth_npy" / f"{name}.npy"),
-                                       rtol=1e-5)
+    # Snippets span batch boundaries: `inferred` ran with batch 2 (snippets formed partly
+    # after the last batch), batch 1 forms every snippet inside the loop; same poses.
+    res = infer(ckpt, frames, tmp_path, batch_size=1, progress=False, save_png16=False,
+                save_color=False, save_attention=False, device="cpu")
+    np.testing.assert_allclose(res.poses, inferred.poses, atol=1e-6)
+    for name, path in zip(res.names, res.depth_npy, strict=True):
+        np.testing.assert_allclose(np.load(path),
+                                   np.load(inferred.out_dir / "depth_npy" / f"{name}.npy"),
+                                   rtol=1e-5)
 
 
 def test_full_resolution_depth_matches_input_size(ckpt, frames, tmp_path):
