@@ -103,6 +103,29 @@ def test_trajectory_ate_zero_and_scale_invariant():
     np.testing.assert_allclose(aligned[:, :3, 3], G[:, :3, 3], atol=1e-6)
 
 
+def test_zero_motion_collapses_to_the_gt_centroid():
+    """Umeyama is degenerate for a path with no extent; the Sim(3) fit is scale 0."""
+    G = random_trajectory(30, seed=6)
+    still = np.repeat(np.eye(4)[None], 30, 0)
+    res, aligned = P.evaluate_trajectory(G, still)
+    assert res.sim3_scale == 0.0
+    np.testing.assert_allclose(aligned[:, :3, 3], np.repeat(G[:, :3, 3].mean(0)[None], 30, 0))
+    centred = G[:, :3, 3] - G[:, :3, 3].mean(0)
+    assert res.ate_rmse == pytest.approx(np.sqrt((centred**2).sum(1).mean()))
+
+
+def test_straight_prediction_of_a_straight_path_aligns_exactly():
+    """evo rejects collinear predictions; their Sim(3) fit is still exact for a straight GT."""
+    G = np.repeat(np.eye(4)[None], 20, 0)
+    G[:, :3, 3] = np.outer(np.arange(20), [0.3, 0.0, 1.0])  # straight, not along z
+    line = np.repeat(np.eye(4)[None], 20, 0)
+    line[:, 2, 3] = 0.1 * np.arange(20)
+    res, aligned = P.evaluate_trajectory(G, line)
+    assert res.ate_rmse < 1e-9
+    assert res.sim3_scale == pytest.approx(np.hypot(0.3, 1.0) / 0.1)
+    np.testing.assert_allclose(aligned[:, :3, 3], G[:, :3, 3], atol=1e-9)
+
+
 def test_known_drift_gives_expected_kitti_errors():
     n = 1000  # straight 999 m along z, 1 m per frame
     gt = np.tile(np.eye(4), (n, 1, 1))

@@ -1,10 +1,38 @@
-"""Not yet available."""
+"""Run the whole chain on a small synthetic world: render, prepare, train bf_attention for
+--minutes, evaluate depth and pose by the paper's protocols, and write report.md and
+report.html beside two trivial baselines (constant depth; zero / constant-velocity motion).
+Rerunning with the same --out resumes where it stopped; --fresh starts over."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    parser.add_argument("--minutes", type=float, default=8.0,
+                        help="training wall time (default 8; the demo adds ~5 min around it)")
+    parser.add_argument("--drives", type=int, default=4, help="drives to render (last = test)")
+    parser.add_argument("--frames", type=int, default=100, help="frames per drive")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
+    parser.add_argument("--fresh", action="store_true", help="delete --out first")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
-    return 0
+def run(args) -> int:
+    from egodepth.demo import DemoSettings, clean, run_demo
+    from egodepth.errors import InputError
+
+    if args.minutes <= 0 or args.drives < 2 or args.frames < 10:
+        raise InputError("--minutes > 0, --drives >= 2 and --frames >= 10 are needed")
+    out = Path(args.out)
+    if args.fresh:
+        clean(out)
+    result = run_demo(DemoSettings(out=out, minutes=args.minutes, drives=args.drives,
+                                   frames=args.frames, seed=args.seed, config=args.config,
+                                   overrides=list(args.overrides)))
+    print(result.verdict)
+    print(f"report: {result.report_md}  {result.report_html}")
+    return 0 if result.beats_baselines else 1

@@ -322,10 +322,18 @@ def evaluate_trajectory(
     gt: np.ndarray, pred: np.ndarray, times: np.ndarray | None = None, sequence: str = ""
 ) -> tuple[TrajectoryResult, np.ndarray]:
     """Sim(3)-align pred [N,4,4] to gt [N,4,4] with evo (Umeyama, correct_scale=True) and
-    score it. Returns the result and the aligned prediction [N,4,4]."""
+    score it. Returns the result and the aligned prediction [N,4,4].
+
+    evo refuses predictions whose positions are collinear (a straight constant-velocity
+    path) or all equal (zero motion): its Umeyama checks the covariance rank. Their
+    least-squares Sim(3) fit still exists (a straight path has the same residual under every
+    rotation about its own axis; a single point fits with scale 0 at the GT centroid), so
+    `_umeyama_degenerate` computes it and we score that.
+    """
     import copy
 
     from evo.core import metrics
+    from evo.core.geometry import GeometryException
 
     gt = np.asarray(gt, dtype=np.float64)
     pred = np.asarray(pred, dtype=np.float64)
@@ -333,7 +341,14 @@ def evaluate_trajectory(
         raise ValueError(f"gt, pred: expected two [N,4,4], got {gt.shape}, {pred.shape}")
     ref, est = to_evo(gt, times), to_evo(pred, times)
     est_aligned = copy.deepcopy(est)
-    _, _, scale = est_aligned.align(ref, correct_scale=True)
+    try:
+        _, _, scale = est_aligned.align(ref, correct_scale=True)
+    except GeometryException:
+        R, t, scale = _umeyama_degenerate(pred[:, :3, 3], gt[:, :3, 3])
+        aligned_np = pred.copy()
+        aligned_np[:, :3, :3] = R @ pred[:, :3, :3]
+        aligned_np[:, :3, 3] = scale * pred[:, :3, 3] @ R.T + t
+        est_aligned = to_evo(aligned_np, times)
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est_aligned))
     rpe_t = metrics.RPE(metrics.PoseRelation.translation_part, 1.0, metrics.Unit.frames)
@@ -356,6 +371,24 @@ def evaluate_trajectory(
         n_segments=int(kitti["n_segments"]),
     )
     return res, aligned
+
+
+def _umeyama_degenerate(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares similarity (R [3,3], t [3], s) with y ~ s R x + t for points x, y [N,3]:
+    Umeyama (1991) without a rank check. For rank-deficient x any rotation the SVD gives
+    fits equally well; for x with no spread s = 0 and t is the centroid of y."""
+    mx, my = x.mean(0), y.mean(0)
+    xc, yc = x - mx, y - my
+    var_x = (xc**2).sum() / len(x)
+    if var_x < 1e-18:
+        return np.eye(3), my, 0.0
+    U, D, Vt = np.linalg.svd(yc.T @ xc / len(x))
+    E = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        E[2, 2] = -1
+    R = U @ E @ Vt
+    s = float(np.trace(np.diag(D) @ E) / var_x)
+    return R, my - s * R @ mx, s
 
 
 def write_trajectory(path_stem: str | Path, poses: np.ndarray, times: np.ndarray | None = None):

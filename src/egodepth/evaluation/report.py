@@ -73,3 +73,89 @@ def json_safe(obj):
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
     return obj
+
+
+class Document:
+    """A report written once as Markdown and once as standalone HTML (demo, reproduce).
+
+    Blocks are kept as data (heading, text, markdown table, image) so the two renderings
+    cannot drift apart. Image paths are stored relative to the report's folder.
+    """
+
+    def __init__(self, title: str) -> None:
+        self.title = title
+        self.blocks: list[tuple[str, str]] = []
+
+    def heading(self, text: str) -> None:
+        self.blocks.append(("h2", text))
+
+    def text(self, text: str) -> None:
+        self.blocks.append(("p", text))
+
+    def table(self, markdown: str) -> None:
+        self.blocks.append(("table", markdown))
+
+    def image(self, rel_path: str, caption: str = "") -> None:
+        self.blocks.append(("img", f"{rel_path}\n{caption}"))
+
+    def markdown(self) -> str:
+        out = [f"# {self.title}", ""]
+        for kind, body in self.blocks:
+            if kind == "h2":
+                out += [f"## {body}", ""]
+            elif kind == "img":
+                path, caption = body.split("\n", 1)
+                out += [f"![{caption}]({path})", ""]
+            else:
+                out += [body, ""]
+        return "\n".join(out)
+
+    def html(self) -> str:
+        from html import escape
+
+        out = [
+            "<!doctype html><html><head><meta charset='utf-8'>",
+            f"<title>{escape(self.title)}</title><style>",
+            "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}",
+            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;",
+            "padding:3px 8px;text-align:right}td:first-child{text-align:left}",
+            "img{max-width:100%}</style></head><body>",
+            f"<h1>{escape(self.title)}</h1>",
+        ]
+        for kind, body in self.blocks:
+            if kind == "h2":
+                out.append(f"<h2>{escape(body)}</h2>")
+            elif kind == "p":
+                out.append(f"<p>{escape(body)}</p>")
+            elif kind == "img":
+                path, caption = body.split("\n", 1)
+                out.append(f"<figure><img src='{escape(path)}'><figcaption>{escape(caption)}"
+                           "</figcaption></figure>")
+            else:
+                out.append(_markdown_table_to_html(body))
+        out.append("</body></html>")
+        return "\n".join(out)
+
+    def write(self, folder) -> tuple:
+        from pathlib import Path
+
+        folder = Path(folder)
+        md, html = folder / "report.md", folder / "report.html"
+        md.write_text(self.markdown() + "\n")
+        html.write_text(self.html() + "\n")
+        return md, html
+
+
+def _markdown_table_to_html(md: str) -> str:
+    """Rows above the |---| separator become header cells."""
+    from html import escape
+
+    out, tag = ["<table>"], "th"
+    for line in md.strip().splitlines():
+        cells = line.strip().strip("|").split("|")
+        if all(set(c.strip()) <= set("-:") for c in cells):
+            tag = "td"
+            continue
+        out.append("<tr>" + "".join(f"<{tag}>{escape(c.strip())}</{tag}>" for c in cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)

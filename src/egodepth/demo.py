@@ -1,0 +1,161 @@
+"""`egodepth demo`: the whole chain on a small synthetic world, on a CPU, in minutes.
+
+Renders a world in both KITTI layouts, prepares its training drives, trains bf_attention
+(the paper's full model) for a wall-time budget, evaluates depth (Eigen protocol) and pose
+(snippet ATE) on the held-out drive, and writes report.md / report.html beside two trivial
+baselines, so a reader sees whether anything was learned.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from egodepth import pipeline
+
+
+@dataclass
+class DemoSettings:
+    out: Path
+    minutes: float = 8.0  # training wall time; the whole demo takes about this + 5 minutes
+    drives: int = 4  # rendered drives; the last one is held out for evaluation
+    frames: int = 100  # frames per drive (10 Hz)
+    render_size: tuple[int, int] = (416, 128)  # (W, H) of the rendered world
+    seed: int = 0
+    config: str = "cpu_small"  # preset (or YAML path) to train with
+    overrides: list[str] = field(default_factory=list)  # key=value on top of the preset
+
+
+@dataclass
+class DemoResult:
+    report_md: Path
+    report_html: Path
+    beats_baselines: bool
+    verdict: str
+
+
+def _relpath(path: Path, start: Path) -> str:
+    return os.path.relpath(path, start)
+
+
+def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
+    from egodepth.config import load_config
+    from egodepth.training.trainer import train
+
+    out = Path(s.out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+
+    t0 = time.perf_counter()
+    world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
+                                size=s.render_size, seed=s.seed, velo_azimuth_step=0.16,
+                                progress=progress)
+    timings["render"] = time.perf_counter() - t0
+
+    cfg = load_config(_preset(s.config), [*s.overrides, f"train.minutes={s.minutes}",
+                                          f"train.seed={s.seed}"])
+    t0 = time.perf_counter()
+    prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
+                                      width=cfg.data.width)
+    cfg.data.root = str(prepared)
+    timings["prepare"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    run_dir = out / "run"
+    if not (run_dir / "done.json").is_file():
+        result = train(cfg, run_dir, resume=(run_dir / "last.pt").is_file(), progress=progress)
+        (run_dir / "done.json").write_text(
+            f'{{"steps": {result.steps}, "stopped_by": "{result.stopped_by}"}}\n'
+        )
+    timings["train"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    checkpoint = run_dir / "last.pt"
+    model = pipeline.evaluate_checkpoint(checkpoint, world, out / "eval" / "model",
+                                         name=cfg.variant)
+    baselines = pipeline.evaluate_trivial_baselines(world, out / "eval")
+    timings["evaluate"] = time.perf_counter() - t0
+
+    verdict, ok = _verdict(model, baselines)
+    doc = _report(out, cfg, world, model, baselines, verdict, timings, run_dir)
+    md, html = doc.write(out)
+    return DemoResult(md, html, ok, verdict)
+
+
+def _preset(name: str) -> Path:
+    """A preset name (cpu_small) or a path to a YAML file."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    return Path(__file__).parent / "configs" / f"{name}.yaml"
+
+
+def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
+    """Clearly better = at least 10 % lower AbsRel and 10 % lower mean snippet ATE."""
+    abs_rel = model["depth"]["mean"]["abs_rel"]
+    abs_rel_const = baselines["constant depth"]["depth"]["mean"]["abs_rel"]
+    ate = pipeline.mean_ate(model)
+    ate_base = min(pipeline.mean_ate(baselines[n]) for n in ("zero motion", "constant velocity"))
+    depth_ok, pose_ok = abs_rel < 0.9 * abs_rel_const, ate < 0.9 * ate_base
+    text = (
+        f"depth: AbsRel {abs_rel:.3f} vs {abs_rel_const:.3f} for a constant depth "
+        f"({'better' if depth_ok else 'NOT clearly better'}); "
+        f"pose: snippet ATE {ate:.4f} vs {ate_base:.4f} for the better trivial motion "
+        f"({'better' if pose_ok else 'NOT clearly better'})"
+    )
+    return text, depth_ok and pose_ok
+
+
+def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
+    from egodepth.evaluation.report import Document, depth_table, pose_table
+
+    doc = Document("egodepth demo report")
+    doc.text(
+        f"Variant {cfg.variant}, width {cfg.model.width}, input {cfg.data.height}x"
+        f"{cfg.data.width}, trained for {timings['train'] / 60:.1f} min on a synthetic world "
+        f"rendered at {world.size[0]}x{world.size[1]}; evaluated on the held-out drive(s) "
+        f"{', '.join(world.test_sequences)} by the paper's protocols. Timings: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "."
+    )
+    doc.heading("Verdict")
+    doc.text(verdict)
+
+    doc.heading("Depth (Table 1 layout; Eigen protocol: velodyne GT, Garg crop, median scaling)")
+    rows = {cfg.variant: model["depth"]["mean"],
+            "constant depth": baselines["constant depth"]["depth"]["mean"]}
+    for part, m in model["depth"].get("dense", {}).items():
+        rows[f"{cfg.variant}, dense GT, {part} pixels"] = m
+    doc.table(depth_table(rows))
+    att = model["depth"].get("attention_motion")
+    if att:
+        doc.text(
+            f"Attention vs moving objects: ROC AUC of 1 - alpha as a moving-pixel score "
+            f"{att['auc']:.3f}; mean alpha on moving pixels {att['mean_alpha_moving']:.3f}, "
+            f"on static pixels {att['mean_alpha_static']:.3f}."
+        )
+
+    doc.heading("Pose (Table 2 layout; snippet ATE, SfMLearner protocol, metres)")
+    rows = {cfg.variant: pipeline.snippet_ate(model)}
+    rows.update({name: pipeline.snippet_ate(baselines[name])
+                 for name in ("zero motion", "constant velocity")})
+    doc.table(pose_table(rows))
+
+    figures = [
+        *sorted((out / "eval" / "model" / "depth" / "figures").glob("disp_*.png"))[:2],
+        out / "eval" / "model" / "depth" / "figures" / "attention.png",
+        *sorted((out / "eval" / "model" / "pose" / "figures").glob("*.png")),
+    ]
+    doc.heading("Figures")
+    for f in figures:
+        if f.is_file():
+            doc.image(_relpath(f, out), f.stem.replace("_", " "))
+    doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
+    return doc
+
+
+def clean(out: Path) -> None:
+    """Remove a previous demo folder (for --fresh)."""
+    shutil.rmtree(out, ignore_errors=True)

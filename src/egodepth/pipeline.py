@@ -1,0 +1,141 @@
+"""The chain synth -> prepare -> train -> eval-depth / eval-pose, shared by demo and reproduce.
+
+Evaluation goes through the same `eval-depth` / `eval-pose` commands a user runs, so the
+numbers in a demo or reproduce report are produced by exactly the published protocols and
+land in the same metrics.json files. Every stage reuses its output when it is already
+there, so an interrupted demo resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from egodepth.errors import InputError
+
+
+@dataclass
+class World:
+    """A synthetic benchmark: raw layout (depth) and odometry layout (pose) of one render."""
+
+    root: Path
+    raw_root: Path
+    odometry_root: Path
+    test_files: Path  # Eigen-format list of the held-out drives' frames
+    test_scenes: Path  # those drives, excluded from training by prepare
+    test_sequences: list[str]  # the same drives in the odometry layout
+    size: tuple[int, int]  # (W, H) of the rendered images
+
+
+def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], seed: int,
+               velo_azimuth_step: float = 0.08, progress: bool = True) -> World:
+    """Render (or reuse) a world in both KITTI layouts under `out`."""
+    from egodepth.synth import synthesize
+
+    summary_path = out / "synth_summary.json"
+    if not summary_path.is_file():
+        synthesize(out, layout="both", drives=drives, frames=frames, size=size, seed=seed,
+                   velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress)
+    s = json.loads(summary_path.read_text())
+    if not s["test_sequences"]:
+        raise InputError(f"{summary_path}: the world has no held-out test drive (drives >= 2)")
+    return World(
+        root=out, raw_root=out / s["raw_root"], odometry_root=out / s["odometry_root"],
+        test_files=out / s["test_files"], test_scenes=out / s["test_scenes"],
+        test_sequences=list(s["test_sequences"]), size=tuple(s["size"]),
+    )
+
+
+def prepare_world(world: World, out: Path, *, height: int, width: int) -> Path:
+    """Training snippets from the world's non-test drives (resumable, like `prepare`)."""
+    from egodepth.data.prepare import prepare_kitti_raw
+
+    prepare_kitti_raw(world.raw_root, out, size=(height, width), test_scenes=world.test_scenes,
+                      static_frames=None, jobs=1)
+    return out
+
+
+def _cli(*argv: str) -> None:
+    from egodepth.cli import main
+
+    code = main([str(a) for a in argv])
+    if code != 0:
+        raise RuntimeError(f"egodepth {argv[0]} failed with exit code {code}")
+
+
+def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str) -> dict:
+    """eval-depth and eval-pose of a checkpoint on the world's test drives."""
+    if not (out / "depth" / "metrics.json").is_file():
+        _cli("eval-depth", "--checkpoint", checkpoint, "--kitti-raw", world.raw_root,
+             "--files", world.test_files, "--out", out / "depth", "--name", name)
+    if not (out / "pose" / "metrics.json").is_file():
+        _cli("eval-pose", "--checkpoint", checkpoint, "--kitti-odometry", world.odometry_root,
+             "--sequences", *world.test_sequences, "--out", out / "pose", "--name", name)
+    return read_metrics(out)
+
+
+def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:
+    """The two yardsticks a trained model must beat clearly.
+
+    constant depth: the same depth everywhere; median scaling turns it into the GT median of
+    each image, i.e. the best depth that knows nothing about the image.
+    zero motion: every pose the identity (the snippet ATE is then the GT path length term).
+    constant velocity: straight ahead at constant speed; the snippet scale alignment picks
+    the best speed per snippet, so this is "knows the car drives forward, nothing more".
+    """
+    from egodepth.data.kitti_odometry import read_poses
+    from egodepth.evaluation.depth import load_file_list
+    from egodepth.evaluation.pose import SNIPPET_LENGTH, snippet_starts, write_snippets
+
+    results = {}
+    frames = load_file_list(world.test_files)
+    w, h = world.size
+    const = out / "constant_depth"
+    if not (const / "depth" / "metrics.json").is_file():
+        const.mkdir(parents=True, exist_ok=True)
+        np.save(const / "predictions.npy", np.ones((len(frames), h, w), np.float32))
+        _cli("eval-depth", "--predictions", const / "predictions.npy", "--kitti-raw",
+             world.raw_root, "--files", world.test_files, "--out", const / "depth",
+             "--name", "constant depth", "--figures", "0")
+    results["constant depth"] = read_metrics(const)
+
+    for name, step in (("zero motion", 0.0), ("constant velocity", 1.0)):
+        folder = out / name.replace(" ", "_")
+        if not (folder / "pose" / "metrics.json").is_file():
+            for seq in world.test_sequences:
+                n = len(read_poses(world.odometry_root / "poses" / f"{seq}.txt"))
+                times = np.loadtxt(world.odometry_root / "sequences" / seq / "times.txt", ndmin=1)
+                snippet = np.repeat(np.eye(4)[None], SNIPPET_LENGTH, 0)
+                snippet[:, 2, 3] = step * np.arange(SNIPPET_LENGTH)  # z forward
+                write_snippets(folder / "snippets" / seq,
+                               {first: snippet for first in snippet_starts(n)}, times)
+            _cli("eval-pose", "--predictions", folder / "snippets", "--kitti-odometry",
+                 world.odometry_root, "--sequences", *world.test_sequences,
+                 "--out", folder / "pose", "--name", name)
+        results[name] = read_metrics(folder)
+    return results
+
+
+def read_metrics(folder: Path) -> dict:
+    """{"depth": eval-depth metrics.json, "pose": eval-pose metrics.json} where present."""
+    out = {}
+    for part in ("depth", "pose"):
+        f = folder / part / "metrics.json"
+        if f.is_file():
+            out[part] = json.loads(f.read_text())
+    return out
+
+
+def snippet_ate(metrics: dict) -> dict[str, tuple[float, float]]:
+    """sequence -> (mean, std) snippet ATE from an eval-pose metrics dict."""
+    return {
+        seq: (r["snippet"]["ate_mean"], r["snippet"]["ate_std"])
+        for seq, r in metrics["pose"]["sequences"].items()
+    }
+
+
+def mean_ate(metrics: dict) -> float:
+    return float(np.mean([m for m, _ in snippet_ate(metrics).values()]))
