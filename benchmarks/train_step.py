@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 
 import torch
@@ -89,6 +90,12 @@ def throughput(args, device) -> dict:
             sync(device)
             dt = time.perf_counter() - t0
             row["fp32" if precision == "32" else "bf16"] = args.steps * args.batch / dt
+            # partial figures as they come: a full-size bf16 step is slow on CPUs without bf16
+            print(
+                f"{variant} {precision}: {args.steps * args.batch / dt:.3f} samples/s",
+                file=sys.stderr,
+                flush=True,
+            )
         row["bf16_speedup"] = row["bf16"] / row["fp32"]
         results[variant] = {k: round(v, 3) for k, v in row.items()}
     return results
