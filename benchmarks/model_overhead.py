@@ -100,11 +100,13 @@ def main() -> None:
                 times[variant].append(time.perf_counter() - t0)
     for variant in VARIANTS:
         result[variant]["step_s_median"] = round(statistics.median(times[variant]), 4)
+        result[variant]["step_s_min"] = round(min(times[variant]), 4)
         result[variant]["step_s_all"] = [round(t, 4) for t in times[variant]]
 
     for name in disp_only:
         result[name] = {
             "step_s_median": round(statistics.median(times[name]), 4),
+            "step_s_min": round(min(times[name]), 4),
             "step_s_all": [round(t, 4) for t in times[name]],
         }
 
@@ -118,6 +120,9 @@ def main() -> None:
         "params_attention_over_baseline": ratio("attention", "baseline", "params_total"),
         "disp_net_step_time_gated_over_plain": ratio(
             "disp_net_gated", "disp_net_plain", "step_s_median"
+        ),
+        "disp_net_step_time_gated_over_plain_min": ratio(
+            "disp_net_gated", "disp_net_plain", "step_s_min"
         ),
         "step_time_attention_over_baseline": ratio("attention", "baseline", "step_s_median"),
         "step_time_bf_over_baseline": ratio("bf", "baseline", "step_s_median"),
