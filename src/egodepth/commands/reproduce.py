@@ -1,10 +1,41 @@
-"""Not yet available."""
+"""Train all four variants (baseline, bf, attention, bf_attention) with the same seed and
+budget on one synthetic benchmark, then write the paper's Table 1 and Table 2 layouts with
+our numbers, model size and training time per variant, and the attention-vs-motion numbers
+(report.md, report.html, runs.json). Rerunning with the same --out resumes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="runs/reproduce", help="output folder")
+    parser.add_argument("--budget", type=float, default=10.0,
+                        help="training minutes per variant and seed (default 10)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    parser.add_argument("--variants", nargs="+", default=None,
+                        help="subset of baseline bf attention bf_attention")
+    parser.add_argument("--drives", type=int, default=6)
+    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
-def run(args):
-    print("egodepth: this command is not yet available")
+def run(args) -> int:
+    from egodepth.config import VARIANTS
+    from egodepth.errors import InputError
+    from egodepth.reproduce import ReproduceSettings, run_reproduce
+
+    variants = args.variants or list(VARIANTS)
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad:
+        raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
+    if args.budget <= 0 or args.drives < 2:
+        raise InputError("--budget > 0 and --drives >= 2 are needed")
+    md, html = run_reproduce(ReproduceSettings(
+        out=Path(args.out), minutes=args.budget, seeds=args.seeds, variants=variants,
+        drives=args.drives, frames=args.frames, config=args.config,
+        overrides=list(args.overrides)))
+    print(f"report: {md}  {html}")
     return 0

@@ -1,0 +1,171 @@
+"""`egodepth reproduce`: the paper's four-variant ablation on a synthetic benchmark.
+
+All four variants (baseline, bf, attention, bf_attention) train with the same seed, data
+and wall-time budget on one rendered world; each is scored by eval-depth (Table 1 layout)
+and eval-pose (Table 2 layout) on the held-out drives, with model size and training time
+per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
+several seeds every number is reported as mean ± std over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from egodepth import pipeline
+from egodepth.config import VARIANTS
+
+DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+
+
+@dataclass
+class ReproduceSettings:
+    out: Path
+    minutes: float = 10.0  # training wall time per variant and seed
+    seeds: list[int] = field(default_factory=lambda: [0])
+    variants: list[str] = field(default_factory=lambda: list(VARIANTS))
+    drives: int = 6  # rendered drives; the last quarter is held out
+    frames: int = 150
+    render_size: tuple[int, int] = (416, 128)
+    world_seed: int = 0  # one world for every variant and training seed
+    config: str = "cpu_small"
+    overrides: list[str] = field(default_factory=list)
+
+
+@dataclass
+class VariantRun:
+    """What one (variant, seed) training left, as reproduce's tables need it."""
+
+    variant: str
+    seed: int
+    depth: dict[str, float]
+    ate: dict[str, float]  # sequence -> snippet ATE mean
+    parameters: int
+    train_s: float
+    steps: int
+    attention: dict | None = None
+
+
+def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
+    from egodepth.config import load_config
+    from egodepth.demo import _preset
+
+    out = Path(s.out)
+    world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
+                                size=s.render_size, seed=s.world_seed, velo_azimuth_step=0.16,
+                                progress=progress)
+    runs = []
+    for seed in s.seeds:
+        for variant in s.variants:
+            cfg = load_config(_preset(s.config), [*s.overrides, f"variant={variant}",
+                                                  f"train.minutes={s.minutes}",
+                                                  f"train.seed={seed}"])
+            prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
+                                              width=cfg.data.width)
+            cfg.data.root = str(prepared)
+            runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress))
+    (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
+    doc = report(runs, world)
+    return doc.write(out)
+
+
+def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
+    from egodepth.models import build_disp_net, build_pose_net
+    from egodepth.training.trainer import train
+
+    done = folder / "train.json"
+    if not done.is_file():
+        t0 = time.perf_counter()
+        result = train(cfg, folder / "run", resume=(folder / "run" / "last.pt").is_file(),
+                       progress=progress)
+        done.write_text(json.dumps({"steps": result.steps,
+                                    "train_s": time.perf_counter() - t0}) + "\n")
+    info = json.loads(done.read_text())
+    metrics = pipeline.evaluate_checkpoint(folder / "run" / "last.pt", world, folder / "eval",
+                                           name=cfg.variant)
+    nets = (build_disp_net(cfg), build_pose_net(cfg))
+    params = sum(p.numel() for m in nets for p in m.parameters())
+    return VariantRun(
+        variant=cfg.variant, seed=cfg.train.seed, depth=metrics["depth"]["mean"],
+        ate={k: m for k, (m, _) in pipeline.snippet_ate(metrics).items()},
+        parameters=params, train_s=info["train_s"], steps=info["steps"],
+        attention=metrics["depth"].get("attention_motion"),
+    )
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    return float(np.mean(values)), float(np.std(values))
+
+
+def report(runs: list[VariantRun], world):
+    """Table 1 and Table 2 layouts (mean ± std over seeds), size/time, attention numbers."""
+    from egodepth.evaluation.report import DEPTH_COLUMNS, Document
+
+    variants = list(dict.fromkeys(r.variant for r in runs))
+    seeds = sorted({r.seed for r in runs})
+    by = {v: [r for r in runs if r.variant == v] for v in variants}
+
+    def cell(values, fmt="{:.3f}"):
+        m, sd = _mean_std(values)
+        return fmt.format(m) + (f" ± {fmt.format(sd)}" if len(values) > 1 else "")
+
+    doc = Document("egodepth reproduce: the four-variant ablation on a synthetic benchmark")
+    doc.text(f"{len(seeds)} seed(s) {seeds}; held-out sequence(s) "
+             f"{', '.join(world.test_sequences)}; world rendered at "
+             f"{world.size[0]}x{world.size[1]}. Every cell: mean ± std over seeds.")
+
+    doc.heading("Table 1 layout: depth, Eigen protocol (velodyne GT, median scaling)")
+    lines = ["| Variant | " + " | ".join(t for _, t in DEPTH_COLUMNS) + " |",
+             "|---|" + "---|" * len(DEPTH_COLUMNS)]
+    for v in variants:
+        lines.append(f"| {v} | " + " | ".join(cell([r.depth[k] for r in by[v]])
+                                              for k in DEPTH_KEYS) + " |")
+    doc.table("\n".join(lines))
+
+    doc.heading("Table 2 layout: snippet ATE (SfMLearner protocol), metres")
+    seqs = world.test_sequences
+    lines = ["| Variant | " + " | ".join(f"Seq. {q}" for q in seqs) + " |",
+             "|---|" + "---|" * len(seqs)]
+    for v in variants:
+        lines.append(f"| {v} | " + " | ".join(cell([r.ate[q] for r in by[v]], "{:.4f}")
+                                              for q in seqs) + " |")
+    doc.table("\n".join(lines))
+
+    doc.heading("Model size and training speed (paper Section IV-C)")
+    base = by.get("baseline")
+    lines = ["| Variant | parameters | vs baseline | steps in budget | s/step | vs baseline |",
+             "|---|---|---|---|---|---|"]
+    for v in variants:
+        p = by[v][0].parameters
+        sps = float(np.mean([r.train_s / max(r.steps, 1) for r in by[v]]))
+        if base:
+            bp = base[0].parameters
+            bs = float(np.mean([r.train_s / max(r.steps, 1) for r in base]))
+            rel_p, rel_t = f"{p / bp:.3f}x", f"{sps / bs:.3f}x"
+        else:
+            rel_p = rel_t = "–"
+        steps = cell([r.steps for r in by[v]], "{:.0f}")
+        lines.append(f"| {v} | {p:,} | {rel_p} | {steps} | {sps:.3f} | {rel_t} |")
+    doc.table("\n".join(lines))
+
+    att = {v: [r.attention for r in by[v] if r.attention] for v in variants}
+    att = {v: a for v, a in att.items() if a}
+    if att:
+        doc.heading("Attention vs moving objects (the paper's Fig. 2 claim as numbers)")
+        lines = ["| Variant | ROC AUC of 1 - alpha | mean alpha, moving | mean alpha, static |",
+                 "|---|---|---|---|"]
+        for v, a in att.items():
+            lines.append(f"| {v} | {cell([x['auc'] for x in a])} | "
+                         f"{cell([x['mean_alpha_moving'] for x in a])} | "
+                         f"{cell([x['mean_alpha_static'] for x in a])} |")
+        doc.table("\n".join(lines))
+        doc.text("AUC 0.5 = alpha says nothing about motion; above 0.5 = lower alpha on "
+                 "moving objects, as the paper's Fig. 2 suggests.")
+        for v in att:
+            fig = f"{v}_seed{seeds[0]}/eval/depth/figures/attention.png"
+            doc.image(fig, f"{v}: images and inverse attention (white = low alpha)")
+    return doc
