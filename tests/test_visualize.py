@@ -38,11 +38,17 @@ def test_figures_written(tmp_path):
     assert all((tmp_path / f).is_file() for f in ("att.png", "dof.png", "traj.png", "c.png"))
 
 
-def test_six_dof_angles():
+def test_six_dof_angles_follow_camera_axes():
+    """OpenCV camera: a turn of the car is a rotation about y (yaw), nodding about x (pitch),
+    banking about z (roll)."""
     from scipy.spatial.transform import Rotation
 
-    T = np.eye(4)[None].repeat(2, 0)
-    T[1, :3, :3] = Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix()
+    T = np.eye(4)[None].repeat(4, 0)
+    T[1, :3, :3] = Rotation.from_rotvec([0, np.radians(20), 0]).as_matrix()  # about y
+    T[2, :3, :3] = Rotation.from_rotvec([np.radians(5), 0, 0]).as_matrix()  # about x
+    T[3, :3, :3] = Rotation.from_rotvec([0, 0, np.radians(3)]).as_matrix()  # about z
     T[1, :3, 3] = [1, 2, 3]
     d = vz._six_dof(T)
-    np.testing.assert_allclose(d[1], [1, 2, 3, 10, 20, 30], atol=1e-9)
+    np.testing.assert_allclose(d[1], [1, 2, 3, 0, 0, 20], atol=1e-9)
+    np.testing.assert_allclose(d[2, 3:], [0, 5, 0], atol=1e-9)
+    np.testing.assert_allclose(d[3, 3:], [3, 0, 0], atol=1e-9)

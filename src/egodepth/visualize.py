@@ -132,11 +132,15 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def _six_dof(poses: np.ndarray) -> np.ndarray:
-    """poses [N,4,4] -> [N,6] = x, y, z, roll, pitch, yaw (degrees; ZYX / scipy 'xyz')."""
+    """poses [N,4,4] -> [N,6] = x, y, z, roll, pitch, yaw (degrees).
+
+    Camera axes are OpenCV's (x right, y down, z forward), so yaw turns about y, pitch about
+    x and roll about z: R = Ry(yaw) Rx(pitch) Rz(roll), scipy's intrinsic "YXZ".
+    """
     from scipy.spatial.transform import Rotation
 
-    ang = Rotation.from_matrix(poses[:, :3, :3]).as_euler("xyz", degrees=True)
-    return np.concatenate([poses[:, :3, 3], ang], axis=1)
+    yaw, pitch, roll = Rotation.from_matrix(poses[:, :3, :3]).as_euler("YXZ", degrees=True).T
+    return np.concatenate([poses[:, :3, 3], np.stack([roll, pitch, yaw], 1)], axis=1)
 
 
 def six_dof_figure(
@@ -148,7 +152,7 @@ def six_dof_figure(
     """The paper's Fig. 3: x, y, z (m) and roll, pitch, yaw (deg) of prediction vs GT.
 
     pred, gt: [N,4,4] poses along a sequence (T_world_from_cam, the same frame for both,
-    e.g. after Sim(3) alignment). Angles are extrinsic x-y-z Euler angles of the rotation.
+    e.g. both starting at the identity). Angles as in `_six_dof`.
     """
     pred = np.asarray(pred, dtype=np.float64)
     if pred.ndim != 3 or pred.shape[1:] != (4, 4):

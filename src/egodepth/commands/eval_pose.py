@@ -108,7 +108,13 @@ def run(args) -> int:
         P.write_trajectory(out / "trajectories" / f"{seq}_pred", traj, times)
         P.write_trajectory(out / "trajectories" / f"{seq}_pred_sim3", aligned, times)
         P.write_trajectory(out / "trajectories" / f"{seq}_gt", gt0, times)
-        six_dof_figure(out / "figures" / f"{seq}_six_dof.png", aligned, gt0, f"sequence {seq}")
+        # Fig. 3 compares each DoF from the common start (frame 0 = identity in both), so
+        # the prediction gets only the Sim(3) scale: the alignment's rotation would tilt
+        # every orientation.
+        scaled = traj.copy()
+        scaled[:, :3, 3] *= tres.sim3_scale
+        six_dof_figure(out / "figures" / f"{seq}_six_dof.png", scaled, gt0,
+                       f"sequence {seq} (prediction scaled by the Sim(3) scale)")
         trajectory_figure(
             out / "figures" / f"{seq}_trajectory.png",
             {"ground truth": gt0, "prediction (Sim(3))": aligned}, f"sequence {seq}",
