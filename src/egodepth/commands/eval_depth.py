@@ -77,7 +77,8 @@ def run(args) -> int:
         cfg = None
     else:
         from egodepth.checkpoint import load_models
-        from egodepth.evaluation._net import predict_depths, resolve_device
+        from egodepth.evaluation._net import predict_depths
+        from egodepth.inference import resolve_device
 
         device = resolve_device(args.device)
         disp_net, _, cfg = load_models(args.checkpoint, device)

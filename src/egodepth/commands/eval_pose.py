@@ -54,7 +54,7 @@ def run(args) -> int:
     nets = None
     if args.checkpoint:
         from egodepth.checkpoint import load_models
-        from egodepth.evaluation._net import resolve_device
+        from egodepth.inference import resolve_device
 
         device = resolve_device(args.device)
         _, pose_net, cfg = load_models(args.checkpoint, device)

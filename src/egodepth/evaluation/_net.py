@@ -7,38 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from egodepth.errors import InputError
-
-
-def resolve_device(device: str | None):
-    """'auto' / None -> cuda if available else cpu; anything else as torch.device."""
-    import torch
-
-    if device in (None, "auto"):
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        return torch.device(device)
-    except RuntimeError:
-        raise InputError(f"--device {device!r}: expected auto, cpu, cuda or cuda:N") from None
-
 
 def load_image(path: Path, height: int, width: int) -> np.ndarray:
-    """An image file -> float32 [3,height,width] RGB in [0,1] (PIL bilinear, as the
-    training data and SfMLearner's scipy.misc.imresize)."""
-    from PIL import Image, UnidentifiedImageError
+    """An image file -> float32 [3,height,width] RGB in [0,1] (`inference.load_image`, PIL
+    bilinear like the training data)."""
+    from egodepth.inference import load_image as load_tensor
 
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: image not found")
-    try:
-        with Image.open(path) as im:
-            im = im.convert("RGB")
-            if im.size != (width, height):
-                im = im.resize((width, height), Image.Resampling.BILINEAR)
-            arr = np.asarray(im, dtype=np.float32) / 255.0
-    except (UnidentifiedImageError, OSError) as exc:
-        raise InputError(f"{path}: not a readable image ({type(exc).__name__})") from None
-    return np.ascontiguousarray(arr.transpose(2, 0, 1))
+    return load_tensor(path, height, width)[0].numpy()
 
 
 def predict_depths(
