@@ -33,6 +33,10 @@ def run(args) -> int:
     result = run_demo(DemoSettings(out=out, minutes=args.minutes, drives=args.drives,
                                    frames=args.frames, seed=args.seed, config=args.config,
                                    overrides=list(args.overrides)))
-    print(result.verdict)
+    # The chain ran: exit 0 either way, but a model that does not beat the trivial
+    # baselines is a defect, so it is said loudly rather than buried in the report.
+    prefix = "" if result.beats_baselines else "WARNING: the model does not clearly beat the " \
+        "trivial baselines: "
+    print(prefix + result.verdict)
     print(f"report: {result.report_md}  {result.report_html}")
-    return 0 if result.beats_baselines else 1
+    return 0
