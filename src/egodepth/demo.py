@@ -24,6 +24,7 @@ class DemoSettings:
     drives: int = 4  # rendered drives; the last one is held out for evaluation
     frames: int = 100  # frames per drive (10 Hz)
     render_size: tuple[int, int] = (416, 128)  # (W, H) of the rendered world
+    velo_azimuth_step: float = 0.16  # degrees; KITTI's 0.08 doubles the render time
     seed: int = 0
     config: str = "cpu_small"  # preset (or YAML path) to train with
     overrides: list[str] = field(default_factory=list)  # key=value on top of the preset
@@ -51,7 +52,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
 
     t0 = time.perf_counter()
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
-                                size=s.render_size, seed=s.seed, velo_azimuth_step=0.16,
+                                size=s.render_size, seed=s.seed,
+                                velo_azimuth_step=s.velo_azimuth_step,
                                 progress=progress)
     timings["render"] = time.perf_counter() - t0
 

@@ -1,0 +1,39 @@
+import json
+
+import pytest
+import torch
+
+from egodepth.demo import DemoSettings, run_demo
+
+
+@pytest.fixture
+def one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
+    s = DemoSettings(
+        out=tmp_path / "demo", minutes=1.0, drives=2, frames=12, render_size=(104, 32),
+        velo_azimuth_step=1.0,
+        overrides=["data.height=32", "data.width=104", "model.width=0.25", "train.max_steps=3",
+                   "data.num_workers=0", "train.val_every=0", "train.image_every=0"],
+    )
+    result = run_demo(s, progress=False)
+    md = result.report_md.read_text()
+    for expected in ("## Depth", "## Pose", "constant depth", "zero motion",
+                     "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving"):
+        assert expected in md
+    assert "<table>" in result.report_html.read_text()
+    # the numbers in the report are the eval commands' own metrics.json
+    depth = json.loads((s.out / "eval" / "model" / "depth" / "metrics.json").read_text())
+    assert f"{depth['mean']['abs_rel']:.3f}" in md
+    assert (s.out / "run" / "last.pt").is_file()
+    assert isinstance(result.beats_baselines, bool) and result.verdict.startswith("depth:")
+
+    # a rerun reuses every stage (nothing is rendered, trained or scored again)
+    stamp = (s.out / "run" / "last.pt").stat().st_mtime_ns
+    run_demo(s, progress=False)
+    assert (s.out / "run" / "last.pt").stat().st_mtime_ns == stamp
