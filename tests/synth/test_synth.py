@@ -201,9 +201,9 @@ def test_velodyne_projects_onto_matching_dense_depth(world):
         assert np.median(rel) < 1e-4
         # away from depth edges (the 2x2 neighbourhood on one surface, within 40 m where a
         # pixel of this tiny image does not straddle several objects) all agree within 1 %
-        smooth = ((quad[has].max(-1) / quad[has].min(-1)) < 1.3) & (zz < 40)
+        smooth = ((quad[has].max(-1) / quad[has].min(-1)) < 1.15) & (zz < 40)
         assert smooth.mean() > 0.5
-        # (the rest straddle small steps: curbs, box corners, which 1.3 does not catch)
+        # (the rest straddle small steps: curbs, box corners, which 1.15 does not catch)
         assert np.mean(rel[smooth] < 0.01) > 0.95, np.mean(rel[smooth] < 0.01)
         assert np.mean(rel < 0.01) > 0.8
         checked += 1
@@ -355,3 +355,52 @@ def test_cli_writes_a_world_with_preview(tmp_path):
     assert (out / "synth_preview.png").is_file()
     img = np.asarray(Image.open(seq / "image_2" / "000000.png"))
     assert img.shape == (16, 48, 3) and img.dtype == np.uint8
+
+
+def _constant_velocity_snippet_ate(G):
+    """Snippet ATE (SfMLearner protocol) of 'straight ahead along the camera's z at
+    constant speed, best scale per snippet' on poses G [N,4,4] T_world_from_cam."""
+    from egodepth.evaluation import pose as P
+
+    snip = np.repeat(np.eye(4)[None], 5, 0)
+    snip[:, 2, 3] = np.arange(5)
+    return P.evaluate_snippets(G, {s: snip for s in P.snippet_starts(len(G))}).ate_mean
+
+
+def _clearance(world, xy):
+    """Distance [N] from ground points xy [N,2] to the footprints of static boxes and
+    cylinders (0 = inside one)."""
+    b = world.static.boxes
+    c, s = np.cos(b[:, 3]), np.sin(b[:, 3])
+    q = xy[:, None, :] - b[None, :, :2]
+    lx, ly = c * q[..., 0] + s * q[..., 1], -s * q[..., 0] + c * q[..., 1]
+    d_box = np.hypot(np.maximum(np.abs(lx) - b[:, 4], 0), np.maximum(np.abs(ly) - b[:, 5], 0))
+    cy = world.static.cyls
+    d_cyl = np.linalg.norm(xy[:, None] - cy[None, :, :2], axis=-1) - cy[None, :, 2]
+    return np.minimum(d_box.min(1), d_cyl.min(1))
+
+
+@pytest.mark.skipif(not POSES_09.is_file(), reason="shared KITTI poses not present")
+def test_constant_velocity_baseline_on_kitti_09():
+    assert _constant_velocity_snippet_ate(tr.read_kitti_poses(POSES_09)) == pytest.approx(
+        0.042, abs=0.001)
+
+
+def test_procedural_drives_are_as_hard_as_kitti_and_stay_on_the_road():
+    """A straight-ahead constant-velocity predictor scores 0.042 m (09) and 0.030 m (10)
+    on real KITTI; on drives too smooth to need a pose network it scores ~0.013."""
+    rig = kitti_rig(SIZE)
+    ates = []
+    for seed in range(4):
+        rng = np.random.default_rng([seed, 0])
+        T = tr.procedural_trajectory(200, rng)
+        G = T @ np.linalg.inv(rig.T_cam_from_imu(2))
+        ates.append(_constant_velocity_snippet_ate(G))
+        v = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / tr.DT
+        assert v.max() <= 15.0 + 1e-6
+        roll, pitch, _ = tr.rpy_from_rot(T[:, :3, :3])
+        assert np.abs(roll).max() < np.deg2rad(1.5) and np.abs(pitch).max() < np.deg2rad(1.5)
+        # the ego car (1.8 m wide) never touches a facade, sidewalk, parked car or pole
+        world = W.build_world(T, rng)
+        assert _clearance(world, T[:, :2, 3]).min() > 1.2
+    assert 0.022 < np.mean(ates) < 0.06, ates

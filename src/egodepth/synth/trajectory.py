@@ -11,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.signal import lfilter
 
 from egodepth.errors import InputError
 
@@ -55,48 +57,170 @@ def make_poses(x, y, z, roll, pitch, yaw) -> np.ndarray:
     return T
 
 
+def _ou(n: int, step: float, corr: float, std: float, rng: np.random.Generator) -> np.ndarray:
+    """Ornstein-Uhlenbeck samples [n] on a grid of `step`: stationary std `std`,
+    correlation length `corr` (same units as step). Continuous, not differentiable."""
+    a = np.exp(-step / corr)
+    e = rng.normal(0.0, std * np.sqrt(1 - a * a), n)
+    e[0] = rng.normal(0.0, std)
+    return lfilter([1.0], [1.0, -a], e)
+
+
+def _smooth_noise(n: int, step: float, corr: float, std: float,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Gaussian-filtered white noise [n]: smooth (its derivative is a heading or an
+    acceleration), stationary std `std`, correlation length ~`corr`."""
+    sigma = corr / step
+    pad = int(4 * sigma) + 1
+    x = gaussian_filter1d(rng.normal(0.0, 1.0, n + 2 * pad), sigma)[pad:pad + n]
+    return x * std / (1.0 / np.sqrt(2 * np.sqrt(np.pi) * sigma))
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 - 15 * x + 6 * x * x)
+
+
 def procedural_trajectory(frames: int, rng: np.random.Generator) -> np.ndarray:
-    """A drive of `frames` poses at 10 Hz: speed 0-15 m/s with stops, straights and turns
-    (radius 30-150 m), slight pitch and roll coupled to braking and cornering.
+    """A KITTI-like drive of `frames` poses at 10 Hz.
+
+    The path is a curvature profile in arc length: gentle bends (curvature noise,
+    radius mostly > 150 m), junction turns (45-110 degrees, radius 10-25 m, clothoid
+    entry and exit), lane-change-sized S manoeuvres (3.5 m over 3-5 s) and in-lane
+    wander (~0.2 m). The speed (0-15 m/s) is a driver model on that path: cruise
+    targets that change every few seconds, throttle noise, braking for turns and
+    curvature (lateral acceleration <= 2.5 m/s^2), occasional stops of 1-4 s. The body
+    pitches and rolls on a damped suspension (1.2-1.6 Hz) driven by braking, cornering
+    and road roughness. Calibrated on KITTI odometry 09/10: a straight-ahead,
+    constant-velocity predictor gets a snippet ATE of 0.03-0.04 m there (see
+    tests/synth), versus ~0.013 m for smooth synthetic drives.
 
     Returns T_world_from_imu [F,4,4], starting at the world origin.
     """
-    n = frames
-    # Piecewise targets, followed with bounded acceleration, so stops and starts look real.
-    target_v = np.empty(n)
-    kappa_t = np.empty(n)
-    i = 0
-    while i < n:
-        seg = int(rng.integers(25, 80))
-        target_v[i:i + seg] = 0.0 if rng.random() < 0.12 and i > 0 else rng.uniform(4.0, 15.0)
-        i += seg
-    i = 0
-    while i < n:
-        seg = int(rng.integers(20, 70))
-        turn = rng.random() < 0.45
-        kappa_t[i:i + seg] = (rng.choice([-1, 1]) / rng.uniform(30.0, 150.0)) if turn else 0.0
-        i += seg
-    v = np.empty(n)
-    kappa = np.empty(n)
-    acc = np.zeros(n)
-    v_cur, k_cur = rng.uniform(5.0, 12.0), 0.0
+    n = int(frames)
+    if n < 1:
+        raise ValueError(f"frames: expected >= 1, got {frames}")
+    ds = 0.1
+    length = 15.0 * n * DT + 60.0
+    m = int(np.ceil(length / ds)) + 1
+    s = np.arange(m) * ds
+    # gentle bends: curvature noise along the road
+    kappa = _smooth_noise(m, ds, rng.uniform(15.0, 40.0), rng.uniform(1 / 400, 1 / 160), rng)
+    # junction turns (with the speed they are taken at) and lane-change S-curves
+    turns = []  # (s_start, s_end, v_turn)
+    pos = rng.uniform(15.0, 90.0)
+    side_bias = 0.0
+    while pos < length:
+        radius = rng.uniform(10.0, 25.0)
+        angle = np.deg2rad(rng.uniform(45.0, 110.0))
+        sign = -np.sign(side_bias) if side_bias != 0 and rng.random() < 0.7 else rng.choice([-1, 1])
+        side_bias += sign
+        k0 = sign / radius
+        ramp = rng.uniform(4.0, 8.0)
+        hold = max(angle * radius - ramp, 0.0)
+        rel = s - pos
+        prof = np.clip(rel / ramp, 0, 1) * np.clip((2 * ramp + hold - rel) / ramp, 0, 1)
+        kappa += k0 * prof
+        turns.append((pos, pos + 2 * ramp + hold, float(np.sqrt(2.2 * radius))))
+        pos += 2 * ramp + hold + rng.uniform(50.0, 220.0)
+    lateral = 0.0 * s
+    pos = rng.uniform(20.0, 120.0)
+    while pos < length:
+        if not any(a - 30 < pos < b + 10 for a, b, _ in turns):
+            dur = rng.uniform(30.0, 50.0)  # ~3-5 s at city speed
+            back = rng.uniform(40.0, 120.0)
+            amp = 3.5 * rng.choice([-1, 1]) * rng.uniform(0.6, 1.0)
+            lateral += amp * (_smoothstep((s - pos) / dur)
+                              - _smoothstep((s - pos - dur - back) / dur))
+        pos += rng.uniform(80.0, 250.0)
+    lateral += _smooth_noise(m, ds, rng.uniform(8.0, 15.0), 0.2, rng)
+    psi = rng.uniform(-np.pi, np.pi) + np.concatenate([[0.0], np.cumsum(kappa[:-1] * ds)])
+    psi = psi + np.gradient(lateral, ds)  # small angles: the S-curves shift the path sideways
+    px = np.concatenate([[0.0], np.cumsum(np.cos(psi[:-1]) * ds)])
+    py = np.concatenate([[0.0], np.cumsum(np.sin(psi[:-1]) * ds)])
+    k_path = np.gradient(np.unwrap(psi), ds)
+
+    # speed: a driver model in time along the path
+    stops = []  # (s_stop, wait_s)
+    for a, _, _ in turns:
+        if rng.random() < 0.25:
+            stops.append((a - rng.uniform(2.0, 6.0), rng.uniform(1.0, 4.0)))
+    if rng.random() < 0.2:
+        stops.append((rng.uniform(30.0, length), rng.uniform(1.0, 4.0)))
+    stops.sort()
+    # a look-ahead speed limit from the curvature (lateral acceleration <= 2.5 m/s^2)
+    v_curve = np.sqrt(2.5 / np.maximum(np.abs(k_path), 1e-4))
+    v_curve = np.minimum(v_curve, 15.0)
+    # brake ahead of tight curves: v(s)^2 <= v_curve(s')^2 + 2 b (s' - s), b = 1.8
+    lim = v_curve.copy()
+    for i in range(m - 2, -1, -1):
+        lim[i] = min(lim[i], np.sqrt(lim[i + 1] ** 2 + 2 * 1.8 * ds))
+    throttle = _smooth_noise(n, DT, rng.uniform(0.8, 2.0), 0.4, rng)
+    x_s = 0.0
+    v = rng.uniform(5.0, 12.0)
+    a_cur = 0.0
+    target = rng.uniform(7.0, 14.5)
+    t_next = rng.uniform(3.0, 10.0)
+    stop_i, waited = 0, 0.0
+    s_t = np.empty(n)
+    v_t = np.empty(n)
+    a_t = np.empty(n)
     for i in range(n):
-        dv = np.clip(target_v[i] - v_cur, -4.0 * DT, 2.5 * DT)
-        v_cur += dv
-        acc[i] = dv / DT
-        k_cur += np.clip(kappa_t[i] - k_cur, -0.004, 0.004)
-        v[i], kappa[i] = v_cur, k_cur
-    yaw0 = rng.uniform(-np.pi, np.pi)
-    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(v[:-1] * kappa[:-1] * DT)])
-    x = np.concatenate([[0.0], np.cumsum(v[:-1] * np.cos(yaw[:-1]) * DT)])
-    y = np.concatenate([[0.0], np.cumsum(v[:-1] * np.sin(yaw[:-1]) * DT)])
-    t = np.arange(n) * DT
-    ph = rng.uniform(0, 2 * np.pi, 4)
-    # braking pitches the nose down (positive pitch), cornering rolls outwards
-    pitch = 0.004 * np.sin(1.3 * t + ph[0]) - 0.004 * acc
-    roll = 0.004 * np.sin(0.9 * t + ph[1]) - 0.02 * v * v * kappa / GRAVITY
-    z = IMU_HEIGHT + 0.01 * np.sin(2.1 * t + ph[2])
-    return make_poses(x, y, z, roll, pitch, yaw)
+        s_t[i], v_t[i] = x_s, v
+        if i * DT > t_next:
+            target = rng.uniform(6.0, 14.5)
+            t_next += rng.uniform(3.0, 10.0)
+        j = min(int(x_s / ds), m - 1)
+        v_goal = min(target, lim[j])
+        if stop_i < len(stops):
+            gap = stops[stop_i][0] - x_s
+            if gap < 0.5 and v < 0.3:
+                v_goal = 0.0
+                waited += DT
+                if waited >= stops[stop_i][1]:
+                    stop_i, waited = stop_i + 1, 0.0
+            elif gap < 0.5:
+                v_goal = 0.0
+            else:
+                v_goal = min(v_goal, np.sqrt(2 * 2.0 * max(gap - 0.5, 0.0)))
+        a_want = np.clip(0.8 * (v_goal - v) + throttle[i], -4.0, 2.0)
+        a_cur += np.clip(a_want - a_cur, -6.0 * DT, 4.0 * DT)  # jerk limit
+        v_new = np.clip(v + a_cur * DT, 0.0, 15.0)
+        if v_new == 0.0 or v_new == 15.0:
+            a_cur = (v_new - v) / DT
+        x_s += 0.5 * (v + v_new) * DT
+        v = v_new
+        a_t[i] = a_cur
+    x = np.interp(s_t, s, px)
+    y = np.interp(s_t, s, py)
+    yaw = np.interp(s_t, s, psi)
+    a_lat = v_t ** 2 * np.interp(s_t, s, k_path)
+
+    # suspension: damped oscillators at 100 Hz driven by braking, cornering and roughness
+    sub = 10
+    h = DT / sub
+    rough_p = _ou(n * sub, h, 0.15, 0.003, rng)
+    rough_r = _ou(n * sub, h, 0.15, 0.003, rng)
+    rough_z = _ou(n * sub, h, 0.1, 0.006, rng)
+    w_p, w_r, w_z = 2 * np.pi * rng.uniform(1.2, 1.6, 3)
+    zeta = 0.35
+    st = np.zeros((3, 2))  # pitch, roll, heave: value, rate
+    pitch = np.empty(n)
+    roll = np.empty(n)
+    heave = np.empty(n)
+    for i in range(n):
+        for k in range(sub):
+            q = i * sub + k
+            # braking pitches the nose down (positive pitch), cornering rolls outwards
+            eq = (-0.004 * a_t[i] + rough_p[q], -0.007 * a_lat[i] + rough_r[q], rough_z[q])
+            for d, w in enumerate((w_p, w_r, w_z)):
+                acc = -w * w * (st[d, 0] - eq[d]) - 2 * zeta * w * st[d, 1]
+                st[d, 1] += acc * h
+                st[d, 0] += st[d, 1] * h
+        pitch[i], roll[i], heave[i] = st[:, 0]
+    lim_a = np.deg2rad(1.2)
+    return make_poses(x - x[0], y - y[0], IMU_HEIGHT + np.clip(heave, -0.03, 0.03),
+                      np.clip(roll, -lim_a, lim_a), np.clip(pitch, -lim_a, lim_a), yaw)
 
 
 def read_kitti_poses(path: Path) -> np.ndarray:
