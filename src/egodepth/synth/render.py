@@ -14,6 +14,7 @@ far from the world origin.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -208,13 +209,15 @@ def cast(
                    & (sbt[None, :, 3] >= tiles[:, None, 2]))  # [T,M]
         counts = overlap.sum(1)
         order = torch.argsort(counts, stable=True)
-        # per tile, the overlapping primitives first
-        lists = torch.argsort((~overlap).to(torch.int8), dim=1, stable=True)
-        # padding slots point at a dummy primitive that no ray hits
+        # per tile, its overlapping primitives in index order, then padding slots that
+        # point at a dummy primitive no ray hits (built from the overlapping pairs: an
+        # argsort of the whole [T,M] table was a large part of the velodyne's time)
+        tt, pp = overlap.nonzero(as_tuple=True)  # sorted by tile, then primitive
+        starts = torch.cumsum(counts, 0) - counts
+        lists = torch.full((n_t, max(int(counts.max()), 1)), len(ids), dtype=torch.int64)
+        lists[tt, torch.arange(len(tt)) - starts[tt]] = pp
         par_alive = torch.cat([par[torch.from_numpy(ids)], _DUMMY[kind][None]])
         ids_pad = torch.from_numpy(np.append(ids, 0))
-        lists = torch.where(torch.arange(lists.shape[1])[None] < counts[:, None], lists,
-                            torch.full_like(lists, len(ids)))
         for g in torch.tensor_split(order, min(groups, n_t)):
             if len(g) == 0:
                 continue
@@ -523,6 +526,45 @@ def velodyne_rays(azimuth_step_deg: float = 0.08, beams: int = 64,
                      np.sin(el)[:, None].repeat(n_az, 1)], -1)
 
 
+@functools.lru_cache(maxsize=4)
+def _velodyne_layout(azimuth_step_deg: float):
+    """Per culling sector: (R_c_from_velo [3,3], rays rr [T,P,3] float64 in the velodyne
+    frame, tile_uv [T,4], first [U] indices of the unique rays in rr.reshape(-1, 3)).
+
+    Depends only on the scanner geometry, so it is computed once per azimuth step
+    instead of per scan (it was a fifth of the scan time)."""
+    rays = velodyne_rays(azimuth_step_deg)  # [B,A,3]
+    beams, n_az, _ = rays.shape
+    q = n_az // 4
+    tb, ta = 8, 25
+    out = []
+    for sec in range(4):
+        # virtual camera looking along the sector's middle azimuth (OpenCV axes)
+        phi = -np.pi + (sec + 0.5) * np.pi / 2
+        fwd = np.array([np.cos(phi), np.sin(phi), 0.0])
+        right = np.array([np.sin(phi), -np.cos(phi), 0.0])
+        down = np.array([0.0, 0.0, -1.0])
+        R_c_from_velo = np.stack([right, down, fwd])
+        r = rays[:, sec * q:(sec + 1) * q]  # [B,q,3]
+        nb, na = -(-beams // tb), -(-q // ta)
+        bi = np.minimum(np.arange(nb * tb), beams - 1)
+        ai = np.minimum(np.arange(na * ta), q - 1)
+        rr = r[bi][:, ai].reshape(nb, tb, na, ta, 3).transpose(0, 2, 1, 3, 4)
+        rr = np.ascontiguousarray(rr.reshape(nb * na, tb * ta, 3))
+        pc = rr @ R_c_from_velo.T
+        u, v = pc[..., 0] / pc[..., 2], pc[..., 1] / pc[..., 2]
+        tile_uv = np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], -1)
+        # unique rays only (edge tiles repeat beams / azimuths)
+        key = (bi.reshape(nb, tb)[:, None, :, None] * 100000
+               + ai.reshape(na, ta)[None, :, None, :] + sec * q)
+        key = np.broadcast_to(key, (nb, na, tb, ta)).reshape(-1)
+        _, first = np.unique(key, return_index=True)
+        for arr in (rr, tile_uv, first):
+            arr.setflags(write=False)
+        out.append((R_c_from_velo, rr, tile_uv, first))
+    return out
+
+
 def render_velodyne(
     world: W.World,
     frame: int,
@@ -537,44 +579,23 @@ def render_velodyne(
     Returns [N,4] float32 x, y, z, reflectance in the velodyne frame, one point per beam
     and azimuth that hits something within max_range.
     """
+    if not (0.0 < azimuth_step_deg <= 10.0):
+        raise ValueError(f"azimuth_step_deg: expected in (0, 10], got {azimuth_step_deg}")
     if prims is None:
         prims = world.primitives(frame)
-    rays = velodyne_rays(azimuth_step_deg)  # [B,A,3]
-    beams, n_az, _ = rays.shape
-    q = n_az // 4
-    tb, ta = 8, 25
     R_wv = T_world_from_velo[:3, :3]
     out_pts = []
-    for sec in range(4):
-        # virtual camera looking along the sector's middle azimuth (OpenCV axes)
-        phi = -np.pi + (sec + 0.5) * np.pi / 2
-        fwd = np.array([np.cos(phi), np.sin(phi), 0.0])
-        right = np.array([np.sin(phi), -np.cos(phi), 0.0])
-        down = np.array([0.0, 0.0, -1.0])
-        R_c_from_velo = np.stack([right, down, fwd])
-        r = rays[:, sec * q:(sec + 1) * q]  # [B,q,3]
-        nb, na = -(-beams // tb), -(-q // ta)
-        bi = np.minimum(np.arange(nb * tb), beams - 1)
-        ai = np.minimum(np.arange(na * ta), q - 1)
-        rr = r[bi][:, ai].reshape(nb, tb, na, ta, 3).transpose(0, 2, 1, 3, 4)
-        rr = rr.reshape(nb * na, tb * ta, 3)
-        pc = rr @ R_c_from_velo.T
-        u, v = pc[..., 0] / pc[..., 2], pc[..., 1] / pc[..., 2]
-        tile_uv = np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], -1)
+    for R_c_from_velo, rr, tile_uv, first in _velodyne_layout(float(azimuth_step_deg)):
         dirs = torch.from_numpy((rr @ R_wv.T).astype(np.float32))
         hits = cast(prims, T_world_from_velo[:3, 3], dirs, tile_uv,
                     R_c_from_velo @ R_wv.T, max_t=max_range)
-        # unique rays only (edge tiles repeat beams / azimuths)
-        key = (bi.reshape(nb, tb)[:, None, :, None] * 100000
-               + ai.reshape(na, ta)[None, :, None, :] + sec * q)
-        key = np.broadcast_to(key, (nb, na, tb, ta)).reshape(-1)
-        _, first = np.unique(key, return_index=True)
         t = hits.t.numpy()[first]
         ok = np.isfinite(t)
-        d_v = rr.reshape(-1, 3)[first][ok]
+        sel_rays = first[ok]
+        d_v = rr.reshape(-1, 3)[sel_rays]
         xyz = d_v * t[ok, None]
-        kind = hits.kind.numpy()[first][ok]
-        idx = hits.index.numpy()[first][ok]
+        kind = hits.kind.numpy()[sel_rays]
+        idx = hits.index.numpy()[sel_rays]
         mats = np.zeros(len(kind), dtype=np.int64)
         for kk, arr in ((KIND_BOX, prims.box_mat), (KIND_CYL, prims.cyl_mat),
                         (KIND_SPH, prims.sph_mat)):
