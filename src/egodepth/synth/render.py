@@ -326,188 +326,219 @@ def _hash_table(seed: int) -> Tensor:
     return torch.from_numpy(np.random.default_rng(seed).random(1 << 16, dtype=np.float32))
 
 
+_HASH_MUL = (73856093, 19349663, 83492791)
+
+
 def value_noise(p: Tensor, table: Tensor) -> Tensor:
     """Smooth value noise in [0,1] at points p [N,3] (lattice spacing 1). A lattice point's
     value is table[hash(i, j, k) mod 2^16]: non-repeating at street scale, and cheaper
     than a full integer hash."""
-    f0 = torch.floor(p)
-    f = p - f0
+    # [3,N] rows: the per-axis work runs on contiguous memory
+    pt = torch.stack([p[:, 0], p[:, 1], p[:, 2]])
+    f0 = torch.floor(pt)
+    f = pt - f0
     w = f * f * (3 - 2 * f)
-    i = f0.to(torch.int64)
-    hx = (i[:, 0] * 73856093, (i[:, 0] + 1) * 73856093)
-    hy = (i[:, 1] * 19349663, (i[:, 1] + 1) * 19349663)
-    hz = (i[:, 2] * 83492791, (i[:, 2] + 1) * 83492791)
-    wx = (1 - w[:, 0], w[:, 0])
-    wy = (1 - w[:, 1], w[:, 1])
-    wz = (1 - w[:, 2], w[:, 2])
+    mul = torch.tensor(_HASH_MUL, dtype=torch.int64)[:, None]
+    # only the hash's low 16 bits index the table; they depend only on each product's low
+    # 16 bits (and & distributes over ^), so each axis is masked first and the eight
+    # corner hashes are formed in int32 (the same indices as the 64-bit hash, less work)
+    h0 = f0.to(torch.int64) * mul  # i * C
+    h1 = ((h0 + mul) & 0xFFFF).to(torch.int32).numpy()  # (i + 1) * C
+    h0 = (h0 & 0xFFFF).to(torch.int32).numpy()
+    hx, hy, hz = (h0[0], h1[0]), (h0[1], h1[1]), (h0[2], h1[2])
+    wx = (1 - w[0], w[0])
+    wy = (1 - w[1], w[1])
+    wz = (1 - w[2], w[2])
+    tab = table.numpy()
     out = torch.zeros(len(p))
     for cx in (0, 1):
         for cy in (0, 1):
             hxy = hx[cx] ^ hy[cy]
             wxy = wx[cx] * wy[cy]
             for cz in (0, 1):
-                h = (hxy ^ hz[cz]) & 0xFFFF
-                out += wxy * wz[cz] * table[h]
+                # np.take: several times faster than torch's advanced indexing here
+                out += wxy * wz[cz] * torch.from_numpy(np.take(tab, hxy ^ hz[cz]))
     return out
 
 
-def fbm(p: Tensor, footprint: Tensor, table: Tensor, freqs=(0.7, 2.3, 7.0)) -> Tensor:
-    """Octaves of value noise in [0,1], each faded out once its wavelength nears the
-    pixel footprint (metres) so distant texture does not alias and flicker."""
-    out = torch.zeros(len(p))
+def _fbm_mix(noise: list[Tensor], footprint: Tensor, freqs) -> Tensor:
+    """fbm from its octaves' value noise [N] each (see `fbm`)."""
+    out = torch.zeros(len(footprint))
     norm = 0.0
-    for k, fr in enumerate(freqs):
+    for k, (fr, n) in enumerate(zip(freqs, noise, strict=True)):
         amp = 0.5**k
         fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
-        n = value_noise(p * fr + 17.3 * k, table)
         out += amp * (0.5 + fade * (n - 0.5))
         norm += amp
     return out / norm
 
 
+def _fbm_points(p: Tensor, freqs) -> list[Tensor]:
+    """The points [N,3] at which `fbm` evaluates value noise, one per octave."""
+    return [p * fr + 17.3 * k for k, fr in enumerate(freqs)]
+
+
+def fbm(p: Tensor, footprint: Tensor, table: Tensor, freqs=(0.7, 2.3, 7.0)) -> Tensor:
+    """Octaves of value noise in [0,1], each faded out once its wavelength nears the
+    pixel footprint (metres) so distant texture does not alias and flicker."""
+    return _fbm_mix([value_noise(q, table) for q in _fbm_points(p, freqs)], footprint, freqs)
+
+
+def _rows(mask: Tensor) -> Tensor:
+    """Indices [M] of the true entries of mask [N]."""
+    return torch.nonzero(mask)[:, 0]
+
+
+_FBM_FREQS = (0.7, 2.3, 7.0)
+_FINE_FREQS = (3.0,)
+
+
 def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
-    """Colour [N,3] of rays d [N,3] hitting at t [N] primitives (kind, idx) [N]."""
+    """Colour [N,3] of rays d [N,3] hitting at t [N] primitives (kind, idx) [N].
+
+    Rows are selected with index tensors (index_select / index_copy_) and masks applied
+    with torch.where: boolean-mask indexing was most of the shading time."""
     n = len(t)
     lt = world.lighting
     color = torch.zeros((n, 3))
     dn = d / d.norm(dim=1, keepdim=True)
     # sky: gradient with elevation only (at infinity, so constant under translation)
     sky = kind == KIND_SKY
-    if sky.any():
-        el = dn[sky, 2].clamp(0, 1)[:, None] ** 0.6
+    si = _rows(sky)
+    if len(si):
+        el = dn.index_select(0, si)[:, 2].clamp(0, 1)[:, None] ** 0.6
         hz = torch.tensor(lt.sky_horizon, dtype=torch.float32)
         zn = torch.tensor(lt.sky_zenith, dtype=torch.float32)
-        color[sky] = hz * (1 - el) + zn * el
-    hit = ~sky
-    if not hit.any():
+        color.index_copy_(0, si, hz * (1 - el) + zn * el)
+    hi = _rows(~sky)
+    if len(hi) == 0:
         return color
-    hi = torch.nonzero(hit)[:, 0]
-    th = t[hi]
-    rel = d[hi] * th[:, None]
+    nh = len(hi)
+    th = t.index_select(0, hi)
+    dh = d.index_select(0, hi)
+    rel = dh * th[:, None]
     pw = rel.double() + torch.from_numpy(origin)[None]  # world point
-    k = kind[hi]
-    j = idx[hi]
-    normal = torch.zeros((len(hi), 3))
+    k = kind.index_select(0, hi)
+    j = idx.index_select(0, hi)
+    normal = torch.zeros((nh, 3))
     normal[:, 2] = 1.0
-    albedo = torch.zeros((len(hi), 3))
-    mat = torch.zeros(len(hi), dtype=torch.int64)
-    tex = torch.zeros((len(hi), 3))  # texture coordinates (surface-fixed)
-    seed_off = torch.zeros(len(hi))
-    along = torch.zeros(len(hi))  # facade: horizontal coordinate on the face
+    albedo = torch.zeros((nh, 3))
+    mat = torch.zeros(nh, dtype=torch.int64)
+    tex = torch.zeros((nh, 3))  # texture coordinates (surface-fixed)
+    seed_off = torch.zeros(nh)
+    along = torch.zeros(nh)  # facade: horizontal coordinate on the face
     height = pw[:, 2].float()
     seed = world.texture_seed
 
     # road: texture in world xy; markings in road coordinates
-    m = k == KIND_ROAD
-    if m.any():
-        p2 = pw[m, :2].numpy()
-        s_r, d_r = world.road.frame_coords(p2)
+    r = _rows(k == KIND_ROAD)
+    if len(r):
+        pr = pw.index_select(0, r)
+        s_r, d_r = world.road.frame_coords(np.ascontiguousarray(pr[:, :2].numpy()))
         s_r = torch.from_numpy(s_r).float()
         d_r = torch.from_numpy(d_r).float()
         base = torch.tensor([0.33, 0.33, 0.34]) * torch.tensor(lt.road_tint, dtype=torch.float32)
-        alb = base.expand(int(m.sum()), 3).clone()
+        alb = base.expand(len(r), 3)
         ad = d_r.abs()
         verge = ad > W.PARK_EDGE + 0.2
-        alb[verge] = torch.tensor([0.32, 0.36, 0.2])
+        alb = torch.where(verge[:, None], torch.tensor([0.32, 0.36, 0.2]), alb)
         dash = (ad < 0.08) & (torch.remainder(s_r, 9.0) < 3.0)
         edge = (ad - 3.5).abs() < 0.07
-        alb[dash | edge] = torch.tensor([0.85, 0.85, 0.8])
-        albedo[m] = alb
-        tex[m] = torch.stack([pw[m, 0].float(), pw[m, 1].float(), torch.zeros(int(m.sum()))], -1)
+        alb = torch.where((dash | edge)[:, None], torch.tensor([0.85, 0.85, 0.8]), alb)
+        albedo.index_copy_(0, r, alb)
         # world xy are large: fold them so float32 keeps texture detail
-        tex[m, :2] = torch.remainder(pw[m, :2], 4096.0).float()
+        tex.index_copy_(0, r, torch.cat([torch.remainder(pr[:, :2], 4096.0).float(),
+                                         torch.zeros(len(r), 1)], 1))
 
-    m = k == KIND_BOX
-    if m.any():
-        b = torch.from_numpy(prims.boxes[j[m].numpy()])
+    r = _rows(k == KIND_BOX)
+    if len(r):
+        jj = j.index_select(0, r).numpy()
+        b = torch.from_numpy(prims.boxes[jj])
         c, s = torch.cos(b[:, 3]), torch.sin(b[:, 3])
-        q = pw[m] - b[:, :3]
+        q = pw.index_select(0, r) - b[:, :3]
         lx = c * q[:, 0] + s * q[:, 1]
         ly = -s * q[:, 0] + c * q[:, 1]
         lz = q[:, 2]
         loc = torch.stack([lx, ly, lz], -1)
         rel_l = (loc / b[:, 4:7]).abs()
         face = rel_l.argmax(1)
-        sign = torch.sign(torch.gather(loc, 1, face[:, None]))[:, 0]
-        nl = torch.zeros_like(loc)
-        nl[torch.arange(len(face)), face] = sign
+        sign = torch.sign(torch.gather(loc, 1, face[:, None]))
+        nl = torch.zeros_like(loc).scatter_(1, face[:, None], sign)
         nw = torch.stack([c * nl[:, 0] - s * nl[:, 1], s * nl[:, 0] + c * nl[:, 1], nl[:, 2]], -1)
-        normal[m] = nw.float()
-        albedo[m] = torch.from_numpy(prims.box_color[j[m].numpy()]).float()
-        mat[m] = torch.from_numpy(prims.box_mat[j[m].numpy()])
-        tex[m] = loc.float()
-        seed_off[m] = b[:, 7].float()
-        along[m] = torch.where(face == 0, ly, lx).float() + b[:, 4 + 1].float() * 0
-        height[m] = (lz + b[:, 2]).float()
-    m = k == KIND_CYL
-    if m.any():
-        cy = torch.from_numpy(prims.cyls[j[m].numpy()])
-        q = pw[m] - torch.stack([cy[:, 0], cy[:, 1], torch.zeros(len(cy), dtype=cy.dtype)], -1)
+        normal.index_copy_(0, r, nw.float())
+        albedo.index_copy_(0, r, torch.from_numpy(prims.box_color[jj]).float())
+        mat.index_copy_(0, r, torch.from_numpy(prims.box_mat[jj]))
+        tex.index_copy_(0, r, loc.float())
+        seed_off.index_copy_(0, r, b[:, 7].float())
+        along.index_copy_(0, r, torch.where(face == 0, ly, lx).float() + b[:, 4 + 1].float() * 0)
+        height.index_copy_(0, r, (lz + b[:, 2]).float())
+    r = _rows(k == KIND_CYL)
+    if len(r):
+        jj = j.index_select(0, r).numpy()
+        cy = torch.from_numpy(prims.cyls[jj])
+        q = pw.index_select(0, r) - torch.stack(
+            [cy[:, 0], cy[:, 1], torch.zeros(len(cy), dtype=cy.dtype)], -1)
         nrm = torch.stack([q[:, 0], q[:, 1], torch.zeros(len(q), dtype=q.dtype)], -1)
-        normal[m] = (nrm / nrm.norm(dim=1, keepdim=True).clamp(min=1e-9)).float()
-        albedo[m] = torch.from_numpy(prims.cyl_color[j[m].numpy()]).float()
-        mat[m] = torch.from_numpy(prims.cyl_mat[j[m].numpy()])
+        normal.index_copy_(0, r, (nrm / nrm.norm(dim=1, keepdim=True).clamp(min=1e-9)).float())
+        albedo.index_copy_(0, r, torch.from_numpy(prims.cyl_color[jj]).float())
+        mat.index_copy_(0, r, torch.from_numpy(prims.cyl_mat[jj]))
         ang = torch.atan2(q[:, 1], q[:, 0])
-        tex[m] = torch.stack([ang * 0.5, ang * 0.5, q[:, 2]], -1).float()
-        tex[m, 0] = (ang * cy[:, 2] * 4).float()
-        seed_off[m] = cy[:, 5].float()
-    m = k == KIND_SPH
-    if m.any():
-        sp = torch.from_numpy(prims.spheres[j[m].numpy()])
-        q = pw[m] - sp[:, :3]
-        normal[m] = (q / sp[:, 3:4]).float()
-        albedo[m] = torch.from_numpy(prims.sph_color[j[m].numpy()]).float()
-        mat[m] = torch.from_numpy(prims.sph_mat[j[m].numpy()])
-        tex[m] = q.float()
-        seed_off[m] = sp[:, 4].float()
+        tex.index_copy_(0, r, torch.stack([(ang * cy[:, 2] * 4).float(), (ang * 0.5).float(),
+                                           q[:, 2].float()], -1))
+        seed_off.index_copy_(0, r, cy[:, 5].float())
+    r = _rows(k == KIND_SPH)
+    if len(r):
+        jj = j.index_select(0, r).numpy()
+        sp = torch.from_numpy(prims.spheres[jj])
+        q = pw.index_select(0, r) - sp[:, :3]
+        normal.index_copy_(0, r, (q / sp[:, 3:4]).float())
+        albedo.index_copy_(0, r, torch.from_numpy(prims.sph_color[jj]).float())
+        mat.index_copy_(0, r, torch.from_numpy(prims.sph_mat[jj]))
+        tex.index_copy_(0, r, q.float())
+        seed_off.index_copy_(0, r, sp[:, 4].float())
 
-    cos_inc = (normal * dn[hi]).sum(1).abs().clamp(min=0.15)
+    cos_inc = (normal * dn.index_select(0, hi)).sum(1).abs().clamp(min=0.15)
     footprint = th / (focal * cos_inc)
     ptex = tex + seed_off[:, None] * 7.31
     table = _hash_table(seed)
-    noise = fbm(ptex, footprint, table)
-    fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, table, freqs=(3.0,))
-    pattern = torch.ones(len(hi))
-    # facades: a window grid in face coordinates (storeys 3 m)
+    noise = fbm(ptex, footprint, table, _FBM_FREQS)
+    fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, table, _FINE_FREQS)
+    hue = value_noise(ptex * 0.15 + 3.0, table)[:, None]
+    # materials are disjoint, so each one's rules are evaluated on every row and applied
+    # where its mask holds
+    pattern = torch.ones(nh)
     fm = mat == W.M_FACADE
-    if fm.any():
-        a = along[fm] + seed_off[fm]
-        z = height[fm]
-        cell_a = torch.remainder(a, 3.2)
-        cell_z = torch.remainder(z, 3.0)
-        win = (cell_a > 0.8) & (cell_a < 2.4) & (cell_z > 0.9) & (cell_z < 2.4) & (z > 1.0)
-        frame = ((cell_a > 0.65) & (cell_a < 2.55) & (cell_z > 0.75) & (cell_z < 2.55)
-                 & (z > 1.0) & ~win)
-        alb = albedo[fm]
-        alb[win] = torch.tensor([0.16, 0.2, 0.26]) + 0.25 * noise[fm][win, None]
-        alb[frame] = alb[frame] * 0.5 + 0.35
-        albedo[fm] = alb
-        vertical = normal[fm, 2].abs() < 0.5
-        pattern[fm] = torch.where(vertical, pattern[fm], torch.full_like(pattern[fm], 0.6))
+    # facades: a window grid in face coordinates (storeys 3 m)
+    a = along + seed_off
+    cell_a = torch.remainder(a, 3.2)
+    cell_z = torch.remainder(height, 3.0)
+    win = (cell_a > 0.8) & (cell_a < 2.4) & (cell_z > 0.9) & (cell_z < 2.4) & (height > 1.0)
+    frame = ((cell_a > 0.65) & (cell_a < 2.55) & (cell_z > 0.75) & (cell_z < 2.55)
+             & (height > 1.0) & ~win)
+    albedo = torch.where((fm & win)[:, None],
+                         torch.tensor([0.16, 0.2, 0.26]) + 0.25 * noise[:, None], albedo)
+    albedo = torch.where((fm & frame)[:, None], albedo * 0.5 + 0.35, albedo)
+    vertical = normal[:, 2].abs() < 0.5
+    pattern = torch.where(fm & ~vertical, torch.full_like(pattern, 0.6), pattern)
     sm = mat == W.M_SIDEWALK
-    if sm.any():
-        pp = tex[sm]
-        g = torch.remainder(pp[:, :2] + seed_off[sm, None], 0.6)
-        grout = ((g < 0.04).any(1)) & (normal[sm, 2] > 0.5)
-        pattern[sm] = torch.where(grout, torch.full_like(pattern[sm], 0.65), pattern[sm])
+    g = torch.remainder(tex[:, :2] + seed_off[:, None], 0.6)
+    grout = ((g < 0.04).any(1)) & (normal[:, 2] > 0.5)
+    pattern = torch.where(sm & grout, torch.full_like(pattern, 0.65), pattern)
     cm = mat == W.M_CAR
-    if cm.any():
-        low = height[cm] < 0.45
-        pattern[cm] = torch.where(low, torch.full_like(pattern[cm], 0.25), pattern[cm])
-    leaf = mat == W.M_FOLIAGE
-    strength = torch.full((len(hi),), 0.55)
-    strength[leaf] = 1.1
-    strength[mat == W.M_CAR] = 1.0  # dirt and reflections: moving cars need texture too
-    strength[mat == W.M_GLASS] = 0.3
+    pattern = torch.where(cm & (height < 0.45), torch.full_like(pattern, 0.25), pattern)
+    strength = torch.full((nh,), 0.55)
+    strength = torch.where(mat == W.M_FOLIAGE, torch.full_like(strength, 1.1), strength)
+    # dirt and reflections: moving cars need texture too
+    strength = torch.where(cm, torch.full_like(strength, 1.0), strength)
+    strength = torch.where(mat == W.M_GLASS, torch.full_like(strength, 0.3), strength)
     tone = (1.0 + strength * (noise - 0.5) * 1.6 + 0.35 * (fine - 0.5)).clamp(0.2, 1.8)
     # a slow colour drift so no two patches look alike
-    hue = value_noise(ptex * 0.15 + 3.0, table)[:, None]
     alb = albedo * tone[:, None] * pattern[:, None] * (0.85 + 0.3 * hue)
     sun = torch.tensor(lt.sun_dir, dtype=torch.float32)
     lam = (normal * sun).sum(1).clamp(min=0)[:, None]
     light = (torch.tensor(lt.ambient, dtype=torch.float32)
              + lam * torch.tensor(lt.sun_color, dtype=torch.float32))
-    color[hi] = (alb * light * lt.exposure * 1.5).clamp(0, 1)
+    color.index_copy_(0, hi, (alb * light * lt.exposure * 1.5).clamp(0, 1))
     return color
 
 
