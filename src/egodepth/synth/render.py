@@ -91,6 +91,34 @@ def _screen_boxes(corners: np.ndarray, R_v_from_w: np.ndarray, max_t: float) -> 
     return box
 
 
+def _tile_planes(tile_uv: np.ndarray) -> np.ndarray:
+    """Unit inward normals [T,4,3] of each tile's frustum side planes (through the origin)
+    in the culling camera: a ray of the tile, (u, v, 1) * z with u in [umin, umax] and
+    v in [vmin, vmax], has n . p >= 0 for all four."""
+    umin, umax, vmin, vmax = (tile_uv[:, i] for i in range(4))
+    one, zero = np.ones_like(umin), np.zeros_like(umin)
+    n = np.stack([np.stack([one, zero, -umin], -1), np.stack([-one, zero, umax], -1),
+                  np.stack([zero, one, -vmin], -1), np.stack([zero, -one, vmax], -1)], 1)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+# a primitive counts as outside a tile's frustum only when all its corners are this far
+# (metres) outside one side plane: far above float32 rounding of rays and slab tests,
+# so the culling never drops a primitive a ray of the tile could hit
+_FRUSTUM_MARGIN = 1e-3
+
+
+def _in_frustum(pc: np.ndarray, planes: np.ndarray, tt: np.ndarray, pp: np.ndarray):
+    """Which (tile tt, primitive pp) pairs [N] may intersect: False when the primitive's
+    bounding corners pc [M,8,3] (culling camera) all lie outside one of the tile's side
+    planes [T,4,3]. Tighter than the screen-box overlap for long slanted primitives
+    (facades and sidewalks along the street)."""
+    if len(tt) == 0:
+        return torch.zeros(0, dtype=torch.bool)
+    side = np.einsum("nkc,njc->nkj", planes[tt], pc[pp])  # [N,4,8]
+    return torch.from_numpy(~(side.max(-1) < -_FRUSTUM_MARGIN).any(-1))
+
+
 def _params(prims: W.Primitives, origin: np.ndarray):
     """Intersection parameters relative to origin, float32 tensors."""
     b = prims.boxes
@@ -112,12 +140,12 @@ def _hit_boxes(d: Tensor, p: Tensor) -> Tensor:
     """d [T,P,1,3] rays, p [T,1,K,8] boxes -> t [T,P,K] (inf = miss)."""
     c, s = p[..., 0], p[..., 1]
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    dl = (c * dx + s * dy, -s * dx + c * dy, dz.expand_as(c * dx))
+    # the z slab does not depend on the box's yaw: its reciprocal is taken once per ray
+    dl = (c * dx + s * dy, -s * dx + c * dy, dz)
     tnear = None
     tfar = None
     for a in range(3):
-        da = dl[a]
-        inv = torch.reciprocal(da)  # 1/0 = inf: the slab test still works
+        inv = torch.reciprocal(dl[a])  # 1/0 = inf: the slab test still works
         o, h = p[..., 2 + a], p[..., 5 + a]
         t1 = (-h - o) * inv
         t2 = (h - o) * inv
@@ -194,6 +222,7 @@ def cast(
 
     params = _params(prims, origin)
     tiles = torch.from_numpy(tile_uv.astype(np.float32))
+    planes = _tile_planes(tile_uv)
     for kind, (corners, par, hit) in enumerate(zip(_corners(prims, origin), params, _HIT,
                                                    strict=True), start=KIND_BOX):
         if len(par) == 0:
@@ -207,12 +236,14 @@ def cast(
         overlap = ((sbt[None, :, 0] <= tiles[:, None, 1]) & (sbt[None, :, 1] >= tiles[:, None, 0])
                    & (sbt[None, :, 2] <= tiles[:, None, 3])
                    & (sbt[None, :, 3] >= tiles[:, None, 2]))  # [T,M]
-        counts = overlap.sum(1)
+        tt, pp = overlap.nonzero(as_tuple=True)  # sorted by tile, then primitive
+        keep = _in_frustum(corners[ids] @ R_v_from_w.T, planes, tt.numpy(), pp.numpy())
+        tt, pp = tt[keep], pp[keep]
+        counts = torch.bincount(tt, minlength=n_t)
         order = torch.argsort(counts, stable=True)
         # per tile, its overlapping primitives in index order, then padding slots that
         # point at a dummy primitive no ray hits (built from the overlapping pairs: an
         # argsort of the whole [T,M] table was a large part of the velodyne's time)
-        tt, pp = overlap.nonzero(as_tuple=True)  # sorted by tile, then primitive
         starts = torch.cumsum(counts, 0) - counts
         lists = torch.full((n_t, max(int(counts.max()), 1)), len(ids), dtype=torch.int64)
         lists[tt, torch.arange(len(tt)) - starts[tt]] = pp
