@@ -255,15 +255,18 @@ def cast(
             k = int(counts[g].max())
             if k == 0:
                 continue
-            sel = lists[g, :k]  # [G,K]
-            pg = par_alive[sel][:, None]  # [G,1,K,C]
-            t = hit(dirs[g][:, :, None], pg)  # [G,P,K]
+            # index_select / index_copy_: much cheaper than advanced indexing on the CPU
+            sel = lists.index_select(0, g)[:, :k]  # [G,K]
+            pg = par_alive.index_select(0, sel.reshape(-1)).reshape(len(g), 1, k, -1)
+            t = hit(dirs.index_select(0, g)[:, :, None], pg)  # [G,P,K]
             tmin, kmin = t.min(-1)
-            better = (tmin < best_t[g]) & (tmin < max_t)
+            bt = best_t.index_select(0, g)
+            better = (tmin < bt) & (tmin < max_t)
             gidx = ids_pad[sel.gather(1, kmin)]
-            best_t[g] = torch.where(better, tmin, best_t[g])
-            best_kind[g] = torch.where(better, torch.full_like(kmin, kind), best_kind[g])
-            best_idx[g] = torch.where(better, gidx, best_idx[g])
+            best_t.index_copy_(0, g, torch.where(better, tmin, bt))
+            best_kind.index_copy_(0, g, torch.where(better, torch.full_like(kmin, kind),
+                                                    best_kind.index_select(0, g)))
+            best_idx.index_copy_(0, g, torch.where(better, gidx, best_idx.index_select(0, g)))
     return Hits(t=best_t.reshape(-1), kind=best_kind.reshape(-1), index=best_idx.reshape(-1))
 
 
@@ -332,11 +335,11 @@ def render_camera(
     t_img = torch.full((npx,), INF)
     kind_img = torch.full((npx,), KIND_SKY, dtype=torch.int64)
     idx_img = torch.zeros(npx, dtype=torch.int64)
-    t_img[flat] = hits.t
-    kind_img[flat] = hits.kind
-    idx_img[flat] = hits.index
+    t_img.index_copy_(0, flat, hits.t)
+    kind_img.index_copy_(0, flat, hits.kind)
+    idx_img.index_copy_(0, flat, hits.index)
     d_img = torch.zeros((npx, 3), dtype=torch.float32)
-    d_img[flat] = dirs.reshape(-1, 3)
+    d_img.index_copy_(0, flat, dirs.reshape(-1, 3))
     color = shade(world, prims, origin, d_img, t_img, kind_img, idx_img, Ks[0, 0])
     image = color.reshape(hs, ws, 3)
     depth = torch.where(torch.isfinite(t_img), t_img, torch.zeros_like(t_img)).reshape(hs, ws)
