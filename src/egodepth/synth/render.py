@@ -372,13 +372,14 @@ def value_noise(p: Tensor, table: Tensor) -> Tensor:
     f0 = torch.floor(pt)
     f = pt - f0
     w = f * f * (3 - 2 * f)
-    mul = torch.tensor(_HASH_MUL, dtype=torch.int64)[:, None]
+    mul = np.array(_HASH_MUL, dtype=np.int64)[:, None]
     # only the hash's low 16 bits index the table; they depend only on each product's low
     # 16 bits (and & distributes over ^), so each axis is masked first and the eight
-    # corner hashes are formed in int32 (the same indices as the 64-bit hash, less work)
-    h0 = f0.to(torch.int64) * mul  # i * C
-    h1 = ((h0 + mul) & 0xFFFF).to(torch.int32).numpy()  # (i + 1) * C
-    h0 = (h0 & 0xFFFF).to(torch.int32).numpy()
+    # corner hashes are formed in int32 (the same indices as the 64-bit hash, less work);
+    # the integer part runs in NumPy, about twice as fast as torch's int64 kernels here
+    h0 = f0.numpy().astype(np.int64) * mul  # i * C
+    h1 = ((h0 + mul) & 0xFFFF).astype(np.int32)  # (i + 1) * C
+    h0 = (h0 & 0xFFFF).astype(np.int32)
     hx, hy, hz = (h0[0], h1[0]), (h0[1], h1[1]), (h0[2], h1[2])
     wx = (1 - w[0], w[0])
     wy = (1 - w[1], w[1])
