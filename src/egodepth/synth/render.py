@@ -91,6 +91,35 @@ def _screen_boxes(corners: np.ndarray, R_v_from_w: np.ndarray, max_t: float) -> 
     return box
 
 
+def _tile_groups(sc: np.ndarray, n_p: int, group_cost: float) -> list[tuple[int, int]]:
+    """Split tiles sorted by primitive count sc [T] (ascending) into groups [(a, b)] that
+    minimise the padded ray-primitive tests (a group of tiles a..b-1 tests sc[b-1] slots
+    per ray) plus group_cost per group; tiles with no primitive are skipped. Dynamic
+    programming over the distinct counts (a few dozen), so it costs little per call."""
+    first = int(np.searchsorted(sc, 1))
+    if first == len(sc):
+        return []
+    vals, starts = np.unique(sc[first:], return_index=True)
+    ends = np.append(starts[1:], len(sc) - first) + first
+    starts = starts + first
+    best = [0.0] + [INF] * len(vals)
+    back = [0] * (len(vals) + 1)
+    for i in range(1, len(vals) + 1):
+        hi = float(vals[i - 1]) * n_p
+        e = int(ends[i - 1])
+        for j in range(i):
+            c = best[j] + group_cost + (e - int(starts[j])) * hi
+            if c < best[i]:
+                best[i], back[i] = c, j
+    out = []
+    i = len(vals)
+    while i > 0:
+        j = back[i]
+        out.append((int(starts[j]), int(ends[i - 1])))
+        i = j
+    return out[::-1]
+
+
 def _tile_planes(tile_uv: np.ndarray) -> np.ndarray:
     """Unit inward normals [T,4,3] of each tile's frustum side planes (through the origin)
     in the culling camera: a ray of the tile, (u, v, 1) * z with u in [umin, umax] and
@@ -199,14 +228,15 @@ def cast(
     R_v_from_w: np.ndarray,
     *,
     max_t: float = INF,
-    groups: int = 8,
+    group_cost: float = 12000.0,
 ) -> Hits:
     """Nearest hits of tiled rays from a common origin.
 
     prims: the frame's primitives (world); origin: [3] world ray origin; dirs: [T,P,3]
     float32 world-aligned directions; tile_uv: [T,4] (umin, umax, vmin, vmax) of each
     tile's rays in the culling camera whose rotation is R_v_from_w [3,3]. max_t: hits
-    farther than this count as misses. Returns Hits with [T*P] fields.
+    farther than this count as misses. group_cost: the fixed cost of one tile group, in
+    ray-primitive tests (see `_tile_groups`). Returns Hits with [T*P] fields.
     """
     n_t, n_p, _ = dirs.shape
     best_t = torch.full((n_t, n_p), INF)
@@ -249,12 +279,10 @@ def cast(
         lists[tt, torch.arange(len(tt)) - starts[tt]] = pp
         par_alive = torch.cat([par[torch.from_numpy(ids)], _DUMMY[kind][None]])
         ids_pad = torch.from_numpy(np.append(ids, 0))
-        for g in torch.tensor_split(order, min(groups, n_t)):
-            if len(g) == 0:
-                continue
-            k = int(counts[g].max())
-            if k == 0:
-                continue
+        sc = counts[order].numpy()
+        for a, b in _tile_groups(sc, n_p, group_cost):
+            g = order[a:b]
+            k = int(sc[b - 1])
             # index_select / index_copy_: much cheaper than advanced indexing on the CPU
             sel = lists.index_select(0, g)[:, :k]  # [G,K]
             pg = par_alive.index_select(0, sel.reshape(-1)).reshape(len(g), 1, k, -1)
