@@ -137,15 +137,19 @@ def _tile_planes(tile_uv: np.ndarray) -> np.ndarray:
 _FRUSTUM_MARGIN = 1e-3
 
 
-def _in_frustum(pc: np.ndarray, planes: np.ndarray, tt: np.ndarray, pp: np.ndarray):
-    """Which (tile tt, primitive pp) pairs [N] may intersect: False when the primitive's
-    bounding corners pc [M,8,3] (culling camera) all lie outside one of the tile's side
-    planes [T,4,3]. Tighter than the screen-box overlap for long slanted primitives
-    (facades and sidewalks along the street)."""
-    if len(tt) == 0:
-        return torch.zeros(0, dtype=torch.bool)
-    side = np.einsum("nkc,njc->nkj", planes[tt], pc[pp])  # [N,4,8]
-    return torch.from_numpy(~(side.max(-1) < -_FRUSTUM_MARGIN).any(-1))
+def _in_frustum(pc: np.ndarray, planes: np.ndarray) -> Tensor:
+    """[T,M] bool: False where primitive m's bounding corners pc [M,8,3] (culling camera,
+    a parallelepiped in `_corners` order) all lie outside one of tile t's side planes
+    [T,4,3]. Tighter than the screen-box overlap for long slanted primitives (facades and
+    sidewalks along the street). Over the 8 corners, max n . p = n . centre +
+    sum_a |n . half_edge_a|, so the whole table is four small matrix products."""
+    n = planes.reshape(-1, 3)  # [T*4,3]
+    centre = 0.5 * (pc[:, 0] + pc[:, 7])
+    side = n @ centre.T  # [T*4,M]
+    for corner in (4, 2, 1):  # the corners one edge away from corner 0
+        side += np.abs(n @ (0.5 * (pc[:, corner] - pc[:, 0])).T)
+    out = (side.reshape(len(planes), 4, -1) < -_FRUSTUM_MARGIN).any(1)
+    return torch.from_numpy(~out)
 
 
 def _params(prims: W.Primitives, origin: np.ndarray):
@@ -266,9 +270,8 @@ def cast(
         overlap = ((sbt[None, :, 0] <= tiles[:, None, 1]) & (sbt[None, :, 1] >= tiles[:, None, 0])
                    & (sbt[None, :, 2] <= tiles[:, None, 3])
                    & (sbt[None, :, 3] >= tiles[:, None, 2]))  # [T,M]
+        overlap &= _in_frustum(corners[ids] @ R_v_from_w.T, planes)
         tt, pp = overlap.nonzero(as_tuple=True)  # sorted by tile, then primitive
-        keep = _in_frustum(corners[ids] @ R_v_from_w.T, planes, tt.numpy(), pp.numpy())
-        tt, pp = tt[keep], pp[keep]
         counts = torch.bincount(tt, minlength=n_t)
         order = torch.argsort(counts, stable=True)
         # per tile, its overlapping primitives in index order, then padding slots that
