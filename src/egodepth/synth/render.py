@@ -626,7 +626,8 @@ def velodyne_rays(azimuth_step_deg: float = 0.08, beams: int = 64,
 @functools.lru_cache(maxsize=4)
 def _velodyne_layout(azimuth_step_deg: float):
     """Per culling sector: (R_c_from_velo [3,3], rays rr [T,P,3] float64 in the velodyne
-    frame, tile_uv [T,4], first [U] indices of the unique rays in rr.reshape(-1, 3)).
+    frame, tile_uv [T,4], first [U] indices of the unique rays in rr.reshape(-1, 3),
+    those rays [U,3]).
 
     Depends only on the scanner geometry, so it is computed once per azimuth step
     instead of per scan (it was a fifth of the scan time)."""
@@ -656,9 +657,10 @@ def _velodyne_layout(azimuth_step_deg: float):
                + ai.reshape(na, ta)[None, :, None, :] + sec * q)
         key = np.broadcast_to(key, (nb, na, tb, ta)).reshape(-1)
         _, first = np.unique(key, return_index=True)
-        for arr in (rr, tile_uv, first):
+        unique = rr.reshape(-1, 3)[first]
+        for arr in (rr, tile_uv, first, unique):
             arr.setflags(write=False)
-        out.append((R_c_from_velo, rr, tile_uv, first))
+        out.append((R_c_from_velo, rr, tile_uv, first, unique))
     return out
 
 
@@ -682,23 +684,25 @@ def render_velodyne(
         prims = world.primitives(frame)
     R_wv = T_world_from_velo[:3, :3]
     out_pts = []
-    for R_c_from_velo, rr, tile_uv, first in _velodyne_layout(float(azimuth_step_deg)):
+    for R_c_from_velo, rr, tile_uv, first, unique in _velodyne_layout(
+            float(azimuth_step_deg)):
         dirs = torch.from_numpy((rr @ R_wv.T).astype(np.float32))
         hits = cast(prims, T_world_from_velo[:3, 3], dirs, tile_uv,
                     R_c_from_velo @ R_wv.T, max_t=max_range)
         t = hits.t.numpy()[first]
-        ok = np.isfinite(t)
+        ok = np.nonzero(np.isfinite(t))[0]
         sel_rays = first[ok]
-        d_v = rr.reshape(-1, 3)[sel_rays]
-        xyz = d_v * t[ok, None]
-        kind = hits.kind.numpy()[sel_rays]
-        idx = hits.index.numpy()[sel_rays]
+        xyz = np.take(unique, ok, axis=0) * t[ok, None]
+        kind = np.take(hits.kind.numpy(), sel_rays)
+        idx = np.take(hits.index.numpy(), sel_rays)
         mats = np.zeros(len(kind), dtype=np.int64)
         for kk, arr in ((KIND_BOX, prims.box_mat), (KIND_CYL, prims.cyl_mat),
                         (KIND_SPH, prims.sph_mat)):
-            sel = kind == kk
-            if sel.any():
-                mats[sel] = arr[idx[sel]]
-        refl = W.REFLECTANCE[mats]
-        out_pts.append(np.concatenate([xyz, refl[:, None]], 1).astype(np.float32))
+            sel = np.nonzero(kind == kk)[0]
+            if len(sel):
+                mats[sel] = np.take(arr, np.take(idx, sel))
+        pts = np.empty((len(ok), 4), dtype=np.float32)
+        pts[:, :3] = xyz
+        pts[:, 3] = W.REFLECTANCE[mats]
+        out_pts.append(pts)
     return np.concatenate(out_pts, 0)
