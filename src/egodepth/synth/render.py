@@ -518,9 +518,13 @@ def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
 
     r = _rows(k == KIND_BOX)
     if len(r):
-        jj = j.index_select(0, r).numpy()
+        jt = j.index_select(0, r)
+        jj = jt.numpy()
         b = torch.from_numpy(prims.boxes[jj])
-        c, s = torch.cos(b[:, 3]), torch.sin(b[:, 3])
+        # cos/sin once per box, gathered per pixel; taken on the same strided column
+        # layout as a per-pixel gather would be, so torch runs the same (scalar) kernel
+        yaw = torch.from_numpy(prims.boxes)[:, 3]
+        c, s = torch.cos(yaw).index_select(0, jt), torch.sin(yaw).index_select(0, jt)
         q = pw.index_select(0, r) - b[:, :3]
         lx = c * q[:, 0] + s * q[:, 1]
         ly = -s * q[:, 0] + c * q[:, 1]
