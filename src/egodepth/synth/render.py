@@ -398,17 +398,18 @@ def value_noise(p: Tensor, table: Tensor) -> Tensor:
     """Smooth value noise in [0,1] at points p [N,3] (lattice spacing 1). A lattice point's
     value is table[hash(i, j, k) mod 2^16]: non-repeating at street scale, and cheaper
     than a full integer hash."""
-    # [3,N] rows: the per-axis work runs on contiguous memory
-    pt = torch.stack([p[:, 0], p[:, 1], p[:, 2]])
-    f0 = torch.floor(pt)
+    # NumPy float32 arithmetic is the same IEEE arithmetic as torch's, with less per-call
+    # overhead (about a third faster here); [3,N] rows keep the per-axis work contiguous
+    pn = p.numpy()
+    pt = np.stack([pn[:, 0], pn[:, 1], pn[:, 2]])
+    f0 = np.floor(pt)
     f = pt - f0
     w = f * f * (3 - 2 * f)
     mul = np.array(_HASH_MUL, dtype=np.int64)[:, None]
     # only the hash's low 16 bits index the table; they depend only on each product's low
     # 16 bits (and & distributes over ^), so each axis is masked first and the eight
-    # corner hashes are formed in int32 (the same indices as the 64-bit hash, less work);
-    # the integer part runs in NumPy, about twice as fast as torch's int64 kernels here
-    h0 = f0.numpy().astype(np.int64) * mul  # i * C
+    # corner hashes are formed in int32 (the same indices as the 64-bit hash, less work)
+    h0 = f0.astype(np.int64) * mul  # i * C
     h1 = ((h0 + mul) & 0xFFFF).astype(np.int32)  # (i + 1) * C
     h0 = (h0 & 0xFFFF).astype(np.int32)
     hx, hy, hz = (h0[0], h1[0]), (h0[1], h1[1]), (h0[2], h1[2])
@@ -416,15 +417,14 @@ def value_noise(p: Tensor, table: Tensor) -> Tensor:
     wy = (1 - w[1], w[1])
     wz = (1 - w[2], w[2])
     tab = table.numpy()
-    out = torch.zeros(len(p))
+    out = np.zeros(len(pn), dtype=np.float32)
     for cx in (0, 1):
         for cy in (0, 1):
             hxy = hx[cx] ^ hy[cy]
             wxy = wx[cx] * wy[cy]
             for cz in (0, 1):
-                # np.take: several times faster than torch's advanced indexing here
-                out += wxy * wz[cz] * torch.from_numpy(np.take(tab, hxy ^ hz[cz]))
-    return out
+                out += wxy * wz[cz] * np.take(tab, hxy ^ hz[cz])
+    return torch.from_numpy(out)
 
 
 def _fbm_mix(noise: list[Tensor], footprint: Tensor, freqs) -> Tensor:
