@@ -404,3 +404,61 @@ def test_procedural_drives_are_as_hard_as_kitti_and_stay_on_the_road():
         world = W.build_world(T, rng)
         assert _clearance(world, T[:, :2, 3]).min() > 1.2
     assert 0.022 < np.mean(ates) < 0.06, ates
+
+
+def test_value_noise_matches_the_64_bit_lattice_hash():
+    """The int32 / masked-hash evaluation gives exactly the definition's values:
+    table[(i*73856093 ^ j*19349663 ^ k*83492791) mod 2^16], trilinearly smoothed."""
+    rng = np.random.default_rng(5)
+    p = torch.from_numpy(np.concatenate([rng.uniform(-3000, 3000, (500, 3)),
+                                         rng.uniform(-2, 2, (500, 3))]).astype(np.float32))
+    table = R._hash_table(11)
+    f0 = torch.floor(p)
+    f = p - f0
+    w = f * f * (3 - 2 * f)
+    i = f0.to(torch.int64)
+    ref = torch.zeros(len(p))
+    for cx in (0, 1):
+        for cy in (0, 1):
+            for cz in (0, 1):
+                h = (((i[:, 0] + cx) * 73856093) ^ ((i[:, 1] + cy) * 19349663)
+                     ^ ((i[:, 2] + cz) * 83492791)) & 0xFFFF
+                wt = ((w[:, 0] if cx else 1 - w[:, 0]) * (w[:, 1] if cy else 1 - w[:, 1])
+                      * (w[:, 2] if cz else 1 - w[:, 2]))
+                ref += wt * table[h]
+    assert torch.equal(R.value_noise(p, table), ref)
+    # a lattice point takes its table value
+    q = torch.tensor([[3.0, -7.0, 12.0]])
+    h = (3 * 73856093 ^ -7 * 19349663 ^ 12 * 83492791) & 0xFFFF
+    assert R.value_noise(q, table).item() == table[h].item()
+
+
+def test_culled_cast_equals_brute_force():
+    """Screen-box + frustum culling and tile grouping never drop a primitive a ray hits:
+    the tiled caster gives the same nearest hit as testing every box on every ray."""
+    rng = np.random.default_rng(0)
+    T = tr.procedural_trajectory(6, rng)
+    wd = W.build_world(T, rng)
+    rig = kitti_rig(SIZE)
+    T_wc = (T @ np.linalg.inv(rig.T_cam_from_imu(2)))[3]
+    prims = wd.primitives(3)
+    w_, h_ = SIZE
+    idx, _, _ = R._tile_pixels(w_, h_, 16)
+    K = rig.K
+    xn = ((idx % w_) - K[0, 2]) / K[0, 0]
+    yn = ((idx // w_) - K[1, 2]) / K[1, 1]
+    tile_uv = np.stack([xn.min(1), xn.max(1), yn.min(1), yn.max(1)], -1)
+    Rwc = T_wc[:3, :3]
+    dirs = torch.from_numpy((np.stack([xn, yn, np.ones_like(xn)], -1) @ Rwc.T)
+                            .astype(np.float32))
+    origin = T_wc[:3, 3]
+    hits = R.cast(prims, origin, dirs, tile_uv, Rwc.T)
+    box_p = R._params(prims, origin)[0]
+    t_all = R._hit_boxes(dirs.reshape(1, -1, 1, 3), box_p[None, None])[0]  # [N,M]
+    t_box, i_box = t_all.min(-1)
+    is_box = hits.kind == R.KIND_BOX
+    assert is_box.sum() > 0.2 * len(is_box)
+    assert torch.equal(hits.index[is_box], i_box[is_box])
+    assert torch.equal(hits.t[is_box], t_box[is_box])
+    # where no box was reported, no box is nearer than the reported hit
+    assert (t_box[~is_box] >= hits.t[~is_box]).all()
