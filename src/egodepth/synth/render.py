@@ -270,7 +270,12 @@ def cast(
         overlap = ((sbt[None, :, 0] <= tiles[:, None, 1]) & (sbt[None, :, 1] >= tiles[:, None, 0])
                    & (sbt[None, :, 2] <= tiles[:, None, 3])
                    & (sbt[None, :, 3] >= tiles[:, None, 2]))  # [T,M]
-        overlap &= _in_frustum(corners[ids] @ R_v_from_w.T, planes)
+        # for a primitive wholly in front of the camera the side-plane test is the
+        # screen-box test; it only tightens those reaching behind (whole-plane boxes)
+        behind = np.nonzero(np.isinf(sb[ids, 0]))[0]
+        if len(behind):
+            cols = torch.from_numpy(behind)
+            overlap[:, cols] &= _in_frustum(corners[ids[behind]] @ R_v_from_w.T, planes)
         tt, pp = overlap.nonzero(as_tuple=True)  # sorted by tile, then primitive
         counts = torch.bincount(tt, minlength=n_t)
         order = torch.argsort(counts, stable=True)
