@@ -186,7 +186,7 @@ def _hit_boxes(d: Tensor, p: Tensor) -> Tensor:
         tnear = lo if tnear is None else torch.maximum(tnear, lo)
         tfar = hi if tfar is None else torch.minimum(tfar, hi)
     ok = (tnear <= tfar) & (tnear > 1e-4)
-    return torch.where(ok, tnear, torch.full_like(tnear, INF))
+    return tnear.masked_fill_(~ok, INF)
 
 
 def _hit_cyls(d: Tensor, p: Tensor) -> Tensor:
@@ -298,7 +298,7 @@ def cast(
             tmin, kmin = t.min(-1)
             bt = best_t.index_select(0, g)
             better = (tmin < bt) & (tmin < max_t)
-            gidx = ids_pad[sel.gather(1, kmin)]
+            gidx = ids_pad.index_select(0, sel.gather(1, kmin).reshape(-1)).reshape(kmin.shape)
             best_t.index_copy_(0, g, torch.where(better, tmin, bt))
             best_kind.index_copy_(0, g, torch.where(better, torch.full_like(kmin, kind),
                                                     best_kind.index_select(0, g)))
