@@ -315,6 +315,25 @@ def _tile_pixels(w: int, h: int, tile: int) -> tuple[np.ndarray, int, int]:
     return idx.reshape(ty * tx, tile * tile), ty, tx
 
 
+@functools.lru_cache(maxsize=8)
+def _camera_layout(k: tuple[float, ...], ws: int, hs: int, tile: int):
+    """Pixel indices flat [T*P] (a tensor, not to be written), camera-frame rays d_cam
+    [T,P,3] (z = 1) and tile_uv [T,4] of a pinhole camera with intrinsics k (K [3,3]
+    flattened) at ws x hs. Independent of the pose: computed once per camera, not per
+    frame."""
+    Ks = np.array(k).reshape(3, 3)
+    idx, _, _ = _tile_pixels(ws, hs, tile)
+    u = (idx % ws).astype(np.float64)
+    v = (idx // ws).astype(np.float64)
+    xn = (u - Ks[0, 2]) / Ks[0, 0] - Ks[0, 1] * (v - Ks[1, 2]) / (Ks[0, 0] * Ks[1, 1])
+    yn = (v - Ks[1, 2]) / Ks[1, 1]
+    tile_uv = np.stack([xn.min(1), xn.max(1), yn.min(1), yn.max(1)], -1)
+    d_cam = np.stack([xn, yn, np.ones_like(xn)], -1)  # z = 1: hit t is the depth
+    for arr in (d_cam, tile_uv):
+        arr.setflags(write=False)
+    return torch.from_numpy(idx.reshape(-1)), d_cam, tile_uv
+
+
 @dataclass
 class CameraRender:
     """One rendered view. image [H,W,3] float32 in [0,1]; depth [H,W] float32 metres
@@ -354,18 +373,11 @@ def render_camera(
     Ks[1, 1] *= s
     Ks[0, 2] = (Ks[0, 2] + 0.5) * s - 0.5
     Ks[1, 2] = (Ks[1, 2] + 0.5) * s - 0.5
-    idx, _, _ = _tile_pixels(ws, hs, tile)
-    u = (idx % ws).astype(np.float64)
-    v = (idx // ws).astype(np.float64)
-    xn = (u - Ks[0, 2]) / Ks[0, 0] - Ks[0, 1] * (v - Ks[1, 2]) / (Ks[0, 0] * Ks[1, 1])
-    yn = (v - Ks[1, 2]) / Ks[1, 1]
-    tile_uv = np.stack([xn.min(1), xn.max(1), yn.min(1), yn.max(1)], -1)
+    flat, d_cam, tile_uv = _camera_layout(tuple(Ks.reshape(-1).tolist()), ws, hs, tile)
     R = T_world_from_cam[:3, :3]
-    d_cam = np.stack([xn, yn, np.ones_like(xn)], -1)  # z = 1: hit t is the depth
     dirs = torch.from_numpy((d_cam @ R.T).astype(np.float32))
     origin = T_world_from_cam[:3, 3].astype(np.float64)
     hits = cast(prims, origin, dirs, tile_uv, R.T)
-    flat = torch.from_numpy(idx.reshape(-1))
     # edge tiles repeat pixels: scatter writes identical values, any one wins
     npx = ws * hs
     t_img = torch.full((npx,), INF)
