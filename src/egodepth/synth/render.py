@@ -591,26 +591,31 @@ def shade(world, prims, origin, d, t, kind, idx, focal) -> Tensor:
     noise = fbm(ptex, footprint, table, _FBM_FREQS)
     fine = fbm(ptex * 3.7 + 11.0, footprint * 3.7, table, _FINE_FREQS)
     hue = value_noise(ptex * 0.15 + 3.0, table)[:, None]
-    # materials are disjoint, so each one's rules are evaluated on every row and applied
-    # where its mask holds
+    # materials are disjoint: facade and sidewalk rules run on their own rows only
     pattern = torch.ones(nh)
-    fm = mat == W.M_FACADE
-    # facades: a window grid in face coordinates (storeys 3 m)
-    a = along + seed_off
-    cell_a = torch.remainder(a, 3.2)
-    cell_z = torch.remainder(height, 3.0)
-    win = (cell_a > 0.8) & (cell_a < 2.4) & (cell_z > 0.9) & (cell_z < 2.4) & (height > 1.0)
-    frame = ((cell_a > 0.65) & (cell_a < 2.55) & (cell_z > 0.75) & (cell_z < 2.55)
-             & (height > 1.0) & ~win)
-    albedo = torch.where((fm & win)[:, None],
-                         torch.tensor([0.16, 0.2, 0.26]) + 0.25 * noise[:, None], albedo)
-    albedo = torch.where((fm & frame)[:, None], albedo * 0.5 + 0.35, albedo)
-    vertical = normal[:, 2].abs() < 0.5
-    pattern = torch.where(fm & ~vertical, torch.full_like(pattern, 0.6), pattern)
-    sm = mat == W.M_SIDEWALK
-    g = torch.remainder(tex[:, :2] + seed_off[:, None], 0.6)
-    grout = ((g < 0.04).any(1)) & (normal[:, 2] > 0.5)
-    pattern = torch.where(sm & grout, torch.full_like(pattern, 0.65), pattern)
+    r = _rows(mat == W.M_FACADE)
+    if len(r):
+        # facades: a window grid in face coordinates (storeys 3 m)
+        a = along.index_select(0, r) + seed_off.index_select(0, r)
+        z = height.index_select(0, r)
+        cell_a = torch.remainder(a, 3.2)
+        cell_z = torch.remainder(z, 3.0)
+        win = (cell_a > 0.8) & (cell_a < 2.4) & (cell_z > 0.9) & (cell_z < 2.4) & (z > 1.0)
+        frame = ((cell_a > 0.65) & (cell_a < 2.55) & (cell_z > 0.75) & (cell_z < 2.55)
+                 & (z > 1.0) & ~win)
+        alb = albedo.index_select(0, r)
+        alb = torch.where(win[:, None], torch.tensor([0.16, 0.2, 0.26])
+                          + 0.25 * noise.index_select(0, r)[:, None], alb)
+        alb = torch.where(frame[:, None], alb * 0.5 + 0.35, alb)
+        albedo.index_copy_(0, r, alb)
+        vertical = normal.index_select(0, r)[:, 2].abs() < 0.5
+        pattern.index_copy_(0, r, torch.where(vertical, 1.0, 0.6))
+    r = _rows(mat == W.M_SIDEWALK)
+    if len(r):
+        g = torch.remainder(tex.index_select(0, r)[:, :2]
+                            + seed_off.index_select(0, r)[:, None], 0.6)
+        grout = ((g < 0.04).any(1)) & (normal.index_select(0, r)[:, 2] > 0.5)
+        pattern.index_copy_(0, r, torch.where(grout, 0.65, 1.0))
     cm = mat == W.M_CAR
     pattern = torch.where(cm & (height < 0.45), torch.full_like(pattern, 0.25), pattern)
     strength = torch.full((nh,), 0.55)
