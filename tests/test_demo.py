@@ -1,17 +1,6 @@
 import json
 
-import pytest
-import torch
-
 from egodepth.demo import DemoSettings, run_demo
-
-
-@pytest.fixture
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):

@@ -17,15 +17,7 @@ from egodepth.training.sampler import EpochBatchSampler
 from egodepth.training.system import DepthPoseSystem
 from egodepth.training.trainer import TrainingDiverged, train
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # two cores shared by several jobs: one intra-op thread avoids spin-wait contention
-    # (about 4x faster here); restored so other test modules keep their setting
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture
