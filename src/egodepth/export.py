@@ -85,45 +85,31 @@ def _export(
     opset: int,
     exporter: str,
 ) -> None:
+    """torch.onnx.export with a dynamic batch axis, by the dynamo or the TorchScript exporter."""
     # The exporters print progress and deprecation chatter; keep the CLI's output clean.
-    sink = io.StringIO()
     onnx_log = logging.getLogger("torch.onnx")
     level = onnx_log.level
     onnx_log.setLevel(logging.ERROR)
     try:
-        with warnings.catch_warnings(), contextlib.redirect_stdout(sink):
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
             warnings.simplefilter("ignore")
-            _torch_onnx_export(module, args, path, input_names=input_names,
-                            output_names=output_names, opset=opset, exporter=exporter)
+            if exporter == "dynamo":
+                batch = torch.export.Dim("batch", min=1, max=4096)
+                shapes = {name: {0: batch} for name in input_names}
+                program = torch.onnx.export(
+                    module, args, dynamo=True, input_names=input_names,
+                    output_names=output_names, dynamic_shapes=shapes, opset_version=opset,
+                    verbose=False, optimize=True,
+                )
+                program.save(str(path))
+            else:
+                axes = {name: {0: "batch"} for name in input_names + output_names}
+                torch.onnx.export(
+                    module, args, str(path), dynamo=False, input_names=input_names,
+                    output_names=output_names, dynamic_axes=axes, opset_version=opset,
+                )
     finally:
         onnx_log.setLevel(level)
-
-
-def _torch_onnx_export(
-    module: nn.Module,
-    args: tuple[Tensor, ...],
-    path: Path,
-    *,
-    input_names: list[str],
-    output_names: list[str],
-    opset: int,
-    exporter: str,
-) -> None:
-    if exporter == "dynamo":
-        batch = torch.export.Dim("batch", min=1, max=4096)
-        shapes = {name: {0: batch} for name in input_names}
-        program = torch.onnx.export(
-            module, args, dynamo=True, input_names=input_names,
-            output_names=output_names, dynamic_shapes=shapes, opset_version=opset,
-            verbose=False, optimize=True,
-        )
-        program.save(str(path))
-    else:
-        axes = {name: {0: "batch"} for name in input_names + output_names}
-        torch.onnx.export(
-            module, args, str(path), dynamo=False, input_names=input_names,
-            output_names=output_names, dynamic_axes=axes, opset_version=opset,
-        )
 
 
 def _add_metadata(path: Path, props: dict[str, str]) -> None:
