@@ -29,6 +29,11 @@ class LossConfig:
     bf_weight: float = 0.1  # lambda_bf: backward-forward consistency, paper eq. (BF)
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
+    # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
+    min_reprojection: bool = False
+    # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
+    # a static camera, objects moving with it); needs min_reprojection
+    automask: bool = False
 
 
 @dataclass

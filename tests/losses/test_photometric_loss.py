@@ -3,7 +3,12 @@ import math
 import pytest
 import torch
 
-from egodepth.losses import photometric_error, photometric_loss, reduce_photometric
+from egodepth.losses import (
+    min_reprojection,
+    photometric_error,
+    photometric_loss,
+    reduce_photometric,
+)
 
 
 def test_identical_images_give_zero():
@@ -61,3 +66,32 @@ def test_bad_shapes_raise():
     err = torch.rand(1, 2, 1, 4, 4)
     with pytest.raises(ValueError, match="mask"):
         reduce_photometric(err, torch.ones_like(err), torch.ones(1, 3, 1, 4, 4))
+
+
+def test_min_reprojection_takes_the_best_valid_source():
+    error = torch.tensor([0.3, 0.1]).view(1, 2, 1, 1, 1).expand(1, 2, 1, 2, 2).clone()
+    valid = torch.ones_like(error)
+    valid[0, 1, 0, 0, 0] = 0  # source 1 is occluded / outside at one pixel
+    best, keep, index = min_reprojection(error, valid)
+    assert torch.allclose(best[0, 0, 0], torch.tensor([[0.3, 0.1], [0.1, 0.1]]))
+    assert keep.all() and index[0, 0, 0, 0, 0] == 0 and index[0, 0, 0, 1, 1] == 1
+    valid[0, :, 0, 1, 1] = 0  # no source valid: dropped, error 0
+    best, keep, _ = min_reprojection(error, valid)
+    assert keep[0, 0, 0, 1, 1] == 0 and best[0, 0, 0, 1, 1] == 0
+    # the loss is a mean over the pixels kept
+    assert torch.isclose(reduce_photometric(best, keep), torch.tensor((0.3 + 0.1 + 0.1) / 3))
+
+
+def test_automask_drops_pixels_the_unwarped_source_explains():
+    error = torch.full((1, 2, 1, 1, 3), 0.2)
+    valid = torch.ones_like(error)
+    identity = torch.tensor([0.5, 0.1, 0.2]).view(1, 1, 1, 1, 3).repeat(1, 2, 1, 1, 1)
+    _, keep, _ = min_reprojection(error, valid, identity)
+    assert keep.flatten().tolist() == [1.0, 0.0, 0.0]  # ties are dropped too
+
+
+def test_min_reprojection_gradient_reaches_only_the_chosen_source():
+    error = torch.tensor([0.3, 0.1]).view(1, 2, 1, 1, 1).requires_grad_()
+    best, keep, _ = min_reprojection(error, torch.ones(1, 2, 1, 1, 1))
+    reduce_photometric(best, keep).backward()
+    assert error.grad.flatten().tolist() == [0.0, 1.0]

@@ -220,3 +220,29 @@ def test_mismatched_networks_raise():
     bad.K = bad.K[:, :2]
     with pytest.raises(ValueError, match="batch.K"):
         system(bad)
+
+
+def test_min_reprojection_and_automask_in_the_system():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    cfg.loss.min_reprojection = True
+    good = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)(batch)
+    wrong_pose = TRUE_POSES.clone()
+    wrong_pose[:, 0] += 0.2
+    bad = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(wrong_pose), cfg)(batch)
+    assert bad.terms["photometric"] > 5 * good.terms["photometric"]
+    # a camera that does not move: the unwarped sources explain every pixel, nothing is left
+    cfg.loss.automask = True
+    still = Batch(tgt=batch.tgt, srcs=batch.tgt[:, None].repeat(1, 2, 1, 1, 1), K=batch.K)
+    out = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(wrong_pose), cfg)(still)
+    assert out.terms["photometric"] == 0
+    # moving camera: the true motion keeps most pixels and beats the unwarped sources
+    moving = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)(batch)
+    assert 0 < moving.terms["photometric"] <= good.terms["photometric"] + 1e-6
+
+
+def test_automask_needs_min_reprojection():
+    cfg = Config(variant="baseline")
+    cfg.loss.automask = True
+    with pytest.raises(ValueError, match="min_reprojection"):
+        DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)

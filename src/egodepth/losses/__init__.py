@@ -2,13 +2,19 @@
 
 from egodepth.losses.consistency import backward_forward_loss
 from egodepth.losses.explainability import mask_regularizer
-from egodepth.losses.photometric import photometric_error, photometric_loss, reduce_photometric
+from egodepth.losses.photometric import (
+    min_reprojection,
+    photometric_error,
+    photometric_loss,
+    reduce_photometric,
+)
 from egodepth.losses.smoothness import edge_aware_smoothness
 
 __all__ = [
     "backward_forward_loss",
     "edge_aware_smoothness",
     "mask_regularizer",
+    "min_reprojection",
     "photometric_error",
     "photometric_loss",
     "reduce_photometric",

@@ -8,6 +8,7 @@ summed as in the paper and SfMLearner; pixels are averaged over the batch's vali
 
 from __future__ import annotations
 
+import torch
 from kornia.metrics import ssim
 from torch import Tensor
 
@@ -64,6 +65,33 @@ def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None)
     # |V_s|: valid pixels of source s over the batch; clamp so an all-invalid source gives 0.
     count = valid.sum((0, 2, 3, 4)).clamp(min=1.0)
     return (weighted.sum((0, 2, 3, 4)) / count).sum()
+
+
+def min_reprojection(
+    error: Tensor, valid: Tensor, identity_error: Tensor | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
+    """monodepth2's per-pixel minimum reprojection error, optionally auto-masked.
+
+    error, valid: [B,S,1,H,W] per source; identity_error: [B,S,1,H,W] the error of the
+    unwarped sources, or None. A pixel keeps the smallest error over the sources it is valid
+    in; with identity_error it is also dropped where some unwarped source matches at least as
+    well (no parallax to learn from). Returns (error [B,1,1,H,W], valid [B,1,1,H,W], the
+    chosen source's index [B,1,1,H,W]); error is 0 where not valid.
+    """
+    if error.dim() != 5 or error.shape[2] != 1:
+        raise ValueError(f"error: expected [B,S,1,H,W], got {list(error.shape)}")
+    if valid.shape != error.shape:
+        raise ValueError(f"valid: expected {list(error.shape)}, got {list(valid.shape)}")
+    big = torch.full_like(error, torch.finfo(error.dtype).max)
+    best, index = torch.where(valid > 0, error, big).min(1, keepdim=True)
+    keep = valid.amax(1, keepdim=True)
+    if identity_error is not None:
+        if identity_error.shape != error.shape:
+            raise ValueError(
+                f"identity_error: expected {list(error.shape)}, got {list(identity_error.shape)}"
+            )
+        keep = keep * (best < identity_error.min(1, keepdim=True).values).to(keep)
+    return torch.where(keep > 0, best, torch.zeros_like(best)), keep, index
 
 
 def photometric_loss(tgt: Tensor, warped: Tensor, valid: Tensor, mask: Tensor | None = None,

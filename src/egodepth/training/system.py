@@ -7,6 +7,9 @@ SfMLearner does:
   depth = 1/disp_k, and the L1 error is weighted by the mask of that scale and averaged over
   valid pixels; summed over sources and scales. (SfMLearner's choice; monodepth2 instead
   upsamples every disparity to full resolution.)
+  With loss.min_reprojection (off by default; monodepth2, not the paper) the sum over sources
+  becomes the per-pixel minimum, and loss.automask also drops pixels that an unwarped source
+  matches at least as well (`losses.min_reprojection`).
 - mask: ExpNet's E_k per source (baseline, bf) or the attention alpha of scale k
   (attention, bf_attention; `DispOutput.alpha_at_disp_scales`), one map of the target used for
   every source (paper III-C).
@@ -36,6 +39,7 @@ from egodepth.losses import (
     backward_forward_loss,
     edge_aware_smoothness,
     mask_regularizer,
+    min_reprojection,
     photometric_error,
     reduce_photometric,
 )
@@ -87,6 +91,8 @@ class DepthPoseSystem(nn.Module):
             )
         if not 1 <= cfg.loss.num_scales <= 4:
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
+        if cfg.loss.automask and not cfg.loss.min_reprojection:
+            raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
         self.disp_net = disp_net
         self.pose_net = pose_net
         self.cfg = cfg
@@ -115,6 +121,18 @@ class DepthPoseSystem(nn.Module):
         T_all = out.T_src_from_tgt(self.rotation).reshape(b, s, s, 4, 4)
         idx = torch.arange(s, device=srcs.device)
         return T_all[:, idx, idx]
+
+    def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
+                               tgt: Tensor, srcs: Tensor) -> Tensor:
+        """monodepth2's variant of L_p at one scale: the per-pixel minimum over sources
+        (auto-masked if configured), weighted by the chosen source's mask."""
+        identity = None
+        if self.cfg.loss.automask:
+            identity = photometric_error(tgt, srcs, ssim_weight=self.cfg.loss.ssim_weight)
+        best, keep, index = min_reprojection(error, valid, identity)
+        if mask is not None and mask.shape[1] > 1:  # one explainability mask per source
+            mask = mask.gather(1, index)
+        return reduce_photometric(best, keep, mask)
 
     def forward(self, batch: Batch) -> StepOutput:
         tgt, srcs, K = batch.tgt, batch.srcs, batch.K
@@ -170,7 +188,12 @@ class DepthPoseSystem(nn.Module):
                             f"mask at scale {k}: expected {h}x{w}, got {list(mask.shape)}"
                         )
                     reg = reg + mask_regularizer(mask)
-                photo = photo + reduce_photometric(error, valid, mask)
+                if lw.min_reprojection:
+                    photo = photo + self._min_reprojection_loss(
+                        error, valid, mask, tgt_k, srcs_k.reshape(b, s, 3, h, w)
+                    )
+                else:
+                    photo = photo + reduce_photometric(error, valid, mask)
                 smooth = smooth + edge_aware_smoothness(disp, tgt_k) / 2**k
                 if k == 0:
                     finest = (warped, error * valid, valid, mask)
