@@ -20,6 +20,12 @@ ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 class ModelConfig:
     width: float = 1.0  # channel multiplier of DispNet/PoseNet; 1.0 = the paper's networks
     rotation: str = "euler"  # pose parametrization: euler (SfMLearner) | quat | axis_angle | 6d
+    # PoseNet output scales (SfMLearner: 0.01 for both). Monocular depth takes whatever scale
+    # the translations give it; where depths come out small, a lateral translation moves
+    # pixels far more per unit of output than a rotation does, and the network learns to
+    # fake yaw with sideways motion. A larger rotation scale removes that bias.
+    pose_translation_scale: float = 0.01
+    pose_rotation_scale: float = 0.01
 
 
 @dataclass

@@ -80,3 +80,19 @@ def test_bad_input_raises():
         net(torch.rand(1, 3, 32, 96), torch.rand(1, 3, 3, 32, 96))
     with pytest.raises(ValueError, match="rotation"):
         PoseNet(rotation="rodrigues")
+
+
+def test_translation_and_rotation_scales_apply_to_their_own_dims():
+    torch.manual_seed(0)
+    ref = PoseNet(width=0.25)
+    scaled = PoseNet(width=0.25, translation_scale=0.02, rotation_scale=0.1)
+    scaled.load_state_dict(ref.state_dict())
+    tgt, srcs = torch.rand(1, 3, 32, 96), torch.rand(1, 2, 3, 32, 96)
+    a, b = ref(tgt, srcs).pose_vec, scaled(tgt, srcs).pose_vec
+    assert torch.allclose(b[..., :3], 2 * a[..., :3])
+    assert torch.allclose(b[..., 3:], 10 * a[..., 3:])
+    cfg = Config()
+    cfg.model.pose_rotation_scale = 0.1
+    assert build_pose_net(cfg).rotation_scale == 0.1
+    with pytest.raises(ValueError, match="rotation_scale"):
+        PoseNet(rotation_scale=0)

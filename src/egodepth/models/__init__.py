@@ -27,6 +27,8 @@ def build_pose_net(cfg: Config) -> PoseNet:
         explainability=cfg.uses_explainability,
         width=cfg.model.width,
         rotation=cfg.model.rotation,
+        translation_scale=cfg.model.pose_translation_scale,
+        rotation_scale=cfg.model.pose_rotation_scale,
     )
 
 

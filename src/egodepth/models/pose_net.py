@@ -4,8 +4,9 @@ Input: the target and its S sources stacked on channels, target first, then the 
 the order given (SfMLearner and SfmLearner-Pytorch put the target first); each image is
 mapped from [0,1] to [-1,1] inside, as DispNet does. Encoder: 7 stride-2 convs, 16-32-64-128-
 256-256-256 channels (times `width`), kernels 7-5-3-3-3-3-3. Pose head: a 1x1 conv to
-S * POSE_DIMS[rotation] channels, averaged over space and scaled by 0.01 (SfMLearner), so a
-fresh network predicts near-identity motion.
+S * POSE_DIMS[rotation] channels, averaged over space and scaled by 0.01 (SfMLearner; the
+translation and rotation scales can be set apart, see ModelConfig), so a fresh network
+predicts near-identity motion.
 
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
@@ -56,7 +57,8 @@ class PoseNet(nn.Module):
     """(tgt [B,3,H,W], srcs [B,S,3,H,W]) in [0,1] -> PoseOutput with S = num_sources."""
 
     def __init__(self, *, num_sources: int = 2, explainability: bool = False,
-                 width: float = 1.0, rotation: str = "euler"):
+                 width: float = 1.0, rotation: str = "euler",
+                 translation_scale: float = 0.01, rotation_scale: float = 0.01):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -64,7 +66,14 @@ class PoseNet(nn.Module):
             raise ValueError(f"width: expected > 0, got {width}")
         if rotation not in POSE_DIMS:
             raise ValueError(f"rotation: expected one of {sorted(POSE_DIMS)}, got {rotation!r}")
+        if translation_scale <= 0 or rotation_scale <= 0:
+            raise ValueError(
+                f"translation_scale, rotation_scale: expected > 0, got {translation_scale}, "
+                f"{rotation_scale}"
+            )
         self.num_sources = num_sources
+        self.translation_scale = translation_scale
+        self.rotation_scale = rotation_scale
         self.explainability = explainability
         self.width = width
         self.rotation = rotation
@@ -104,7 +113,10 @@ class PoseNet(nn.Module):
             x = stage(x)
             feats.append(x)
         pose = self.pose_pred(feats[6]).mean((2, 3))
-        pose_vec = 0.01 * pose.reshape(b, s, self.pose_dims)
+        pose = pose.reshape(b, s, self.pose_dims)
+        pose_vec = torch.cat(
+            [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
+        )
 
         masks = None
         if self.explainability and with_masks:
