@@ -343,6 +343,8 @@ def test_cli_refuses_non_empty_folder(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
     assert (tmp_path / "x.txt").read_text() == "keep me"
     assert main(["synth", "--out", str(tmp_path / "n"), "--size", "4x4"]) == 2
+    assert main(["synth", "--out", str(tmp_path / "t"), "--threads", "0"]) == 2
+    assert "--threads" in capsys.readouterr().err
 
 
 def test_cli_writes_a_world_with_preview(tmp_path):

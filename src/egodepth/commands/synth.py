@@ -36,6 +36,9 @@ def add_arguments(parser) -> None:
                         help="also write 16-bit depth PNGs in millimetres")
     parser.add_argument("--supersample", type=int, default=1,
                         help="rays per pixel side for anti-aliasing (default 1)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads while rendering (default 1; 2 is faster only on "
+                             "an otherwise idle 2-core machine)")
     parser.add_argument("--force", action="store_true", help="write into a non-empty folder")
     parser.add_argument("--preview", action="store_true",
                         help="write OUT/synth_preview.png: frames, depth, motion masks")
@@ -45,7 +48,7 @@ def run(args) -> int:
     from egodepth.synth import synthesize
 
     size = _size(args.size)
-    for name in ("drives", "frames", "supersample"):
+    for name in ("drives", "frames", "supersample", "threads"):
         if getattr(args, name) < 1:
             raise InputError(f"--{name}: expected >= 1, got {getattr(args, name)}")
     if not 0 < args.velo_azimuth_step <= 10:
@@ -55,6 +58,7 @@ def run(args) -> int:
         seed=args.seed, trajectory=args.trajectory, stereo=args.stereo, force=args.force,
         progress=True, velodyne=not args.no_velodyne, velo_azimuth_step=args.velo_azimuth_step,
         depth_png=args.depth_png, supersample=args.supersample, preview=args.preview,
+        threads=args.threads,
     )
     for label, root in (("raw", s.raw_root), ("odometry", s.odometry_root)):
         if root is not None:

@@ -94,7 +94,8 @@ def synthesize(
     i * frames); default procedural. velo_azimuth_step: degrees between velodyne firings
     (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
-    tensors are small, and one thread was ~10x faster than two on the shared 2-core box.
+    tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
+    10x when another job holds a core, so one is the default.
     Raises InputError when `out` is a non-empty folder and not `force`.
     """
     import torch
