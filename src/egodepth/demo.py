@@ -20,7 +20,7 @@ from egodepth import pipeline
 @dataclass
 class DemoSettings:
     out: Path
-    minutes: float = 8.0  # training wall time; the whole demo takes about this + 5 minutes
+    minutes: float = 10.0  # training wall time; the whole demo takes about this + 2 minutes
     drives: int = 4  # rendered drives; the last one is held out for evaluation
     frames: int = 100  # frames per drive (10 Hz)
     render_size: tuple[int, int] = (416, 128)  # (W, H) of the rendered world

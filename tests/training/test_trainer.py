@@ -164,6 +164,7 @@ def test_cli_nan_exit_is_one_line_and_nonzero(fake_data, tmp_path, monkeypatch, 
     args = ["train", "--config", "cpu_small", "--data", str(tmp_path), "--out"]
     args += [str(tmp_path / "run"), "--device", "cpu", "--no-progress"]
     args += ["model.width=0.25", "data.height=32", "data.width=96", "data.num_workers=0"]
+    args += ["data.snippet_length=3"]  # the fake data carry 3-frame snippets
     args += ["optim.batch_size=2", "train.max_steps=3"]
     assert main(args) == 3
     err = capsys.readouterr().err.strip()

@@ -11,8 +11,8 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    parser.add_argument("--minutes", type=float, default=8.0,
-                        help="training wall time (default 8; the demo adds ~5 min around it)")
+    parser.add_argument("--minutes", type=float, default=10.0,
+                        help="training wall time (default 10; the demo adds ~2 min around it)")
     parser.add_argument("--drives", type=int, default=4, help="drives to render (last = test)")
     parser.add_argument("--frames", type=int, default=100, help="frames per drive")
     parser.add_argument("--seed", type=int, default=0)
