@@ -435,6 +435,22 @@ def test_value_noise_matches_the_64_bit_lattice_hash():
     assert R.value_noise(q, table).item() == table[h].item()
 
 
+def test_fbm_skips_only_octaves_that_are_faded_out():
+    """fbm evaluates an octave only where its fade is > 0; the result must equal evaluating
+    every octave everywhere, bit for bit."""
+    torch.manual_seed(0)
+    p = torch.rand(500, 3) * 40
+    footprint = torch.rand(500) * 0.5  # spans all-on, partly-faded and fully-faded rows
+    table = R._hash_table(3)
+    freqs = (0.7, 2.3, 7.0)
+    ref = torch.zeros(500)
+    for k, fr in enumerate(freqs):
+        fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
+        ref += 0.5**k * (0.5 + fade * (R.value_noise(p * fr + 17.3 * k, table) - 0.5))
+    ref /= sum(0.5**k for k in range(3))
+    assert torch.equal(R.fbm(p, footprint, table, freqs), ref)
+
+
 def test_culled_cast_equals_brute_force():
     """Screen-box + frustum culling and tile grouping never drop a primitive a ray hits:
     the tiled caster gives the same nearest hit as testing every box on every ray."""

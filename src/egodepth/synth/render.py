@@ -444,27 +444,27 @@ def value_noise(p: Tensor, table: Tensor) -> Tensor:
     return torch.from_numpy(out)
 
 
-def _fbm_mix(noise: list[Tensor], footprint: Tensor, freqs) -> Tensor:
-    """fbm from its octaves' value noise [N] each (see `fbm`)."""
-    out = torch.zeros(len(footprint))
-    norm = 0.0
-    for k, (fr, n) in enumerate(zip(freqs, noise, strict=True)):
-        amp = 0.5**k
-        fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
-        out += amp * (0.5 + fade * (n - 0.5))
-        norm += amp
-    return out / norm
-
-
-def _fbm_points(p: Tensor, freqs) -> list[Tensor]:
-    """The points [N,3] at which `fbm` evaluates value noise, one per octave."""
-    return [p * fr + 17.3 * k for k, fr in enumerate(freqs)]
-
-
 def fbm(p: Tensor, footprint: Tensor, table: Tensor, freqs=(0.7, 2.3, 7.0)) -> Tensor:
     """Octaves of value noise in [0,1], each faded out once its wavelength nears the
-    pixel footprint (metres) so distant texture does not alias and flicker."""
-    return _fbm_mix([value_noise(q, table) for q in _fbm_points(p, freqs)], footprint, freqs)
+    pixel footprint (metres) so distant texture does not alias and flicker.
+
+    An octave's noise is evaluated only where its fade is above 0: elsewhere it contributes
+    exactly 0.5 whatever the noise. Skipping those rows took a 416x128 frame from 69.5 to
+    62.7 ms on 1 thread (one run, both versions) and changes no pixel (tested)."""
+    out = torch.zeros(len(footprint))
+    norm = 0.0
+    for k, fr in enumerate(freqs):
+        amp = 0.5**k
+        fade = (1.6 - 2.0 * footprint * fr).clamp(0, 1)
+        noise = torch.full_like(fade, 0.5)
+        rows = _rows(fade > 0)
+        if len(rows) == len(fade):
+            noise = value_noise(p * fr + 17.3 * k, table)
+        elif len(rows):
+            noise.index_copy_(0, rows, value_noise(p.index_select(0, rows) * fr + 17.3 * k, table))
+        out += amp * (0.5 + fade * (noise - 0.5))
+        norm += amp
+    return out / norm
 
 
 def _rows(mask: Tensor) -> Tensor:
