@@ -23,7 +23,7 @@ class ModelConfig:
     # PoseNet output scales (SfMLearner: 0.01 for both). Monocular depth takes whatever scale
     # the translations give it; where depths come out small, a lateral translation moves
     # pixels far more per unit of output than a rotation does, and the network learns to
-    # fake yaw with sideways motion. A larger rotation scale removes that bias.
+    # fake yaw with sideways motion. A larger rotation scale counters that (cpu_small: 0.2).
     pose_translation_scale: float = 0.01
     pose_rotation_scale: float = 0.01
 
