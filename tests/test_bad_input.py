@@ -8,9 +8,9 @@ import hashlib
 from pathlib import Path
 
 import pytest
+from bad_input import cases_data, cases_eval, cases_train
 
 from egodepth.cli import main
-from bad_input import cases_data, cases_eval, cases_train
 
 CASES = [*cases_data.CASES, *cases_train.CASES, *cases_eval.CASES]
 

@@ -14,6 +14,7 @@ from egodepth.errors import InputError
 
 VARIANTS = ("baseline", "bf", "attention", "bf_attention")
 ROTATIONS = ("euler", "quat", "axis_angle", "6d")
+SMOOTHNESS = ("edge_aware", "second_order")
 
 
 @dataclass
@@ -35,6 +36,10 @@ class LossConfig:
     bf_weight: float = 0.1  # lambda_bf: backward-forward consistency, paper eq. (BF)
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
+    # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);
+    # second_order: SfmLearner-Pytorch's unnormalised second-order term on the disparity
+    smoothness: str = "edge_aware"
+    smooth_scale_decay: float = 2.0  # scale k weighs 1/decay^k (SfMLearner 2, SfmLearner-Pyt. 2.3)
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -122,6 +127,10 @@ def _validate(cfg: Config) -> Config:
         )
     if cfg.data.snippet_length not in (3, 5):
         raise InputError(f"data.snippet_length={cfg.data.snippet_length}: expected 3 or 5")
+    if cfg.loss.smoothness not in SMOOTHNESS:
+        raise InputError(
+            f"loss.smoothness={cfg.loss.smoothness!r}: expected one of {', '.join(SMOOTHNESS)}"
+        )
     if cfg.train.precision not in ("32", "bf16", "16"):
         raise InputError(f"train.precision={cfg.train.precision!r}: expected 32, bf16 or 16")
     return cfg

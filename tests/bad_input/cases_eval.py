@@ -1,4 +1,5 @@
-"""Bad inputs to eval-depth, eval-pose, infer and export (issue #12). CASES is collected by tests/test_bad_input.py."""
+"""Bad inputs to eval-depth, eval-pose, infer and export (issue #12).
+CASES is collected by tests/test_bad_input.py."""
 
 from bad_input.case import Case
 

@@ -1,4 +1,5 @@
-"""Bad inputs to train and the config (issue #12). CASES is collected by tests/test_bad_input.py."""
+"""Bad inputs to train and the config (issue #12).
+CASES is collected by tests/test_bad_input.py."""
 
 from bad_input.case import Case
 

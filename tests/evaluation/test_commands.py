@@ -57,6 +57,11 @@ def test_eval_pose_cli_gt_predictions_score_zero(kitti_odometry, tmp_path):
     m = json.loads((out / "metrics.json").read_text())["sequences"]["09"]
     assert m["snippet"]["n_snippets"] == 26 and m["snippet"]["ate_mean"] < 1e-5
     assert m["trajectory"]["ate_rmse"] < 1e-4 and m["trajectory"]["t_err"] is None  # < 100 m
+    # perfect predictions: every axis with motion has gain 1, the heading change is the truth's
+    assert m["motion"]["axes"]["tz"]["gain"] == pytest.approx(1.0, abs=1e-4)
+    assert m["motion"]["heading_deg"]["predicted"] == pytest.approx(
+        m["motion"]["heading_deg"]["true"], abs=1e-3)
+    assert "yaw gain" in (out / "table.md").read_text()
     assert (out / "snippets" / "09" / "000025.txt").is_file()
     assert (out / "figures" / "09_six_dof.png").is_file()
     from evo.tools import file_interface
@@ -82,4 +87,5 @@ def test_eval_pose_and_depth_cli_from_checkpoint(kitti_odometry, kitti_raw, tmp_
         assert rc == 0
         m = json.loads((tmp_path / "d" / "metrics.json").read_text())
         assert 0 < m["mean"]["abs_rel"] and m["protocol"]["n_frames"] == 3
+        assert 0.0 <= m["disparity_at_cap"] <= 1.0
         assert (tmp_path / "d" / "figures" / "attention.png").is_file()

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from egodepth.losses import edge_aware_smoothness
@@ -30,3 +31,20 @@ def test_scale_invariant_when_normalised():
     disp = torch.rand(1, 1, 8, 8) + 0.1
     img = torch.rand(1, 3, 8, 8)
     assert torch.isclose(edge_aware_smoothness(disp, img), edge_aware_smoothness(5 * disp, img))
+
+
+def test_second_order_smoothness_is_zero_on_planes_and_positive_on_a_crease():
+    import torch
+
+    from egodepth.losses import second_order_smoothness
+
+    ys, xs = torch.meshgrid(torch.arange(8.0), torch.arange(12.0), indexing="ij")
+    plane = (0.3 * ys + 0.1 * xs + 2.0)[None, None]
+    assert float(second_order_smoothness(plane)) == pytest.approx(0.0, abs=1e-6)
+    crease = (plane - 0.5 * (xs - 6).abs()[None, None]).requires_grad_()
+    loss = second_order_smoothness(crease)
+    assert loss.item() > 0
+    loss.backward()
+    assert crease.grad.abs().sum() > 0
+    # unnormalised: it grows with the disparity's scale (holds disparities off the cap)
+    assert float(second_order_smoothness(2 * crease.detach())) == pytest.approx(2 * loss.item())

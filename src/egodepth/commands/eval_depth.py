@@ -58,6 +58,7 @@ def run(args) -> int:
     cache = Path(args.cache) if args.cache else out / "gt_cache"
 
     alphas: list = []
+    at_cap: list[float] = []  # per frame, checkpoints only
     moving: list = []
     samples: list = []
     if args.predictions:
@@ -87,12 +88,17 @@ def run(args) -> int:
             if not p.is_file():
                 raise InputError(f"{p}: image not found")
 
+        from egodepth.evaluation.motion import cap_fraction
+
+        cap = disp_net.alpha + disp_net.beta  # DispNet's largest disparity
+
         def generate():
             it = predict_depths(
                 disp_net, paths, cfg.data.height, cfg.data.width, device, args.batch_size,
                 attention=True,
             )
             for i, (depth, alpha) in enumerate(it):
+                at_cap.append(cap_fraction(1.0 / depth, cap))
                 dense = D.read_dense_gt(root, frames[i])
                 if alpha is not None and dense is not None:
                     alphas.append(alpha)
@@ -112,6 +118,9 @@ def run(args) -> int:
     summary["source"] = str(args.predictions or args.checkpoint)
     if cfg is not None:
         summary["variant"] = getattr(cfg, "variant", None)
+    if at_cap:
+        # collapse detector: a disparity at the sigmoid's cap has no gradient left
+        summary["disparity_at_cap"] = float(np.mean(at_cap))
     if alphas:
         from egodepth.evaluation.attention import attention_motion_auc
 
@@ -136,6 +145,9 @@ def run(args) -> int:
         a = summary["attention_motion"]
         print(f"attention vs moving objects: AUC(1 - alpha) = {a['auc']:.3f}, mean alpha "
               f"moving {a['mean_alpha_moving']:.3f} / static {a['mean_alpha_static']:.3f}")
+    if "disparity_at_cap" in summary:
+        print(f"disparity at the cap (collapse detector): "
+              f"{100 * summary['disparity_at_cap']:.2f} % of pixels")
     if samples:
         _figures(out / "figures", root, frames, samples)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")

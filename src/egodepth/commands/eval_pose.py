@@ -39,6 +39,7 @@ def run(args) -> int:
     from egodepth.data.kitti_odometry import image_paths, read_poses, read_times
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
+    from egodepth.evaluation.motion import diagnostics_table, motion_diagnostics
     from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
     from egodepth.visualize import six_dof_figure, trajectory_figure
 
@@ -122,7 +123,8 @@ def run(args) -> int:
         d = P.result_dict(snip)
         rows = d.pop("per_snippet")
         per_snippet_rows += [{"sequence": seq, **r} for r in rows]
-        summary["sequences"][seq] = {"snippet": d, "trajectory": P.result_dict(tres)}
+        summary["sequences"][seq] = {"snippet": d, "trajectory": P.result_dict(tres),
+                                     "motion": motion_diagnostics(traj, gt0)}
         table_rows[seq] = (snip.ate_mean, snip.ate_std)
         traj_rows[seq] = P.result_dict(tres)
 
@@ -142,10 +144,13 @@ def run(args) -> int:
         sequences,
     )
     t3 = trajectory_table(traj_rows)
-    (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n")
+    t4 = diagnostics_table({seq: summary["sequences"][seq]["motion"] for seq in sequences})
+    (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n\n" + t4 + "\n")
     print("KITTI odometry, snippet ATE (SfMLearner protocol), metres, mean ± std")
     print(t2)
     print("\nFull trajectory (chained, Sim(3)-aligned)")
     print(t3)
+    print("\nPer-frame motion, predicted vs true: least-squares gain (correlation), heading change")
+    print(t4)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")
     return 0

@@ -8,7 +8,7 @@ from egodepth.losses.photometric import (
     photometric_loss,
     reduce_photometric,
 )
-from egodepth.losses.smoothness import edge_aware_smoothness
+from egodepth.losses.smoothness import edge_aware_smoothness, second_order_smoothness
 
 __all__ = [
     "backward_forward_loss",
@@ -18,4 +18,5 @@ __all__ = [
     "photometric_error",
     "photometric_loss",
     "reduce_photometric",
+    "second_order_smoothness",
 ]

@@ -35,3 +35,23 @@ def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True) 
         iy = (img[..., 1:, :] - img[..., :-1, :]).abs().mean(1, keepdim=True)
         loss = loss + (dy * (-iy).exp()).mean()
     return loss
+
+
+def second_order_smoothness(disp: Tensor) -> Tensor:
+    """disp: [B,1,h,w] -> scalar mean |d_xx D| + |d_xy D| + |d_yx D| + |d_yy D|.
+
+    SfmLearner-Pytorch's smooth_loss on the raw disparity: second order lets planes that
+    recede (the road, facades) keep their linear disparity ramp for free, where a first-order
+    term pulls them towards fronto-parallel; and being unnormalised, it grows with the
+    disparity itself, which holds disparities away from DispNet's sigmoid cap.
+    """
+    if disp.dim() != 4 or disp.shape[1] != 1:
+        raise ValueError(f"disp: expected [B,1,h,w], got {list(disp.shape)}")
+    loss = disp.new_zeros(())
+    dx = disp[..., :, 1:] - disp[..., :, :-1]
+    dy = disp[..., 1:, :] - disp[..., :-1, :]
+    for d in (dx[..., :, 1:] - dx[..., :, :-1], dx[..., 1:, :] - dx[..., :-1, :],
+              dy[..., :, 1:] - dy[..., :, :-1], dy[..., 1:, :] - dy[..., :-1, :]):
+        if d.numel():
+            loss = loss + d.abs().mean()
+    return loss

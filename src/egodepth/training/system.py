@@ -42,6 +42,7 @@ from egodepth.losses import (
     min_reprojection,
     photometric_error,
     reduce_photometric,
+    second_order_smoothness,
 )
 from egodepth.models import DispNet, PoseNet
 
@@ -122,6 +123,11 @@ class DepthPoseSystem(nn.Module):
         idx = torch.arange(s, device=srcs.device)
         return T_all[:, idx, idx]
 
+    def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
+        if self.cfg.loss.smoothness == "second_order":
+            return second_order_smoothness(disp)
+        return edge_aware_smoothness(disp, img)
+
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
         """monodepth2's variant of L_p at one scale: the per-pixel minimum over sources
@@ -194,7 +200,7 @@ class DepthPoseSystem(nn.Module):
                     )
                 else:
                     photo = photo + reduce_photometric(error, valid, mask)
-                smooth = smooth + edge_aware_smoothness(disp, tgt_k) / 2**k
+                smooth = smooth + self._smoothness(disp, tgt_k) / lw.smooth_scale_decay**k
                 if k == 0:
                     finest = (warped, error * valid, valid, mask)
 

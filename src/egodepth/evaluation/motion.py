@@ -1,0 +1,94 @@
+"""Diagnostics that say why a pose or depth result is what it is (issue #11).
+
+A snippet ATE says how wrong the motion is, not how: these numbers do. For every axis of the
+per-frame motion (tx, ty, tz in the camera frame; yaw, pitch, roll about the camera's y, x, z
+axes) the least-squares gain of prediction on truth and their correlation: a PoseNet that
+sees the turns but predicts a fifth of them has yaw correlation near 1 and gain 0.2. The
+heading change over the drive is the sum of per-frame yaw, so turns beyond 180 degrees count.
+For depth, the fraction of pixels at DispNet's sigmoid cap: a collapse detector, since a
+disparity there has no gradient left and the depth never recovers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+AXES = ("tx", "ty", "tz", "yaw", "pitch", "roll")
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """[N,3,3] rotations -> [N,3] axis-angle vectors (log map), angle in [0, pi]."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, np.float64)).as_rotvec()
+
+
+def per_frame_motion(poses: np.ndarray) -> np.ndarray:
+    """poses: [N,4,4] T_world_from_cam of consecutive frames -> [N-1,6] motion of frame i+1
+    in frame i's camera axes: (tx, ty, tz, yaw, pitch, roll), yaw about y (down), pitch about
+    x (right), roll about z (forward), in radians (components of the rotation vector)."""
+    poses = np.asarray(poses, np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) < 2:
+        raise ValueError(f"poses: expected [N>=2,4,4], got {list(poses.shape)}")
+    rel = np.linalg.inv(poses[:-1]) @ poses[1:]  # T_{i from i+1}
+    rv = rotation_vector(rel[:, :3, :3])
+    return np.concatenate([rel[:, :3, 3], rv[:, [1, 0, 2]]], 1)
+
+
+def _gain_corr(pred: np.ndarray, true: np.ndarray) -> tuple[float, float]:
+    """Least-squares gain g of pred ~ g * true, and the Pearson correlation."""
+    denom = float(true @ true)
+    gain = float(pred @ true) / denom if denom > 0 else float("nan")
+    if pred.std() == 0 or true.std() == 0:
+        return gain, float("nan")
+    return gain, float(np.corrcoef(pred, true)[0, 1])
+
+
+def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
+    """pred_poses, gt_poses: [N,4,4] T_world_from_cam (any common origin, the prediction at
+    any scale). Returns {"translation_scale": s, "axes": {axis: {"gain", "correlation"}},
+    "heading_deg": {"predicted", "true", "ratio"}}.
+
+    Translations are compared after one least-squares scale s for the whole drive (monocular
+    motion has no scale of its own), so a translation gain of 1 on tz and 3 on tx reads as
+    "too much sideways motion for the forward motion it predicts". Rotations need no scale.
+    """
+    p = per_frame_motion(pred_poses)
+    g = per_frame_motion(gt_poses)
+    if p.shape != g.shape:
+        raise ValueError(f"pred_poses: expected {len(gt_poses)} poses, got {len(pred_poses)}")
+    pt, gt = p[:, :3].ravel(), g[:, :3].ravel()
+    s = float(pt @ gt) / float(pt @ pt) if float(pt @ pt) > 0 else 1.0
+    p = p.copy()
+    p[:, :3] *= s
+    axes = {}
+    for i, name in enumerate(AXES):
+        gain, corr = _gain_corr(p[:, i], g[:, i])
+        axes[name] = {"gain": gain, "correlation": corr}
+    # The yaw of frame i+1 relative to frame i about the camera's down axis: a positive
+    # value turns the camera to the right.
+    hp, ht = np.degrees(p[:, 3].sum()), np.degrees(g[:, 3].sum())
+    ratio = float(hp / ht) if abs(ht) > 1e-9 else float("nan")
+    return {"translation_scale": s, "axes": axes,
+            "heading_deg": {"predicted": float(hp), "true": float(ht), "ratio": ratio}}
+
+
+def cap_fraction(disp: np.ndarray, cap: float, *, tolerance: float = 0.01) -> float:
+    """Fraction of disparities within `tolerance` (relative) of the cap: disp >= (1-tol) cap."""
+    disp = np.asarray(disp)
+    if disp.size == 0:
+        return float("nan")
+    return float((disp >= (1.0 - tolerance) * cap).mean())
+
+
+def diagnostics_table(per_sequence: dict[str, dict]) -> str:
+    """Markdown: one row per sequence, gain/correlation per axis and the heading change."""
+    head = "| sequence | " + " | ".join(f"{a} gain (corr)" for a in AXES) \
+        + " | heading pred / true (deg) |"
+    lines = [head, "|" + "---|" * (len(AXES) + 2)]
+    for seq, d in per_sequence.items():
+        cells = [f"{d['axes'][a]['gain']:.2f} ({d['axes'][a]['correlation']:.2f})" for a in AXES]
+        h = d["heading_deg"]
+        lines.append(f"| {seq} | " + " | ".join(cells)
+                     + f" | {h['predicted']:.1f} / {h['true']:.1f} |")
+    return "\n".join(lines)

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from egodepth.evaluation.motion import cap_fraction, motion_diagnostics, per_frame_motion
+
+
+def _drive(n=60, seed=0, yaw_gain=1.0, lateral=0.0, scale=1.0):
+    """A drive forward 1 m/frame with a varying yaw rate; the 'prediction' variants scale the
+    yaw, add sideways motion and change the overall translation scale."""
+    rng = np.random.default_rng(seed)
+    yaw = 0.03 * np.sin(np.linspace(0, 3, n - 1)) + 0.002 * rng.standard_normal(n - 1)
+    poses = [np.eye(4)]
+    for i in range(n - 1):
+        rel = np.eye(4)
+        rel[:3, :3] = Rotation.from_rotvec([0.0, yaw_gain * yaw[i], 0.0]).as_matrix()
+        rel[:3, 3] = [lateral * yaw[i] * 30, 0.0, 1.0]
+        rel[:3, 3] *= scale
+        poses.append(poses[-1] @ rel)
+    return np.stack(poses), yaw
+
+
+def test_per_frame_motion_recovers_the_relative_motion():
+    poses, yaw = _drive()
+    m = per_frame_motion(poses)
+    assert m.shape == (len(poses) - 1, 6)
+    np.testing.assert_allclose(m[:, 3], yaw, atol=1e-12)  # yaw about the camera's y
+    np.testing.assert_allclose(m[:, 2], 1.0, atol=1e-12)
+    np.testing.assert_allclose(m[:, [0, 1, 4, 5]], 0.0, atol=1e-12)
+
+
+def test_a_known_yaw_gain_comes_out_at_any_translation_scale():
+    gt, yaw = _drive()
+    pred, _ = _drive(yaw_gain=0.2, scale=0.13)
+    d = motion_diagnostics(pred, gt)
+    assert d["axes"]["yaw"]["gain"] == pytest.approx(0.2, rel=1e-9)
+    assert d["axes"]["yaw"]["correlation"] == pytest.approx(1.0, abs=1e-9)
+    assert d["translation_scale"] == pytest.approx(1 / 0.13, rel=1e-9)
+    assert d["axes"]["tz"]["gain"] == pytest.approx(1.0, rel=1e-9)
+    h = d["heading_deg"]
+    assert h["true"] == pytest.approx(np.degrees(yaw.sum()), rel=1e-9)
+    assert h["ratio"] == pytest.approx(0.2, rel=1e-9)
+
+
+def test_faked_turning_shows_as_sideways_gain():
+    gt, _ = _drive(lateral=0.0)
+    gt_side, _ = _drive(lateral=1.0)
+    pred, _ = _drive(yaw_gain=0.0, lateral=1.0)
+    d = motion_diagnostics(pred, gt_side)
+    assert d["axes"]["tx"]["gain"] == pytest.approx(1.0, rel=1e-6)
+    assert d["axes"]["yaw"]["gain"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="pred_poses"):
+        motion_diagnostics(pred[:-1], gt)
+
+
+def test_cap_fraction_counts_disparities_within_one_percent_of_the_cap():
+    disp = np.array([10.01, 9.92, 9.90, 5.0, 0.5])
+    assert cap_fraction(disp, 10.01) == pytest.approx(2 / 5)
+    assert cap_fraction(np.full((4, 4), 10.01), 10.01) == 1.0
