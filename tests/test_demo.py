@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from egodepth.demo import DemoSettings, run_demo
 
 
@@ -26,3 +28,27 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     stamp = (s.out / "run" / "last.pt").stat().st_mtime_ns
     run_demo(s, progress=False)
     assert (s.out / "run" / "last.pt").stat().st_mtime_ns == stamp
+
+
+def test_demo_budget_is_steps_and_the_same_seed_gives_the_same_numbers(tmp_path, one_thread):
+    def demo(out):
+        s = DemoSettings(
+            out=out, steps=4, drives=2, frames=12, render_size=(104, 32),
+            velo_azimuth_step=1.0,
+            overrides=["data.height=32", "data.width=104", "model.width=0.25",
+                       "data.num_workers=0", "train.val_every=0", "train.image_every=0"],
+        )
+        run_demo(s, progress=False)
+        done = json.loads((out / "run" / "done.json").read_text())
+        depth = json.loads((out / "eval" / "model" / "depth" / "metrics.json").read_text())
+        pose = json.loads((out / "eval" / "model" / "pose" / "metrics.json").read_text())
+        return done, depth["mean"], pose["sequences"]
+
+    a, b = demo(tmp_path / "a"), demo(tmp_path / "b")
+    assert a[0] == {"steps": 4, "stopped_by": "steps"}
+    assert a[0] == b[0]
+    for k, v in a[1].items():
+        assert b[1][k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
+    for seq, r in a[2].items():
+        assert b[2][seq]["snippet"]["ate_mean"] == pytest.approx(r["snippet"]["ate_mean"],
+                                                                 rel=1e-6)

@@ -1,7 +1,7 @@
 """`egodepth demo`: the whole chain on a small synthetic world, on a CPU, in minutes.
 
 Renders a world in both KITTI layouts, prepares its training drives, trains bf_attention
-(the paper's full model) for a wall-time budget, evaluates depth (Eigen protocol) and pose
+(the paper's full model) for a step budget, evaluates depth (Eigen protocol) and pose
 (snippet ATE) on the held-out drive, and writes report.md / report.html beside two trivial
 baselines, so a reader sees whether anything was learned.
 """
@@ -16,11 +16,16 @@ from pathlib import Path
 
 from egodepth import pipeline
 
+DEFAULT_STEPS = 1500
+
 
 @dataclass
 class DemoSettings:
     out: Path
-    minutes: float = 10.0  # training wall time; the whole demo takes about this + 2 minutes
+    # Training budget in optimizer steps, so that the same seed gives the same numbers on
+    # any machine; the default fits ~10 minutes of training on a 2-core CPU.
+    steps: int = DEFAULT_STEPS
+    minutes: float = 0.0  # optional wall-time cap on training (0 = none; machine-dependent)
     drives: int = 4  # rendered drives; the last one is held out for evaluation
     frames: int = 100  # frames per drive (10 Hz)
     render_size: tuple[int, int] = (416, 128)  # (W, H) of the rendered world
@@ -57,8 +62,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
                                 progress=progress)
     timings["render"] = time.perf_counter() - t0
 
-    cfg = load_config(_preset(s.config), [*s.overrides, f"train.minutes={s.minutes}",
-                                          f"train.seed={s.seed}"])
+    cfg = load_config(_preset(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+                                          f"train.minutes={s.minutes}", f"train.seed={s.seed}"])
     t0 = time.perf_counter()
     prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
                                       width=cfg.data.width)
@@ -117,7 +122,8 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
     doc = Document("egodepth demo report")
     doc.text(
         f"Variant {cfg.variant}, width {cfg.model.width}, input {cfg.data.height}x"
-        f"{cfg.data.width}, trained for {timings['train'] / 60:.1f} min on a synthetic world "
+        f"{cfg.data.width}, trained for {_steps(run_dir)} steps ({timings['train'] / 60:.1f} min) "
+        f"on a synthetic world "
         f"rendered at {world.size[0]}x{world.size[1]}; evaluated on the held-out drive(s) "
         f"{', '.join(world.test_sequences)} by the paper's protocols. Timings: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "."
@@ -156,6 +162,13 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
             doc.image(_relpath(f, out), f.stem.replace("_", " "))
     doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
     return doc
+
+
+def _steps(run_dir: Path) -> str:
+    import json
+
+    done = run_dir / "done.json"
+    return str(json.loads(done.read_text())["steps"]) if done.is_file() else "?"
 
 
 def clean(out: Path) -> None:

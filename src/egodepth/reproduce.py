@@ -1,7 +1,7 @@
 """`egodepth reproduce`: the paper's four-variant ablation on a synthetic benchmark.
 
 All four variants (baseline, bf, attention, bf_attention) train with the same seed, data
-and wall-time budget on one rendered world; each is scored by eval-depth (Table 1 layout)
+and step budget on one rendered world; each is scored by eval-depth (Table 1 layout)
 and eval-pose (Table 2 layout) on the held-out drives, with model size and training time
 per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
 several seeds every number is reported as mean ± std over seeds.
@@ -25,7 +25,8 @@ DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 @dataclass
 class ReproduceSettings:
     out: Path
-    minutes: float = 10.0  # training wall time per variant and seed
+    steps: int = 1500  # optimizer steps per variant and seed (the demo's budget)
+    minutes: float = 0.0  # optional wall-time cap per run (0 = none; machine-dependent)
     seeds: list[int] = field(default_factory=lambda: [0])
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
     drives: int = 6  # rendered drives; the last quarter is held out
@@ -61,7 +62,8 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
     runs = []
     for seed in s.seeds:
         for variant in s.variants:
-            cfg = load_config(_preset(s.config), [*s.overrides, f"variant={variant}",
+            cfg = load_config(_preset(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+                                                  f"variant={variant}",
                                                   f"train.minutes={s.minutes}",
                                                   f"train.seed={seed}"])
             prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,

@@ -1,5 +1,5 @@
 """Run the whole chain on a small synthetic world: render, prepare, train bf_attention for
---minutes, evaluate depth and pose by the paper's protocols, and write report.md and
+--steps optimizer steps, evaluate depth and pose by the paper's protocols, and write report.md and
 report.html beside two trivial baselines (constant depth; zero / constant-velocity motion).
 Rerunning with the same --out resumes where it stopped; --fresh starts over."""
 
@@ -8,11 +8,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from egodepth.demo import DEFAULT_STEPS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    parser.add_argument("--minutes", type=float, default=10.0,
-                        help="training wall time (default 10; the demo adds ~2 min around it)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help=f"training steps (default {DEFAULT_STEPS}, ~10 min on a 2-core CPU; "
+                        "the same seed gives the same numbers on any machine)")
+    parser.add_argument("--minutes", type=float, default=0.0,
+                        help="optional wall-time cap on training (default none; a cap makes the "
+                        "result depend on the machine)")
     parser.add_argument("--drives", type=int, default=4, help="drives to render (last = test)")
     parser.add_argument("--frames", type=int, default=100, help="frames per drive")
     parser.add_argument("--seed", type=int, default=0)
@@ -25,12 +31,14 @@ def run(args) -> int:
     from egodepth.demo import DemoSettings, clean, run_demo
     from egodepth.errors import InputError
 
-    if args.minutes <= 0 or args.drives < 2 or args.frames < 10:
-        raise InputError("--minutes > 0, --drives >= 2 and --frames >= 10 are needed")
+    steps = DEFAULT_STEPS if args.steps is None else args.steps
+    if steps < 1 or args.minutes < 0 or args.drives < 2 or args.frames < 10:
+        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2 and --frames >= 10 "
+                         "are needed")
     out = Path(args.out)
     if args.fresh:
         clean(out)
-    result = run_demo(DemoSettings(out=out, minutes=args.minutes, drives=args.drives,
+    result = run_demo(DemoSettings(out=out, steps=steps, minutes=args.minutes, drives=args.drives,
                                    frames=args.frames, seed=args.seed, config=args.config,
                                    overrides=list(args.overrides)))
     # The chain ran: exit 0 either way, but a model that does not beat the trivial

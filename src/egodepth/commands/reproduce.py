@@ -8,16 +8,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from egodepth.demo import DEFAULT_STEPS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/reproduce", help="output folder")
-    parser.add_argument("--budget", type=float, default=10.0,
-                        help="training minutes per variant and seed (default 10)")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                        help=f"training steps per variant and seed (default {DEFAULT_STEPS}, "
+                        "the demo's budget)")
+    parser.add_argument("--minutes", type=float, default=0.0,
+                        help="optional wall-time cap per run (default none)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
     parser.add_argument("--variants", nargs="+", default=None,
                         help="subset of baseline bf attention bf_attention")
     parser.add_argument("--drives", type=int, default=6)
     parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--world-seed", type=int, default=0, help="seed of the rendered world")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
@@ -31,11 +37,12 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    if args.budget <= 0 or args.drives < 2:
-        raise InputError("--budget > 0 and --drives >= 2 are needed")
+    if args.steps < 1 or args.minutes < 0 or args.drives < 2:
+        raise InputError("--steps >= 1, --minutes >= 0 and --drives >= 2 are needed")
     md, html = run_reproduce(ReproduceSettings(
-        out=Path(args.out), minutes=args.budget, seeds=args.seeds, variants=variants,
-        drives=args.drives, frames=args.frames, config=args.config,
+        out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
+        variants=variants, drives=args.drives, frames=args.frames,
+        world_seed=args.world_seed, config=args.config,
         overrides=list(args.overrides)))
     print(f"report: {md}  {html}")
     return 0
