@@ -39,6 +39,9 @@ class LossConfig:
     # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);
     # second_order: SfmLearner-Pytorch's unnormalised second-order term on the disparity
     smoothness: str = "edge_aware"
+    # divide the disparity by its per-image mean first (monodepth2); the paper and
+    # SfmLearner-Pytorch do not, and then the term also pulls disparities down
+    smooth_normalize: bool = True
     smooth_scale_decay: float = 2.0  # scale k weighs 1/decay^k (SfMLearner 2, SfmLearner-Pyt. 2.3)
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False

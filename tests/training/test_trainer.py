@@ -86,6 +86,9 @@ def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
     for key in ("val/total", "val/photometric", "val/abs_rel", "val/a1", "val/pose_trans_rmse"):
         assert math.isfinite(result.metrics[key]), key
     assert 0 <= result.metrics["val/a1"] <= 1
+    assert 0 <= result.metrics["val/disp_at_cap"] <= 1
+    for axis in ("tx", "tz", "yaw"):
+        assert math.isfinite(result.metrics[f"val/gain_{axis}"]), axis
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path)).Reload().Tags()
@@ -97,6 +100,7 @@ def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
     for tag in ["total", "lr", "samples_per_s", *terms]:
         assert f"train/{tag}" in events["scalars"], tag
     assert "val/abs_rel" in events["scalars"]
+    assert "val/gain_yaw" in events["scalars"] and "val/disp_at_cap" in events["scalars"]
 
 
 def test_resume_is_exact_and_needs_the_rng(fake_data, tmp_path, monkeypatch):

@@ -30,9 +30,14 @@ def per_frame_motion(poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) < 2:
         raise ValueError(f"poses: expected [N>=2,4,4], got {list(poses.shape)}")
-    rel = np.linalg.inv(poses[:-1]) @ poses[1:]  # T_{i from i+1}
-    rv = rotation_vector(rel[:, :3, :3])
-    return np.concatenate([rel[:, :3, 3], rv[:, [1, 0, 2]]], 1)
+    return motion_vectors(np.linalg.inv(poses[:-1]) @ poses[1:])  # T_{i from i+1}
+
+
+def motion_vectors(T: np.ndarray) -> np.ndarray:
+    """[N,4,4] relative motions -> [N,6] (tx, ty, tz, yaw, pitch, roll) as `per_frame_motion`."""
+    T = np.asarray(T, np.float64)
+    rv = rotation_vector(T[:, :3, :3])
+    return np.concatenate([T[:, :3, 3], rv[:, [1, 0, 2]]], 1)
 
 
 def _gain_corr(pred: np.ndarray, true: np.ndarray) -> tuple[float, float]:
@@ -53,24 +58,29 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     motion has no scale of its own), so a translation gain of 1 on tz and 3 on tx reads as
     "too much sideways motion for the forward motion it predicts". Rotations need no scale.
     """
-    p = per_frame_motion(pred_poses)
-    g = per_frame_motion(gt_poses)
-    if p.shape != g.shape:
+    if len(pred_poses) != len(gt_poses):
         raise ValueError(f"pred_poses: expected {len(gt_poses)} poses, got {len(pred_poses)}")
-    pt, gt = p[:, :3].ravel(), g[:, :3].ravel()
+    p, g = per_frame_motion(pred_poses), per_frame_motion(gt_poses)
+    out, scaled = axis_gains(p, g)
+    # Yaw of frame i+1 relative to frame i about the camera's down axis, summed.
+    hp, ht = np.degrees(scaled[:, 3].sum()), np.degrees(g[:, 3].sum())
+    ratio = float(hp / ht) if abs(ht) > 1e-9 else float("nan")
+    out["heading_deg"] = {"predicted": float(hp), "true": float(ht), "ratio": ratio}
+    return out
+
+
+def axis_gains(pred: np.ndarray, true: np.ndarray) -> tuple[dict, np.ndarray]:
+    """pred, true: [N,6] motion vectors (`motion_vectors`) -> ({"translation_scale": s,
+    "axes": {axis: {"gain", "correlation"}}}, pred with its translations times s)."""
+    pt, gt = pred[:, :3].ravel(), true[:, :3].ravel()
     s = float(pt @ gt) / float(pt @ pt) if float(pt @ pt) > 0 else 1.0
-    p = p.copy()
+    p = pred.copy()
     p[:, :3] *= s
     axes = {}
     for i, name in enumerate(AXES):
-        gain, corr = _gain_corr(p[:, i], g[:, i])
+        gain, corr = _gain_corr(p[:, i], true[:, i])
         axes[name] = {"gain": gain, "correlation": corr}
-    # The yaw of frame i+1 relative to frame i about the camera's down axis: a positive
-    # value turns the camera to the right.
-    hp, ht = np.degrees(p[:, 3].sum()), np.degrees(g[:, 3].sum())
-    ratio = float(hp / ht) if abs(ht) > 1e-9 else float("nan")
-    return {"translation_scale": s, "axes": axes,
-            "heading_deg": {"predicted": float(hp), "true": float(ht), "ratio": ratio}}
+    return {"translation_scale": s, "axes": axes}, p
 
 
 def cap_fraction(disp: np.ndarray, cap: float, *, tolerance: float = 0.01) -> float:

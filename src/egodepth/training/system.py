@@ -124,9 +124,12 @@ class DepthPoseSystem(nn.Module):
         return T_all[:, idx, idx]
 
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
-        if self.cfg.loss.smoothness == "second_order":
+        lw = self.cfg.loss
+        if lw.smooth_normalize:
+            disp = disp / (disp.mean((2, 3), keepdim=True) + 1e-7)
+        if lw.smoothness == "second_order":
             return second_order_smoothness(disp)
-        return edge_aware_smoothness(disp, img)
+        return edge_aware_smoothness(disp, img, normalize=False)
 
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:

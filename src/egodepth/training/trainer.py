@@ -404,6 +404,7 @@ class _Trainer:
         from torch.utils.data import DataLoader
 
         from egodepth.data.batch import collate
+        from egodepth.evaluation.motion import axis_gains, cap_fraction, motion_vectors
 
         self.system.eval()
         loader = DataLoader(
@@ -418,6 +419,9 @@ class _Trainer:
         n_batches = 0
         depth_rows: list[dict[str, float]] = []
         pose_rows: dict[str, list[Tensor]] = defaultdict(list)
+        motions: dict[str, list[np.ndarray]] = defaultdict(list)  # pred / gt motion vectors
+        at_cap: list[float] = []
+        cap = self.system.disp_net.alpha + self.system.disp_net.beta
         for i, batch in enumerate(loader):
             if i >= self.cfg.train.val_batches:
                 break
@@ -428,6 +432,7 @@ class _Trainer:
             for k, v in out.terms.items():
                 sums[k] += float(v)
             n_batches += 1
+            at_cap.append(cap_fraction(out.disps[0].float().cpu().numpy(), cap))
             if batch.gt_depth is not None:
                 depth_rows += _median_scaled_depth_metrics(
                     batch.gt_depth.float(), out.disps[0].float()
@@ -437,6 +442,8 @@ class _Trainer:
                     batch.gt_T_src_from_tgt.double(), out.T_src_from_tgt.double()
                 ).items():
                     pose_rows[k].append(v)
+                for key, T in (("pred", out.T_src_from_tgt), ("gt", batch.gt_T_src_from_tgt)):
+                    motions[key].append(motion_vectors(T.double().flatten(0, 1).cpu().numpy()))
         self.system.train()
         metrics = {f"val/{k}": v / max(n_batches, 1) for k, v in sums.items()}
         if depth_rows:
@@ -444,6 +451,13 @@ class _Trainer:
                 metrics[f"val/{k}"] = float(np.mean([r[k] for r in depth_rows]))
         for k, vs in pose_rows.items():
             metrics[f"val/{k}"] = float(torch.cat(vs).mean())
+        # collapse and turning diagnostics (evaluation.motion), to see a failure early
+        metrics["val/disp_at_cap"] = float(np.mean(at_cap)) if at_cap else math.nan
+        if motions:
+            gains, _ = axis_gains(np.concatenate(motions["pred"]), np.concatenate(motions["gt"]))
+            for axis, g in gains["axes"].items():
+                metrics[f"val/gain_{axis}"] = g["gain"]
+                metrics[f"val/corr_{axis}"] = g["correlation"]
         return metrics
 
     def _validate_and_checkpoint(self) -> None:
