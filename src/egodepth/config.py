@@ -43,6 +43,12 @@ class LossConfig:
     # SfmLearner-Pytorch do not, and then the term also pulls disparities down
     smooth_normalize: bool = True
     smooth_scale_decay: float = 2.0  # scale k weighs 1/decay^k (SfMLearner 2, SfmLearner-Pyt. 2.3)
+    # average L_p over the pixels that land inside the source (true) or over all pixels with
+    # out-of-view ones counting 0 (false: SfmLearner-Pytorch, which rewards leaving the view)
+    photometric_over_valid: bool = True
+    # warp with depth / its per-image mean (Wang et al., CVPR 2018): the translations then
+    # come in units of the mean scene depth, so nothing rewards shrinking every depth
+    normalize_depth: bool = False
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -74,6 +80,7 @@ class OptimConfig:
     beta2: float = 0.999  # Adam beta2
     weight_decay: float = 0.0  # Adam weight decay
     batch_size: int = 4  # per process; the effective batch is batch_size x world size
+    warmup_steps: int = 0  # linear learning-rate warm-up over this many steps (0 = none)
     lr_decay_steps: int = 0  # StepLR period in steps; 0 keeps the rate constant
     lr_decay_gamma: float = 0.5  # StepLR factor
 

@@ -95,3 +95,15 @@ def test_min_reprojection_gradient_reaches_only_the_chosen_source():
     best, keep, _ = min_reprojection(error, torch.ones(1, 2, 1, 1, 1))
     reduce_photometric(best, keep).backward()
     assert error.grad.flatten().tolist() == [0.0, 1.0]
+
+
+def test_reduce_photometric_over_all_pixels_counts_out_of_view_as_zero():
+    import torch
+
+    from egodepth.losses import reduce_photometric
+
+    error = torch.ones(2, 3, 1, 4, 5)
+    valid = torch.ones_like(error)
+    valid[:, 0, :, :, :2] = 0  # source 0: 2 of 5 columns out of view
+    assert float(reduce_photometric(error, valid)) == pytest.approx(3.0)
+    assert float(reduce_photometric(error, valid, over_valid=False)) == pytest.approx(0.6 + 2.0)

@@ -267,3 +267,13 @@ def test_ddp_two_processes_gloo(tmp_path):
     saved = payload["disp_net"]
     assert all(torch.equal(saved[k], r0[f"disp_net.{k}"]) for k in saved)
     assert not torch.equal(payload["rng"][0]["torch"], payload["rng"][1]["torch"])
+
+
+def test_lr_factor_warms_up_linearly_then_decays_in_steps():
+    from egodepth.config import OptimConfig
+    from egodepth.training.trainer import lr_factor
+
+    o = OptimConfig(warmup_steps=4, lr_decay_steps=10, lr_decay_gamma=0.5)
+    assert [lr_factor(o, s) for s in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
+    assert lr_factor(o, 10) == 0.5 and lr_factor(o, 25) == 0.25
+    assert lr_factor(OptimConfig(), 12345) == 1.0

@@ -42,8 +42,10 @@ def photometric_error(tgt: Tensor, warped: Tensor, *, ssim_weight: float = 0.0) 
     return err
 
 
-def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None) -> Tensor:
-    """Scalar loss from per-pixel errors: sum over sources of the masked mean over valid pixels.
+def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None,
+                       *, over_valid: bool = True) -> Tensor:
+    """Scalar loss from per-pixel errors: sum over sources of the masked mean over valid pixels
+    (over_valid=False: over all pixels, out-of-view ones counting 0, as SfmLearner-Pytorch).
 
     error: [B,S,1,H,W], valid: [B,S,1,H,W] in {0,1}, mask: [B,S,1,H,W] or [B,S,H,W]
     (explainability, one per source), [B,1,1,H,W] or [B,1,H,W] (attention alpha of the target,
@@ -63,7 +65,10 @@ def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None)
             raise ValueError(f"mask: expected [{b},{s} or 1,1,{h},{w}], got {list(mask.shape)}")
         weighted = weighted * mask
     # |V_s|: valid pixels of source s over the batch; clamp so an all-invalid source gives 0.
-    count = valid.sum((0, 2, 3, 4)).clamp(min=1.0)
+    if over_valid:
+        count = valid.sum((0, 2, 3, 4)).clamp(min=1.0)
+    else:
+        count = valid.new_full((valid.shape[1],), float(valid[:, 0].numel()))
     return (weighted.sum((0, 2, 3, 4)) / count).sum()
 
 

@@ -182,7 +182,10 @@ class DepthPoseSystem(nn.Module):
                 tgt_k = _resize(tgt32, (h, w))
                 srcs_k = _resize(srcs32.reshape(b * s, 3, H, W), (h, w))
                 K_k = scale_intrinsics(K32, w / W, h / H)
-                depth = (1.0 / disp).repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
+                depth = 1.0 / disp
+                if lw.normalize_depth:
+                    depth = depth / depth.mean((2, 3), keepdim=True)
+                depth = depth.repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
                 warped, valid = inverse_warp(
                     srcs_k, depth, T_fwd.reshape(b * s, 4, 4), K_k.repeat_interleave(s, 0)
                 )
@@ -202,7 +205,8 @@ class DepthPoseSystem(nn.Module):
                         error, valid, mask, tgt_k, srcs_k.reshape(b, s, 3, h, w)
                     )
                 else:
-                    photo = photo + reduce_photometric(error, valid, mask)
+                    photo = photo + reduce_photometric(error, valid, mask,
+                                                       over_valid=lw.photometric_over_valid)
                 smooth = smooth + self._smoothness(disp, tgt_k) / lw.smooth_scale_decay**k
                 if k == 0:
                     finest = (warped, error * valid, valid, mask)

@@ -28,6 +28,7 @@ import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ import torch
 from torch import Tensor, nn
 
 from egodepth.checkpoint import load_checkpoint, save_checkpoint
-from egodepth.config import Config, config_from_dict, save_config
+from egodepth.config import Config, OptimConfig, config_from_dict, save_config
 from egodepth.errors import InputError
 from egodepth.training.distributed import (
     DistInfo,
@@ -203,6 +204,16 @@ class _StopSignals:
         self._old = {}
 
 
+def lr_factor(optim: OptimConfig, step: int) -> float:
+    """Learning-rate multiplier after `step` optimizer steps: a linear warm-up over
+    optim.warmup_steps (the early steps are where every disparity can run into the sigmoid's
+    cap), then StepLR's decay by lr_decay_gamma every lr_decay_steps."""
+    warm = min(1.0, (step + 1) / optim.warmup_steps) if optim.warmup_steps > 0 else 1.0
+    decay = optim.lr_decay_gamma ** (step // optim.lr_decay_steps) if optim.lr_decay_steps > 0 \
+        else 1.0
+    return warm * decay
+
+
 def _first_nonfinite(out) -> tuple[str, float]:
     for name, value in out.terms.items():
         v = float(value.detach().float().sum())
@@ -288,11 +299,8 @@ class _Trainer:
             betas=(cfg.optim.beta1, cfg.optim.beta2),
             weight_decay=cfg.optim.weight_decay,
         )
-        decay = cfg.optim.lr_decay_steps
-        self.scheduler = torch.optim.lr_scheduler.StepLR(
-            self.optimizer,
-            step_size=decay if decay > 0 else 1 << 62,
-            gamma=cfg.optim.lr_decay_gamma if decay > 0 else 1.0,
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, partial(lr_factor, cfg.optim)
         )
         self.scaler = torch.amp.GradScaler(device.type, enabled=self.dtype == torch.float16)
         self.model: nn.Module = self.system
