@@ -246,3 +246,18 @@ def test_automask_needs_min_reprojection():
     cfg.loss.automask = True
     with pytest.raises(ValueError, match="min_reprojection"):
         DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)
+
+
+def test_normalized_depth_reconstructs_with_translations_in_mean_depth_units():
+    """loss.normalize_depth: any depth scale warps as depth / mean, so the true pose with its
+    translation divided by the mean depth reconstructs the target, whatever the disparity."""
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    cfg.loss.normalize_depth = True
+    pose = TRUE_POSES.clone()
+    pose[:, :3] /= PLANE_Z
+    outs = [DepthPoseSystem(FixedDisp(z), FixedPose(pose), cfg)(batch) for z in (PLANE_Z, 0.1)]
+    ref = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), Config(variant="baseline"))
+    good = ref(batch).terms["photometric"]
+    for out in outs:
+        assert out.terms["photometric"] == pytest.approx(float(good), rel=1e-4)
