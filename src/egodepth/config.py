@@ -27,6 +27,7 @@ class ModelConfig:
     # fake yaw with sideways motion. A larger rotation scale counters that (cpu_small: 0.2).
     pose_translation_scale: float = 0.01
     pose_rotation_scale: float = 0.01
+    pose_zero_init: bool = False  # PoseNet's pose head starts at zero: every pose the identity
 
 
 @dataclass

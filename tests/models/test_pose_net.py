@@ -96,3 +96,17 @@ def test_translation_and_rotation_scales_apply_to_their_own_dims():
     assert build_pose_net(cfg).rotation_scale == 0.1
     with pytest.raises(ValueError, match="rotation_scale"):
         PoseNet(rotation_scale=0)
+
+
+def test_zero_initialised_head_predicts_the_identity_and_still_learns():
+    import torch
+
+    from egodepth.models import PoseNet
+
+    torch.manual_seed(0)
+    net = PoseNet(num_sources=2, width=0.25, rotation_scale=1.0, zero_init_head=True)
+    tgt, srcs = torch.rand(2, 3, 32, 64), torch.rand(2, 2, 3, 32, 64)
+    out = net(tgt, srcs)
+    assert torch.equal(out.pose_vec, torch.zeros_like(out.pose_vec))
+    out.pose_vec.sum().backward()
+    assert net.pose_pred.weight.grad.abs().sum() > 0

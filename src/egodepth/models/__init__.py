@@ -29,6 +29,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         rotation=cfg.model.rotation,
         translation_scale=cfg.model.pose_translation_scale,
         rotation_scale=cfg.model.pose_rotation_scale,
+        zero_init_head=cfg.model.pose_zero_init,
     )
 
 

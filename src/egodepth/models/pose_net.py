@@ -58,7 +58,8 @@ class PoseNet(nn.Module):
 
     def __init__(self, *, num_sources: int = 2, explainability: bool = False,
                  width: float = 1.0, rotation: str = "euler",
-                 translation_scale: float = 0.01, rotation_scale: float = 0.01):
+                 translation_scale: float = 0.01, rotation_scale: float = 0.01,
+                 zero_init_head: bool = False):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -97,6 +98,10 @@ class PoseNet(nn.Module):
             self.exp_upconvs = None
             self.predict_mask = None
         init_weights(self)
+        if zero_init_head:
+            # Every pose starts at the identity, so large output scales do not begin with
+            # random motions that the depth would have to explain.
+            nn.init.zeros_(self.pose_pred.weight)
 
     def forward(self, tgt: Tensor, srcs: Tensor, *, with_masks: bool = True) -> PoseOutput:
         """with_masks=False skips the ExpNet decoder (the backward pass of the BF loss needs
