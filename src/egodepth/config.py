@@ -28,6 +28,7 @@ class ModelConfig:
     pose_translation_scale: float = 0.01
     pose_rotation_scale: float = 0.01
     pose_zero_init: bool = False  # PoseNet's pose head starts at zero: every pose the identity
+    pose_batch_norm: bool = False  # BatchNorm in PoseNet's encoder (SfMLearner has none)
 
 
 @dataclass

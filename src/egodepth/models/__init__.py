@@ -30,6 +30,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         translation_scale=cfg.model.pose_translation_scale,
         rotation_scale=cfg.model.pose_rotation_scale,
         zero_init_head=cfg.model.pose_zero_init,
+        batch_norm=cfg.model.pose_batch_norm,
     )
 
 

@@ -59,7 +59,7 @@ class PoseNet(nn.Module):
     def __init__(self, *, num_sources: int = 2, explainability: bool = False,
                  width: float = 1.0, rotation: str = "euler",
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
-                 zero_init_head: bool = False):
+                 zero_init_head: bool = False, batch_norm: bool = False):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -82,7 +82,8 @@ class PoseNet(nn.Module):
         enc = [scaled(c, width) for c in ENCODER_CHANNELS]
         ins = [3 * (1 + num_sources), *enc[:-1]]
         self.encoder = nn.ModuleList(
-            strided_conv(i, o, k) for i, o, k in zip(ins, enc, ENCODER_KERNELS, strict=True)
+            strided_conv(i, o, k, batch_norm=batch_norm)
+            for i, o, k in zip(ins, enc, ENCODER_KERNELS, strict=True)
         )
         self.pose_pred = nn.Conv2d(enc[6], num_sources * self.pose_dims, 1)
         if explainability:
