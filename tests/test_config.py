@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from egodepth.config import Config, config_from_dict, load_config, save_config
@@ -60,3 +62,90 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
     save_config(cfg, tmp_path / "c.yaml")
     assert load_config(tmp_path / "c.yaml") == cfg
     assert isinstance(cfg, Config)
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "optim.batch_size=0",
+        "optim.lr=-1",
+        "optim.lr=nan",
+        "optim.lr=inf",
+        "optim.beta2=1",
+        "model.width=0",
+        "model.pose_rotation_scale=-0.2",
+        "loss.bf_weight=-0.1",
+        "loss.ssim_weight=1.5",
+        "loss.num_scales=5",
+        "data.num_workers=-1",
+        "data.height=8",  # 4 scales halve 8 pixels to 1: a NaN smoothness term
+        "train.max_steps=-5",
+        "train.max_steps=0",
+        "train.val_every=-1",
+        "train.val_batches=0",
+        "train.log_every=0",
+        "train.minutes=-1",
+        "train.seed=-1",
+    ],
+)
+def test_out_of_range_values_name_the_override(override):
+    with pytest.raises(InputError, match=rf"^override {re.escape(override)}: expected "):
+        load_config(None, [override])
+
+
+def test_edges_of_the_ranges_are_accepted():
+    cfg = load_config(
+        None,
+        ["optim.batch_size=1", "loss.bf_weight=0", "loss.ssim_weight=1", "train.val_every=0",
+         "train.checkpoint_every=0", "loss.num_scales=1", "data.height=2", "data.width=2"],
+    )
+    assert (cfg.optim.batch_size, cfg.loss.num_scales, cfg.data.height) == (1, 1, 2)
+
+
+def test_a_wrong_override_is_named_not_the_preset(tmp_path):
+    preset = tmp_path / "p.yaml"
+    preset.write_text("optim:\n  lr: 0.001\n")
+    for override in ("optim.lr=abc", "optim.lr=[1,", "optim.lr=-1", "variant=${nope}"):
+        with pytest.raises(InputError) as err:
+            load_config(preset, ["train.max_steps=3", override])
+        assert str(err.value).startswith(f"override {override}: "), str(err.value)
+        assert "p.yaml" not in str(err.value)
+    # the last override of a key decides, so it is the one named
+    with pytest.raises(InputError, match=r"^override optim.lr=0: "):
+        load_config(preset, ["optim.lr=-1", "optim.lr=0"])
+    assert load_config(preset, ["optim.lr=-1", "optim.lr=0.5"]).optim.lr == 0.5
+
+
+def test_a_bad_value_in_the_preset_names_the_file_and_key(tmp_path):
+    preset = tmp_path / "p.yaml"
+    preset.write_text("optim:\n  batch_size: 0\n")
+    with pytest.raises(InputError, match=r"p\.yaml: optim\.batch_size=0: expected an integer"):
+        load_config(preset)
+    assert load_config(preset, ["optim.batch_size=2"]).optim.batch_size == 2
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (b"optim:\n  lr: [1,\n", r"not valid YAML \(.* at line 3\)"),
+        (b"variant: bf\n  x: 1\n", "not valid YAML"),
+        (b"- variant\n- bf\n", "expected a YAML mapping .*got a list"),
+        (b"42\n", "expected a YAML mapping .*got a scalar"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00", "not UTF-8 text"),
+        (b"variant: bf\x00\n", "not valid YAML"),
+    ],
+)
+def test_a_preset_that_is_not_a_yaml_mapping_is_named(tmp_path, content, match):
+    preset = tmp_path / "p.yaml"
+    preset.write_bytes(content)
+    with pytest.raises(InputError, match=rf"^{re.escape(str(preset))}: {match}"):
+        load_config(preset)
+
+
+def test_config_from_dict_rejects_what_does_not_fit():
+    with pytest.raises(InputError, match="config: expected a mapping"):
+        config_from_dict([1, 2])
+    with pytest.raises(InputError, match="config: foo"):
+        config_from_dict({"foo": 1})
+    with pytest.raises(InputError, match=r"config: optim\.lr=-1\.0: expected"):
+        config_from_dict({"optim": {"lr": -1.0}})

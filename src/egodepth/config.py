@@ -7,6 +7,8 @@ or on the command line is an error, not a silently ignored setting.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -75,11 +77,11 @@ class TrainConfig:
     max_steps: int = 200_000  # optimizer steps (ignored when epochs > 0)
     epochs: int = 0  # if > 0, train this many passes over the data instead of max_steps
     minutes: float = 0.0  # if > 0, stop (with a checkpoint) after this much wall time
-    val_every: int = 1000  # steps between validations
+    val_every: int = 1000  # steps between validations; 0: validate once, at the end
     val_batches: int = 50  # batches per validation pass
     log_every: int = 50  # steps between scalar logs
-    image_every: int = 1000  # steps between TensorBoard image summaries
-    checkpoint_every: int = 1000  # steps between `last` checkpoints
+    image_every: int = 1000  # steps between TensorBoard image summaries; 0: none
+    checkpoint_every: int = 1000  # steps between `last` checkpoints; 0: only when the run stops
     precision: str = "32"  # 32 | bf16 | 16 (16 needs CUDA); networks only, losses in fp32
     device: str = "auto"  # auto (cuda if present) | cpu | cuda | cuda:N
     seed: int = 0  # seeds torch, numpy and the data order
@@ -113,50 +115,213 @@ class Config:
         return asdict(self)
 
 
-def _validate(cfg: Config) -> Config:
-    if cfg.variant not in VARIANTS:
-        raise InputError(f"variant={cfg.variant!r}: expected one of {', '.join(VARIANTS)}")
-    if cfg.model.rotation not in ROTATIONS:
-        raise InputError(
-            f"model.rotation={cfg.model.rotation!r}: expected one of {', '.join(ROTATIONS)}"
-        )
-    if cfg.data.snippet_length not in (3, 5):
-        raise InputError(f"data.snippet_length={cfg.data.snippet_length}: expected 3 or 5")
-    if cfg.train.precision not in ("32", "bf16", "16"):
-        raise InputError(f"train.precision={cfg.train.precision!r}: expected 32, bf16 or 16")
-    return cfg
+def _finite(v) -> bool:
+    return isinstance(v, int) or math.isfinite(v)
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """Defaults, then the YAML file at `path` (if any), then `key=value` overrides."""
+def _above(lo: float) -> Callable[[float], bool]:
+    return lambda v: _finite(v) and v > lo
+
+
+def _at_least(lo: float) -> Callable[[float], bool]:
+    return lambda v: _finite(v) and v >= lo
+
+
+def _within(lo: float, hi: float) -> Callable[[float], bool]:
+    return lambda v: _finite(v) and lo <= v <= hi
+
+
+# (dotted key, accepted values, what the error says is expected). NaN and inf fail every
+# numeric check: a NaN learning rate or weight only shows up steps later as a NaN loss.
+_CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
+    ("variant", lambda v: v in VARIANTS, f"one of {', '.join(VARIANTS)}"),
+    ("model.rotation", lambda v: v in ROTATIONS, f"one of {', '.join(ROTATIONS)}"),
+    ("model.width", _above(0), "a number > 0"),
+    ("model.pose_translation_scale", _above(0), "a number > 0"),
+    ("model.pose_rotation_scale", _above(0), "a number > 0"),
+    ("loss.smooth_weight", _at_least(0), "a number >= 0"),
+    ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
+    ("loss.bf_weight", _at_least(0), "a number >= 0"),
+    ("loss.ssim_weight", _within(0, 1), "a number in [0, 1]"),
+    ("loss.num_scales", _within(1, 4), "1, 2, 3 or 4 (DispNet's output scales)"),
+    ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
+    ("data.num_workers", _at_least(0), "an integer >= 0"),
+    ("optim.lr", _above(0), "a number > 0"),
+    ("optim.beta1", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),
+    ("optim.beta2", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),
+    ("optim.weight_decay", _at_least(0), "a number >= 0"),
+    ("optim.batch_size", _at_least(1), "an integer >= 1"),
+    ("optim.lr_decay_steps", _at_least(0), "an integer >= 0 (0 = constant rate)"),
+    ("optim.lr_decay_gamma", _above(0), "a number > 0"),
+    ("train.max_steps", _at_least(1), "an integer >= 1"),
+    ("train.epochs", _at_least(0), "an integer >= 0 (0 = use max_steps)"),
+    ("train.minutes", _at_least(0), "a number >= 0 (0 = no time limit)"),
+    ("train.val_every", _at_least(0), "an integer >= 0 (0 = validate at the end only)"),
+    ("train.val_batches", _at_least(1), "an integer >= 1"),
+    ("train.log_every", _at_least(1), "an integer >= 1"),
+    ("train.image_every", _at_least(0), "an integer >= 0 (0 = no image summaries)"),
+    ("train.checkpoint_every", _at_least(0), "an integer >= 0 (0 = only when the run stops)"),
+    ("train.precision", lambda v: v in ("32", "bf16", "16"), "32, bf16 or 16"),
+    ("train.seed", _at_least(0), "an integer >= 0"),
+)
+
+
+def _get(cfg: Config, key: str):
+    value = cfg
+    for part in key.split("."):
+        value = getattr(value, part)
+    return value
+
+
+def _problem(cfg: Config) -> tuple[str, str] | None:
+    """(dotted key, what was expected) of the first field out of range, or None."""
+    for key, ok, expected in _CHECKS:
+        if not ok(_get(cfg, key)):
+            return key, expected
+    # Every loss scale halves the input (rounding up); a 1-pixel coarsest scale has no
+    # neighbours for the smoothness term and its loss is NaN.
+    coarsest = 2 ** (cfg.loss.num_scales - 1)
+    for key in ("data.height", "data.width"):
+        if _get(cfg, key) <= coarsest:
+            return key, f"an integer > {coarsest} for loss.num_scales={cfg.loss.num_scales}"
+    return None
+
+
+def _validate(
+    cfg: Config, prefix: str = "", origin: Callable[[str], str | None] = lambda key: None
+) -> Config:
+    """`cfg`, or InputError for its first out-of-range field. The message starts with
+    `origin(key)` (the override that set it) if not None, else with `prefix` (a file)."""
+    problem = _problem(cfg)
+    if problem is None:
+        return cfg
+    key, expected = problem
+    where = origin(key) or f"{prefix}{key}={_get(cfg, key)!r}"
+    raise InputError(f"{where}: expected {expected}")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _yaml_problem(exc: Exception, *, with_line: bool) -> str:
+    """What PyYAML objects to, in one line (its str() spans several)."""
+    problem = getattr(exc, "problem", None) or _first_line(exc)
+    mark = getattr(exc, "problem_mark", None)
+    return f"{problem} at line {mark.line + 1}" if with_line and mark is not None else problem
+
+
+def _read_yaml(path: Path):
+    """The DictConfig of a YAML preset; InputError naming `path` for anything else."""
+    import yaml
+    from omegaconf import OmegaConf
+
+    if not path.is_file():
+        raise InputError(f"{path}: config file not found")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: not readable ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text (expected a YAML config)") from None
+    try:
+        # safe_load for the top-level type only: OmegaConf asserts or raises OSError on a
+        # scalar; OmegaConf's own loader then reads the values (it takes 1e-4 as a float)
+        tree = yaml.safe_load(text)
+        if tree is not None and not isinstance(tree, dict):
+            raise InputError(
+                f"{path}: expected a YAML mapping of config sections (variant, model, loss, "
+                f"data, optim, train), got a {'list' if isinstance(tree, list) else 'scalar'}"
+            )
+        return OmegaConf.create(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({_yaml_problem(exc, with_line=True)})") from None
+
+
+def _parse_override(override: str):
+    import yaml
+    from omegaconf import OmegaConf
+
+    if "=" not in override:
+        raise InputError(f"override {override!r}: expected key=value")
+    try:
+        return OmegaConf.from_dotlist([override])
+    except yaml.YAMLError as exc:  # the value is parsed as YAML: `optim.lr=[1,`
+        problem = _yaml_problem(exc, with_line=False)
+        raise InputError(f"override {override}: not a valid value ({problem})") from None
+
+
+def _schema_error(exc: Exception, where: str, *, key: bool = True) -> InputError:
+    name = getattr(exc, "full_key", None) if key else None
+    return InputError(f"{where}{name + ': ' if name else ''}{_first_line(exc)}")
+
+
+def _merge(base, other, where: str, *, key: bool = True):
+    """OmegaConf.merge, with schema errors (unknown key, wrong type) as InputError that
+    starts with `where` and, if `key`, the offending key."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    merged = OmegaConf.structured(Config)
     try:
-        if path is not None:
-            path = Path(path)
-            if not path.is_file():
-                raise InputError(f"{path}: config file not found")
-            merged = OmegaConf.merge(merged, OmegaConf.load(path))
-        if overrides:
-            bad = [o for o in overrides if "=" not in o]
-            if bad:
-                raise InputError(f"override {bad[0]!r}: expected key=value")
-            merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
+        return OmegaConf.merge(base, other)
+    except (OmegaConfBaseException, TypeError) as exc:
+        raise _schema_error(exc, where, key=key) from None
+
+
+def _to_config(merged, prefix: str, origin: Callable[[str], str | None]) -> Config:
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:  # interpolations such as ${x} resolve only here
+        return OmegaConf.to_object(merged)
     except OmegaConfBaseException as exc:
-        where = f"{path}: " if path is not None else ""
-        key = getattr(exc, "full_key", None)
-        key = f"{key}: " if key else ""
-        raise InputError(f"{where}{key}{str(exc).splitlines()[0]}") from None
-    return _validate(OmegaConf.to_object(merged))
+        by = origin(str(getattr(exc, "full_key", "")))
+        if by is None:
+            raise _schema_error(exc, prefix) from None
+        raise InputError(f"{by}: {_first_line(exc)}") from None
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Defaults, then the YAML file at `path` (if any), then `key=value` overrides.
+
+    An error names its source: `override optim.lr=abc: ...` for an override (merged one at
+    a time for that), `PATH: ...` for the file.
+    """
+    from omegaconf import OmegaConf
+
+    overrides = list(overrides or [])
+    merged = OmegaConf.structured(Config)
+    prefix = ""
+    if path is not None:
+        path = Path(path)
+        prefix = f"{path}: "
+        merged = _merge(merged, _read_yaml(path), prefix)
+    for override in overrides:
+        # the override's text holds its key, so the message need not repeat it
+        merged = _merge(merged, _parse_override(override), f"override {override}: ", key=False)
+
+    def origin(key: str) -> str | None:
+        """The override that set `key` last, if any."""
+        for override in reversed(overrides):
+            if override.split("=", 1)[0].strip() == key:
+                return f"override {override}"
+        return None
+
+    return _validate(_to_config(merged, prefix, origin), prefix, origin)
 
 
 def config_from_dict(d: dict) -> Config:
-    """Rebuild a Config from `Config.to_dict()` output (as stored in checkpoints)."""
+    """Rebuild a Config from `Config.to_dict()` output (as stored in checkpoints).
+
+    InputError (without a file name; the caller adds it) if `d` does not fit the schema.
+    """
     from omegaconf import OmegaConf
 
-    return _validate(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(Config), d)))
+    if not isinstance(d, dict):
+        raise InputError(f"config: expected a mapping, got a {type(d).__name__}")
+    merged = _merge(OmegaConf.structured(Config), d, "config: ")
+    return _validate(_to_config(merged, "config: ", lambda key: None), "config: ")
 
 
 def save_config(cfg: Config, path: str | Path) -> None:
