@@ -193,6 +193,66 @@ def test_interrupt_saves_and_resumes(fake_data, tmp_path, monkeypatch):
     assert train(cfg, tmp_path, resume=True, progress=False).steps == 3
 
 
+def _leaves(tree, prefix=""):
+    """(path, value) for every tensor and number of a nested checkpoint payload."""
+    if isinstance(tree, dict):
+        for k, v in tree.items():
+            yield from _leaves(v, f"{prefix}{k}.")
+    elif isinstance(tree, (list, tuple)):
+        for i, v in enumerate(tree):
+            yield from _leaves(v, f"{prefix}{i}.")
+    else:
+        yield prefix.rstrip("."), tree
+
+
+def _differences(a: dict, b: dict) -> list[str]:
+    la, lb = dict(_leaves(a)), dict(_leaves(b))
+    if la.keys() != lb.keys():
+        return sorted(la.keys() ^ lb.keys())
+    return [
+        k
+        for k in la
+        if not (
+            torch.equal(la[k], lb[k]) if isinstance(la[k], torch.Tensor) else la[k] == lb[k]
+        )
+    ]
+
+
+def _signal_at(monkeypatch, signum: int, step: int) -> None:
+    """Deliver `signum` to this process during the forward pass of training step `step`."""
+    calls = {"n": 0}
+    forward = DepthPoseSystem.forward
+
+    def signalling(self, batch):
+        if self.training:
+            calls["n"] += 1
+            if calls["n"] == step:
+                os.kill(os.getpid(), signum)
+        return forward(self, batch)
+
+    monkeypatch.setattr(DepthPoseSystem, "forward", signalling)
+
+
+@pytest.mark.parametrize("signum, at", [(signal.SIGINT, 2), (signal.SIGTERM, 3)])
+def test_interrupt_and_resume_equals_an_uninterrupted_run(
+    fake_data, tmp_path, monkeypatch, signum, at
+):
+    # 3 batches an epoch: a stop at step 2 is mid-epoch, at step 3 on the epoch boundary;
+    # the augmentation draws from the global RNG, so a batch drawn and thrown away at the
+    # stop shifts every later draw
+    cfg = tiny_config("bf", "train.max_steps=5", "optim.lr_decay_steps=3")
+    straight = train(cfg, tmp_path / "a", progress=False)
+    with monkeypatch.context() as m:
+        _signal_at(m, signum, at)
+        stopped = train(cfg, tmp_path / "b", progress=False)
+    assert stopped.stopped_by == "interrupt" and stopped.steps == at
+    resumed = train(cfg, tmp_path / "b", resume=True, progress=False)
+    assert resumed.steps == straight.steps == 5
+    pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
+    assert {"disp_net", "pose_net", "optimizer", "scheduler", "rng"} <= pa.keys()
+    assert _differences(pa, pb) == []
+
+
 def test_cli_presets_and_errors(tmp_path, capsys):
     from egodepth.commands.train import preset_path
 

@@ -8,8 +8,9 @@ batch_size x world size; validation, logging and checkpoints happen on rank 0 on
 
 Resume is exact (bit-identical weights on CPU fp32) with data.num_workers=0: the data
 order is always restored from (epoch, batch), and the augmentation draws come from the
-global RNG the checkpoint restores. With worker processes the order is still exact but the
-workers' augmentation seeds restart with the resumed epoch.
+global RNG the checkpoint restores. That holds after Ctrl-C / SIGTERM too, because a stop
+takes effect between steps, before the next batch is drawn. With worker processes the
+order is still exact but the workers' augmentation seeds restart with the resumed epoch.
 
 Run folder:
     config.yaml     the resolved config of the run (rewritten on resume)
@@ -529,10 +530,7 @@ class _Trainer:
                                 stopped_by = "interrupt"
                                 break
                             raise
-                        out, loss = self._train_step(batch, stop, t0)
-                        if out is None:  # a stop request, agreed by every rank
-                            stopped_by = loss
-                            break
+                        out, loss, stop_reason = self._train_step(batch, stop, t0)
                         self.step += 1
                         self.batch_in_epoch += 1
                         if self.batch_in_epoch >= self.sampler.batches_per_epoch:
@@ -560,6 +558,9 @@ class _Trainer:
                             self._validate_and_checkpoint()
                         if t.checkpoint_every > 0 and self.step % t.checkpoint_every == 0:
                             self.save(self.last_path)
+                        if stop_reason is not None and self.step < total:
+                            stopped_by = stop_reason
+                            break
                     if stopped_by in ("minutes", "interrupt"):
                         break
             if stopped_by != "interrupt" and self.validated_at != self.step:
@@ -580,16 +581,23 @@ class _Trainer:
         )
 
     def _train_step(self, batch, stop: _StopSignals, t0: float):
-        """One optimizer step; (None, reason) instead if a rank asked to stop."""
+        """One optimizer step on `batch`: (out, loss, why to stop after it or None).
+
+        A stop request (Ctrl-C, SIGTERM, train.minutes) takes effect after this step and
+        before the next batch is drawn: drawing it would advance the RNG the checkpoint
+        saves past a batch no step trains on, and the resumed run would diverge. The
+        flags travel in the collective that checks the loss, so every rank agrees on them.
+        """
         t = self.cfg.train
-        out_of_time = t.minutes > 0 and (time.monotonic() - t0) >= t.minutes * 60
-        flags = torch.tensor([float(stop.requested), float(out_of_time), 0.0])
         batch = batch.to(self.device, non_blocking=True)
         with autocast(self.device, self.dtype):
             out = self.model(batch)
         total = out.total.float()
         loss = float(total.detach())
-        flags[2] = float(not math.isfinite(loss))
+        out_of_time = t.minutes > 0 and (time.monotonic() - t0) >= t.minutes * 60
+        flags = torch.tensor(
+            [float(stop.requested), float(out_of_time), float(not math.isfinite(loss))]
+        )
         flags = any_flag(flags.to(self.device), self.info).cpu()
         if flags[2] > 0:
             term, value = _first_nonfinite(out)
@@ -602,14 +610,13 @@ class _Trainer:
             raise TrainingDiverged(
                 self.step + 1, term, value, self.last_path if self.saved_last else None
             )
-        if flags[0] > 0 or flags[1] > 0:
-            return None, "interrupt" if flags[0] > 0 else "minutes"
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
-        return out, loss
+        reason = "interrupt" if flags[0] > 0 else "minutes" if flags[1] > 0 else None
+        return out, loss, reason
 
 
 def train(
