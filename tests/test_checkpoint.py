@@ -45,3 +45,35 @@ def test_truncated_or_missing_file_is_an_input_error(tmp_path):
         load_checkpoint(tmp_path / "b.pt")
     with pytest.raises(InputError, match="not found"):
         load_checkpoint(tmp_path / "c.pt")
+
+
+def _model_payload(**config) -> dict:
+    from egodepth.config import load_config
+    from egodepth.models import build_disp_net, build_pose_net
+
+    cfg = load_config(None, [f"{k}={v}" for k, v in {"model.width": 0.25, **config}.items()])
+    return {
+        "config": cfg.to_dict(),
+        "disp_net": build_disp_net(cfg).state_dict(),
+        "pose_net": build_pose_net(cfg).state_dict(),
+    }
+
+
+def test_load_models_names_the_file_when_the_structure_is_wrong(tmp_path):
+    from egodepth.checkpoint import load_models
+
+    ok = _model_payload()
+    save_checkpoint(tmp_path / "ok.pt", ok)
+    assert load_models(tmp_path / "ok.pt")[2].model.width == 0.25
+    wider = _model_payload(**{"model.width": 0.5})
+    broken = {
+        "no_disp.pt": ({**ok, "disp_net": None}, "no 'disp_net' state dict"),
+        "no_pose.pt": ({k: v for k, v in ok.items() if k != "pose_net"}, "'pose_net'"),
+        "mismatch.pt": ({**ok, "pose_net": wider["pose_net"]}, "'pose_net' weights do not fit"),
+        "bad_config.pt": ({**ok, "config": {"model": {"width": 0.0}}}, r"model\.width=0\.0"),
+        "odd_config.pt": ({**ok, "config": [1]}, "config: expected a mapping"),
+    }
+    for name, (payload, match) in broken.items():
+        save_checkpoint(tmp_path / name, payload)
+        with pytest.raises(InputError, match=rf"{name}: .*{match}"):
+            load_models(tmp_path / name)

@@ -32,14 +32,17 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
         raise
 
 
-def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
-    """Read a checkpoint written by `save_checkpoint`; InputError if it is not one."""
-    path = Path(path)
+def _resolve(path: Path) -> Path:
     if path.is_dir():  # a run folder: take its best, else its last checkpoint
         for name in ("best.pt", "last.pt"):
             if (path / name).is_file():
-                path = path / name
-                break
+                return path / name
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    """Read a checkpoint written by `save_checkpoint`; InputError if it is not one."""
+    path = _resolve(Path(path))
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
     try:
@@ -52,14 +55,39 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return payload
 
 
+def checkpoint_config(payload: dict, path: str | Path):
+    """The Config stored in `payload` (read from `path`); InputError naming `path` if the
+    entry does not fit the schema."""
+    from egodepth.config import config_from_dict
+
+    try:
+        return config_from_dict(payload["config"])
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+def load_state(module: torch.nn.Module, payload: dict, key: str, path: str | Path) -> None:
+    """Load `payload[key]` into `module`; InputError naming `path` if the entry is missing
+    or its tensors do not fit (another architecture, a foreign file)."""
+    if not isinstance(payload.get(key), dict):
+        raise InputError(f"{path}: not an egodepth checkpoint (no {key!r} state dict)")
+    try:
+        module.load_state_dict(payload[key])
+    except (RuntimeError, TypeError, ValueError) as exc:
+        # torch lists every mismatch on its own line below a header: name the first one
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        detail = lines[1] if len(lines) > 1 else lines[0] if lines else type(exc).__name__
+        raise InputError(f"{path}: the {key!r} weights do not fit the network ({detail})") from None
+
+
 def load_models(path: str | Path, device="cpu"):
     """(disp_net, pose_net, config) from a checkpoint, in eval mode on `device`."""
-    from egodepth.config import config_from_dict
     from egodepth.models import build_disp_net, build_pose_net
 
+    path = _resolve(Path(path))
     payload = load_checkpoint(path)
-    cfg = config_from_dict(payload["config"])
+    cfg = checkpoint_config(payload, path)
     disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
-    disp_net.load_state_dict(payload["disp_net"])
-    pose_net.load_state_dict(payload["pose_net"])
+    load_state(disp_net, payload, "disp_net", path)
+    load_state(pose_net, payload, "pose_net", path)
     return disp_net.to(device).eval(), pose_net.to(device).eval(), cfg
