@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from tiny_data import fake_datasets, tiny_config
+from tiny_data import TINY, fake_datasets, tiny_config, write_prepared
 
 from egodepth.checkpoint import load_checkpoint, load_models
 from egodepth.cli import main
@@ -282,6 +282,23 @@ def test_cli_presets_and_errors(tmp_path, capsys):
         == 2
     )
     assert "float16" in capsys.readouterr().err
+
+
+def _cli_train(data, out, *extra) -> int:
+    return main(["train", "--data", str(data), "--out", str(out), "--no-progress", *TINY, *extra])
+
+
+def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_path, capsys):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    assert _cli_train(data, run, "train.max_steps=2") == 0
+    before = (run / "config.yaml").read_bytes()
+    resume = ["train", "--resume", str(run), "--no-progress"]
+    assert main([*resume, "model.width=0.5", "train.max_steps=3"]) == 2
+    assert "model.width" in capsys.readouterr().err
+    assert (run / "config.yaml").read_bytes() == before
+    assert main([*resume, "train.max_steps=3"]) == 0
+    assert load_checkpoint(run / "last.pt")["step"] == 3
+    assert load_config(run / "config.yaml").train.max_steps == 3  # rewritten once it loaded
 
 
 def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:

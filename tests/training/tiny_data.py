@@ -8,7 +8,12 @@ the global torch RNG, which makes the RNG part of what an exact resume must rest
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+import numpy as np
 import torch
+from PIL import Image
 from torch.utils.data import Dataset
 
 from egodepth.config import Config, load_config
@@ -48,27 +53,46 @@ class TinySnippets(Dataset):
         }
 
 
+# tiny networks and inputs, one process, no periodic validation or checkpoints; also
+# usable on the command line (`egodepth train ... *TINY`)
+TINY = [
+    "model.width=0.25",
+    "data.height=32",
+    "data.width=96",
+    "data.snippet_length=3",
+    "data.num_workers=0",
+    "optim.batch_size=2",
+    "train.max_steps=3",
+    "train.val_every=0",
+    "train.val_batches=1",
+    "train.log_every=1",
+    "train.image_every=2",
+    "train.checkpoint_every=0",
+    "train.device=cpu",
+]
+
+
 def tiny_config(variant: str = "bf_attention", *overrides: str) -> Config:
-    return load_config(
-        None,
-        [
-            f"variant={variant}",
-            "model.width=0.25",
-            "data.height=32",
-            "data.width=96",
-            "data.num_workers=0",
-            "data.root=unused",
-            "optim.batch_size=2",
-            "train.max_steps=3",
-            "train.val_every=0",
-            "train.val_batches=1",
-            "train.log_every=1",
-            "train.image_every=2",
-            "train.checkpoint_every=0",
-            "train.device=cpu",
-            *overrides,
-        ],
-    )
+    return load_config(None, [f"variant={variant}", *TINY, "data.root=unused", *overrides])
+
+
+def write_prepared(root: Path, frames: int = 8, *, depth: bool = True) -> Path:
+    """A prepared folder (the format of `egodepth.data`) with one sequence of `frames`
+    random 32x96 frames, constant ground-truth depth and a train.txt of every target with
+    both neighbours (frames - 2 snippets of 3 frames); no val.txt. Returns `root`."""
+    seq = root / "seq_02"
+    (seq / "depth").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(frames):
+        Image.fromarray(rng.integers(0, 256, (32, 96, 3), dtype=np.uint8)).save(
+            seq / f"{i:06d}.png"
+        )
+        if depth:
+            np.save(seq / "depth" / f"{i:06d}.npy", np.full((32, 96), 10.0, np.float32))
+    (seq / "cam.txt").write_text("96 0 48\n0 96 16\n0 0 1\n")
+    (seq / ".done").write_text(json.dumps({"frames": frames, "size": [32, 96]}) + "\n")
+    (root / "train.txt").write_text("".join(f"seq_02 {t}\n" for t in range(1, frames - 1)))
+    return root
 
 
 def fake_datasets(n_train: int = 6, n_val: int = 4, augment: bool = True):

@@ -13,7 +13,7 @@ takes effect between steps, before the next batch is drawn. With worker processe
 order is still exact but the workers' augmentation seeds restart with the resumed epoch.
 
 Run folder:
-    config.yaml     the resolved config of the run (rewritten on resume)
+    config.yaml     the resolved config of the run (rewritten once a resume has loaded)
     last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position)
     best.pt         the state with the best validation metric so far
     events.out.*    TensorBoard scalars and images
@@ -35,8 +35,13 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from egodepth.checkpoint import load_checkpoint, save_checkpoint
-from egodepth.config import Config, config_from_dict, save_config
+from egodepth.checkpoint import (
+    checkpoint_config,
+    load_checkpoint,
+    load_state,
+    save_checkpoint,
+)
+from egodepth.config import Config, save_config
 from egodepth.errors import InputError
 from egodepth.training.distributed import (
     DistInfo,
@@ -47,6 +52,27 @@ from egodepth.training.distributed import (
     init_process_group,
 )
 from egodepth.training.sampler import EpochBatchSampler
+
+# what --resume needs from last.pt besides the networks
+_TRAINING_STATE = (
+    "optimizer",
+    "scheduler",
+    "scaler",
+    "step",
+    "rng",
+    "data_position",
+    "best_metric",
+    "best_metric_name",
+)
+# the config fields that shape the networks (models/__init__.py builds them from these)
+_ARCHITECTURE = ("variant", "model.width", "model.rotation", "data.snippet_length")
+
+
+def _dotted(cfg: Config, key: str):
+    value = cfg
+    for part in key.split("."):
+        value = getattr(value, part)
+    return value
 
 
 @dataclass
@@ -333,6 +359,7 @@ class _Trainer:
             "step": self.step,
             "rng": all_gather_objects(get_rng_state(), self.info),
             "data_position": {"epoch": self.epoch, "batch": self.batch_in_epoch},
+            "train_snippets": len(self.train_ds),  # resume warns when the data changed
             "world_size": self.info.world_size,
             "best_metric": self.best_metric,
             "best_metric_name": self.best_metric_name,
@@ -346,14 +373,49 @@ class _Trainer:
             if path == self.last_path:
                 self.saved_last = True
 
-    def restore(self) -> None:
-        if not self.last_path.is_file():
-            raise InputError(f"{self.last_path}: no checkpoint to resume from")
-        p = load_checkpoint(self.last_path, map_location=self.device)
-        if config_from_dict(p["config"]).variant != self.cfg.variant:
-            raise InputError(f"{self.last_path}: checkpoint is variant {p['config']['variant']!r}")
-        self.disp_net.load_state_dict(p["disp_net"])
-        self.pose_net.load_state_dict(p["pose_net"])
+    def restore(self) -> dict:
+        """Load last.pt into the networks, optimizer and counters, and return this rank's
+        RNG state for the caller to set last. Writes nothing, so a resume that fails here
+        (InputError naming last.pt) leaves the run folder as it was."""
+        path = self.last_path
+        if not path.is_file():
+            raise InputError(f"{path}: no checkpoint to resume from")
+        p = load_checkpoint(path, map_location=self.device)
+        missing = [k for k in _TRAINING_STATE if k not in p]
+        if missing:
+            raise InputError(
+                f"{path}: no {missing[0]!r} entry (expected a last.pt written by egodepth train)"
+            )
+        self._check_architecture(checkpoint_config(p, path))
+        load_state(self.disp_net, p, "disp_net", path)
+        load_state(self.pose_net, p, "pose_net", path)
+        try:
+            self._load_training_state(p)
+            rng = self._saved_rng(p)
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as exc:
+            detail = " ".join(str(exc).split())[:200] or type(exc).__name__
+            raise InputError(f"{path}: training state does not fit this run ({detail})") from None
+        self._check_data_position(int(p.get("train_snippets", len(self.train_ds))))
+        if int(p.get("world_size", 1)) != self.info.world_size and self.info.is_main:
+            print(
+                f"warning: resuming a {p.get('world_size')}-process run with "
+                f"{self.info.world_size} process(es); the data order is no longer identical"
+            )
+        self.saved_last = True
+        return rng
+
+    def _check_architecture(self, saved: Config) -> None:
+        """The networks are built from the run's config plus the command line's overrides;
+        an override that changes them cannot load the saved weights."""
+        for key in _ARCHITECTURE:
+            old, new = _dotted(saved, key), _dotted(self.cfg, key)
+            if old != new:
+                raise InputError(
+                    f"{self.last_path}: the run was trained with {key}={old!r}, not {new!r}; "
+                    "resume keeps the networks (drop the override, or train into a new --out)"
+                )
+
+    def _load_training_state(self, p: dict) -> None:
         if p.get("system_extra"):
             self.system.load_state_dict(p["system_extra"], strict=False)
         self.optimizer.load_state_dict(p["optimizer"])
@@ -365,14 +427,33 @@ class _Trainer:
         self.best_metric = float(p["best_metric"])
         self.best_metric_name = str(p["best_metric_name"])
         self.metrics = dict(p.get("metrics", {}))
-        rngs = p["rng"]
-        set_rng_state(rngs[self.info.rank % len(rngs)])
-        if int(p.get("world_size", 1)) != self.info.world_size and self.info.is_main:
-            print(
-                f"warning: resuming a {p.get('world_size')}-process run with "
-                f"{self.info.world_size} process(es); the data order is no longer identical"
+
+    def _saved_rng(self, p: dict) -> dict:
+        """This rank's RNG state in `p`, applied once and undone: a malformed state fails
+        here, before anything is written, not when the caller sets it for real."""
+        if not isinstance(p["rng"], list) or not p["rng"]:
+            raise ValueError("'rng' is not a list of RNG states")
+        rng = p["rng"][self.info.rank % len(p["rng"])]
+        current = get_rng_state()
+        set_rng_state(rng)
+        set_rng_state(current)
+        return rng
+
+    def _check_data_position(self, saved_snippets: int) -> None:
+        """The saved (epoch, batch) indexes the epochs of the data the run started on."""
+        n, per_epoch = len(self.train_ds), self.sampler.batches_per_epoch
+        if not 0 <= self.batch_in_epoch <= per_epoch:
+            raise InputError(
+                f"{self.last_path}: saved at batch {self.batch_in_epoch} of an epoch, but "
+                f"{self.cfg.data.root} gives {per_epoch} batches of optim.batch_size="
+                f"{self.cfg.optim.batch_size} an epoch: the prepared data (or the batch size) "
+                "changed since the run started; resume needs the same, or train into a new --out"
             )
-        self.saved_last = True
+        if saved_snippets != n and self.info.is_main:
+            print(
+                f"warning: {self.cfg.data.root} has {n} training snippets, the run started with "
+                f"{saved_snippets}; the data order is no longer identical"
+            )
 
     # -- budget --------------------------------------------------------------------------
     def total_steps(self) -> int:
@@ -472,6 +553,14 @@ class _Trainer:
                 self.best_metric = self.metrics[self.best_metric_name]
             self.save(self.best_path)
 
+    def _open_run_dir(self) -> None:
+        """Create the run folder, write its config.yaml and open TensorBoard."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        save_config(self.cfg, self.out_dir / "config.yaml")
+        self.writer = SummaryWriter(log_dir=str(self.out_dir))
+
     # -- the loop ------------------------------------------------------------------------
     def run(self, resume: bool) -> TrainResult:
         from torch.utils.data import DataLoader
@@ -480,15 +569,12 @@ class _Trainer:
 
         t0 = time.monotonic()
         cfg, t = self.cfg, self.cfg.train
+        rng = self.restore() if resume else None  # first: a failed resume writes nothing
         if self.info.is_main:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            save_config(cfg, self.out_dir / "config.yaml")
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.writer = SummaryWriter(log_dir=str(self.out_dir))
+            self._open_run_dir()
         # RNG streams are set last, so nothing above can shift them between a run and its resume
-        if resume:
-            self.restore()
+        if rng is not None:
+            set_rng_state(rng)
         else:
             seed_everything(t.seed + self.info.rank)  # augmentations differ between ranks
         total = self.total_steps()
