@@ -32,6 +32,14 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
         raise
 
 
+def remove_partial_writes(path: str | Path) -> None:
+    """Delete the temporary files that a `save_checkpoint(path)` killed mid-write (kill -9,
+    power loss) left next to `path`; the checkpoint itself is never one of them."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
 def _resolve(path: Path) -> Path:
     if path.is_dir():  # a run folder: take its best, else its last checkpoint
         for name in ("best.pt", "last.pt"):

@@ -301,6 +301,20 @@ def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_pa
     assert load_config(run / "config.yaml").train.max_steps == 3  # rewritten once it loaded
 
 
+def test_next_start_removes_temp_files_of_a_killed_checkpoint_write(tmp_path):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    assert _cli_train(data, run, "train.max_steps=1") == 0
+    # what kill -9 during save_checkpoint leaves: mkstemp's .<name>.<random>.tmp
+    stale = [run / ".last.pt.k3x9q_1a.tmp", run / ".best.pt.zz01.tmp"]
+    for f in stale:
+        f.write_bytes(b"half a checkpoint")
+    (run / "notes.tmp").write_text("not ours\n")
+    assert main(["train", "--resume", str(run), "--no-progress", "train.max_steps=2"]) == 0
+    assert not any(f.exists() for f in stale)
+    assert (run / "notes.tmp").read_text() == "not ours\n"
+    assert load_checkpoint(run / "last.pt")["step"] == 2
+
+
 def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
     os.environ.update(
         RANK=str(rank),

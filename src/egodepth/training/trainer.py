@@ -39,6 +39,7 @@ from egodepth.checkpoint import (
     checkpoint_config,
     load_checkpoint,
     load_state,
+    remove_partial_writes,
     save_checkpoint,
 )
 from egodepth.config import Config, save_config
@@ -554,10 +555,13 @@ class _Trainer:
             self.save(self.best_path)
 
     def _open_run_dir(self) -> None:
-        """Create the run folder, write its config.yaml and open TensorBoard."""
+        """Create the run folder, write its config.yaml and open TensorBoard; temp files of
+        a checkpoint write that was killed (kill -9) go, as nothing will finish them."""
         from torch.utils.tensorboard import SummaryWriter
 
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        for path in (self.last_path, self.best_path):
+            remove_partial_writes(path)
         save_config(self.cfg, self.out_dir / "config.yaml")
         self.writer = SummaryWriter(log_dir=str(self.out_dir))
 
