@@ -44,6 +44,21 @@ def load_mask(path: str | Path) -> Tensor:
     return torch.from_numpy((arr >= 128).astype(np.float32))[None]
 
 
+def load_depth(path: str | Path) -> Tensor:
+    """A prepared depth map (.npy, HxW metres, 0 = unknown) -> float32 [1,H,W]."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: depth map missing (its sequence has a depth/ folder)")
+    try:
+        arr = np.load(path)
+    except (OSError, ValueError) as exc:  # missing, truncated, pickled
+        raise InputError(f"{path}: not a readable depth map ({exc.__class__.__name__})") from None
+    if not isinstance(arr, np.ndarray) or arr.ndim != 2:  # an .npz archive is not an array
+        shape = getattr(arr, "shape", "an .npz archive")
+        raise InputError(f"{path}: expected an HxW depth map, got {shape}")
+    return torch.from_numpy(arr)[None].float()
+
+
 @dataclass
 class _Sequence:
     folder: Path
@@ -158,8 +173,7 @@ class SnippetDataset(Dataset):
         K = torch.from_numpy(seq.K).float()
         depth = motion = poses = None
         if seq.has_depth:
-            depth = torch.from_numpy(np.load(seq.folder / "depth" / f"{t:06d}.npy"))[None]
-            depth = depth.float()
+            depth = load_depth(seq.folder / "depth" / f"{t:06d}.npy")
         if seq.has_motion:
             motion = load_mask(seq.folder / "motion" / f"{t:06d}.png")
         if seq.poses is not None:

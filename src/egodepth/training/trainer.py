@@ -115,6 +115,12 @@ def build_datasets(cfg: Config):
             "data.root is empty: pass --data PREPARED (a folder from egodepth prepare)"
         )
     train_ds = build_dataset(cfg, "train")
+    if len(train_ds) == 0:  # e.g. left by `prepare --val-fraction 1`
+        raise InputError(
+            f"{Path(cfg.data.root) / 'train.txt'}: no training snippets of "
+            f"data.snippet_length={cfg.data.snippet_length} frames (expected '<sequence> "
+            "<frame>' lines from egodepth prepare)"
+        )
     try:
         val_ds = build_dataset(cfg, "val")
     except InputError:
@@ -122,6 +128,24 @@ def build_datasets(cfg: Config):
     if val_ds is not None and len(val_ds) == 0:
         val_ds = None
     return train_ds, val_ds
+
+
+def _batches(loader):
+    """Iterate `loader`. An InputError raised in a DataLoader worker (a missing frame or
+    depth file) comes back with the worker's traceback in its message; re-raise the one
+    line it was, which is what the CLI prints."""
+    it = iter(loader)
+    while True:
+        try:
+            batch = next(it)
+        except StopIteration:
+            return
+        except InputError as exc:
+            lines = str(exc).strip().splitlines()
+            if len(lines) > 1 and lines[0].startswith("Caught InputError"):
+                raise InputError(lines[-1].split(": ", 1)[-1]) from None
+            raise
+        yield batch
 
 
 def resolve_device(spec: str, info: DistInfo) -> torch.device:
@@ -501,7 +525,7 @@ class _Trainer:
         n_batches = 0
         depth_rows: list[dict[str, float]] = []
         pose_rows: dict[str, list[Tensor]] = defaultdict(list)
-        for i, batch in enumerate(loader):
+        for i, batch in enumerate(_batches(loader)):
             if i >= self.cfg.train.val_batches:
                 break
             batch = batch.to(self.device)
@@ -609,7 +633,7 @@ class _Trainer:
                             t.seed * 7919 + self.epoch * 104_729 + self.batch_in_epoch
                         ),
                     )
-                    it = iter(loader)
+                    it = _batches(loader)
                     while self.step < total:
                         try:
                             batch = next(it)
