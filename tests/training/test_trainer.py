@@ -288,6 +288,16 @@ def _cli_train(data, out, *extra) -> int:
     return main(["train", "--data", str(data), "--out", str(out), "--no-progress", *TINY, *extra])
 
 
+def test_overrides_are_accepted_anywhere_on_the_command_line(tmp_path):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    argv = ["train", "optim.lr=1e-3", "--data", str(data), "train.max_steps=1"]
+    argv += ["--out", str(run), *TINY, "--no-progress", "train.max_steps=1", "optim.lr=3e-3"]
+    assert main(argv) == 0
+    cfg = load_config(run / "config.yaml")
+    assert cfg.optim.lr == 3e-3 and cfg.train.max_steps == 1  # the last of a key wins
+    assert load_checkpoint(run / "last.pt")["step"] == 1
+
+
 def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_path, capsys):
     data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
     assert _cli_train(data, run, "train.max_steps=2") == 0

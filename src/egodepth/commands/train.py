@@ -51,6 +51,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="train.device: auto | cpu | cuda | cuda:N")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+    _accept_overrides_anywhere(parser)
+
+
+def _accept_overrides_anywhere(parser: argparse.ArgumentParser) -> None:
+    """argparse fills a nargs="*" positional from one run of words only, so in
+    `--config X a=1 --out R b=2` it calls b=2 unrecognized. The subcommand's parser hands
+    such leftovers back to `egodepth`'s, which refuses them: claim the ones that are not
+    options as overrides (in command-line order, so the last of a key still wins)."""
+    parse = parser.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):
+        namespace, rest = parse(args, namespace)
+        namespace.overrides = [*namespace.overrides, *(a for a in rest if not a.startswith("-"))]
+        return namespace, [a for a in rest if a.startswith("-")]
+
+    parser.parse_known_args = parse_known_args
+
+
+def _check_run_folder(out_dir: Path) -> None:
+    """--out must be a folder or a path one can create (mkdir would raise FileExistsError)."""
+    for p in (out_dir, *out_dir.parents):
+        if p.exists():
+            if not p.is_dir():
+                what = "a file" if p == out_dir else f"inside the file {p}"
+                raise InputError(f"--out {out_dir}: {what}, expected a run folder")
+            return
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.out:
             raise InputError("--out: a run folder is required (or --resume RUN_DIR)")
         out_dir = Path(args.out)
+        _check_run_folder(out_dir)
         if (out_dir / "last.pt").is_file():
             raise InputError(
                 f"{out_dir}: already holds a run (last.pt); use --resume {out_dir} or a new --out"
