@@ -1,5 +1,123 @@
 """Bad inputs to train and the config (issue #12). CASES is collected by tests/test_bad_input.py."""
 
-from bad_input.case import Case
+from __future__ import annotations
 
-CASES: list[Case] = []
+import sys
+from pathlib import Path
+
+import torch
+from bad_input.case import Call, Case
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "training"))
+from tiny_data import TINY, write_prepared  # noqa: E402
+
+from egodepth.cli import main  # noqa: E402
+
+
+def _train_argv(data: Path, out: Path, *extra: str) -> list[str]:
+    return ["train", "--data", str(data), "--out", str(out), "--no-progress", *TINY, *extra]
+
+
+def _with_config(content: bytes):
+    """A --config file holding `content`; the run folder must not appear."""
+
+    def setup(tmp: Path) -> Call:
+        cfg = tmp / "bad.yaml"
+        cfg.write_bytes(content)
+        argv = ["train", "--config", str(cfg), "--data", str(tmp), "--out", str(tmp / "run")]
+        return Call(argv, names=str(cfg), keep=[cfg, tmp / "run"])
+
+    return setup
+
+
+def _with_override(override: str):
+    """`override` after the options, as users type it; nothing may be written."""
+
+    def setup(tmp: Path) -> Call:
+        data = write_prepared(tmp / "data")
+        argv = _train_argv(data, tmp / "run", override)
+        return Call(argv, names=f"override {override}", keep=[data, tmp / "run"])
+
+    return setup
+
+
+def _run(tmp: Path, steps: int = 2) -> tuple[Path, Path]:
+    """(prepared folder, run folder) of a finished `steps`-step run: 6 snippets, batch 2."""
+    data, run = write_prepared(tmp / "data"), tmp / "run"
+    assert main(_train_argv(data, run, f"train.max_steps={steps}")) == 0
+    return data, run
+
+
+def _resume_after_data_changed(tmp: Path) -> Call:
+    data, run = _run(tmp)  # saved at batch 2 of 3
+    (data / "train.txt").write_text("seq_02 1\nseq_02 2\n")  # now 1 batch an epoch
+    argv = ["train", "--resume", str(run), "--no-progress", "train.max_steps=4"]
+    return Call(argv, names=str(run / "last.pt"), keep=[run, data])
+
+
+def _resume_with_architecture_override(tmp: Path) -> Call:
+    data, run = _run(tmp)
+    argv = ["train", "--resume", str(run), "--no-progress", "model.width=0.5"]
+    return Call(argv, names="model.width", keep=[run, data])
+
+
+def _resume_from(change):
+    """Resume from a last.pt that `change(payload)` damaged yet still loads weights_only."""
+
+    def setup(tmp: Path) -> Call:
+        data, run = _run(tmp)
+        payload = torch.load(run / "last.pt", weights_only=True)
+        change(payload)
+        torch.save(payload, run / "last.pt")
+        argv = ["train", "--resume", str(run), "--no-progress", "train.max_steps=4"]
+        return Call(argv, names=str(run / "last.pt"), keep=[run, data])
+
+    return setup
+
+
+def _wider_disp_net(payload: dict) -> None:
+    from egodepth.models import DispNet
+
+    payload["disp_net"] = DispNet(width=0.5, attention=True).state_dict()
+
+
+def _empty_train_list(tmp: Path) -> Call:
+    data = write_prepared(tmp / "data")
+    (data / "train.txt").write_text("")  # what `prepare --val-fraction 1` leaves
+    return Call(
+        _train_argv(data, tmp / "run"), names=str(data / "train.txt"), keep=[data, tmp / "run"]
+    )
+
+
+def _missing_depth(tmp: Path) -> Call:
+    data = write_prepared(tmp / "data")
+    for f in (data / "seq_02" / "depth").glob("*.npy"):
+        f.unlink()
+    # a worker process reads it: its InputError must still arrive as one line
+    argv = _train_argv(data, tmp / "run", "data.num_workers=1")
+    return Call(argv, names=str(data / "seq_02" / "depth"), keep=[data])
+
+
+def _out_is_a_file(tmp: Path) -> Call:
+    data, out = write_prepared(tmp / "data"), tmp / "run"
+    out.write_text("not a folder\n")
+    return Call(_train_argv(data, out), names=str(out), keep=[out, data])
+
+
+CASES: list[Case] = [
+    Case("train-config-yaml-syntax", _with_config(b"optim:\n  lr: [1,\n")),
+    Case("train-config-top-level-list", _with_config(b"- variant\n- bf\n")),
+    Case("train-config-binary", _with_config(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")),
+    Case("train-override-unparsable", _with_override("optim.lr=[1,")),
+    Case("train-override-batch-size-0", _with_override("optim.batch_size=0")),
+    Case("train-override-lr-negative", _with_override("optim.lr=-1")),
+    Case("train-override-width-0", _with_override("model.width=0")),
+    Case("train-override-max-steps-negative", _with_override("train.max_steps=-5")),
+    Case("train-resume-after-data-changed", _resume_after_data_changed),
+    Case("train-resume-architecture-override", _resume_with_architecture_override),
+    Case("train-resume-no-disp-net", _resume_from(lambda p: p.pop("disp_net"))),
+    Case("train-resume-size-mismatch", _resume_from(_wider_disp_net)),
+    Case("train-empty-train-list", _empty_train_list),
+    Case("train-missing-depth", _missing_depth),
+    Case("train-out-is-a-file", _out_is_a_file),
+]
