@@ -135,17 +135,24 @@ def _batches(loader):
     depth file) comes back with the worker's traceback in its message; re-raise the one
     line it was, which is what the CLI prints."""
     it = iter(loader)
-    while True:
-        try:
-            batch = next(it)
-        except StopIteration:
-            return
-        except InputError as exc:
-            lines = str(exc).strip().splitlines()
-            if len(lines) > 1 and lines[0].startswith("Caught InputError"):
-                raise InputError(lines[-1].split(": ", 1)[-1]) from None
-            raise
-        yield batch
+    try:
+        while True:
+            try:
+                batch = next(it)
+            except StopIteration:
+                return
+            except InputError as exc:
+                lines = str(exc).strip().splitlines()
+                if len(lines) > 1 and lines[0].startswith("Caught InputError"):
+                    raise InputError(lines[-1].split(": ", 1)[-1]) from None
+                raise
+            yield batch
+    finally:
+        # An iterator that an exception left in a reference cycle has its workers shut
+        # down by the garbage collector, which waits torch's 5 s status interval for each.
+        shutdown = getattr(it, "_shutdown_workers", None)  # absent with num_workers=0
+        if shutdown is not None:
+            shutdown()
 
 
 def resolve_device(spec: str, info: DistInfo) -> torch.device:
