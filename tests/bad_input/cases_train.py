@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import torch
+
 from bad_input.case import Call, Case
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "training"))

@@ -4,9 +4,10 @@
   egodepth train --resume runs/bfa [train.max_steps=400000]
 
 --config takes a YAML path or a preset name (baseline, bf, attention, bf_attention,
-cpu_small). key=value overrides follow the config's sections, e.g. optim.lr=1e-4
-train.max_steps=5000 data.num_workers=0. Ctrl-C (or SIGTERM) saves RUN_DIR/last.pt and exits;
---resume continues exactly from it. Many processes or GPUs:
+cpu_small). key=value overrides, anywhere on the line, follow the config's sections, e.g.
+optim.lr=1e-4 train.max_steps=5000 data.num_workers=0. Ctrl-C (or SIGTERM) saves
+RUN_DIR/last.pt after the step in progress and exits; --resume continues exactly from it.
+Many processes or GPUs:
   torchrun --nproc_per_node=N -m egodepth train --config ... --data ... --out ...
 each process takes optim.batch_size snippets a step: the effective batch is
 batch_size x N (scale optim.lr yourself if you want the paper's per-snippet rate).

@@ -51,7 +51,7 @@ def load_depth(path: str | Path) -> Tensor:
         raise InputError(f"{path}: depth map missing (its sequence has a depth/ folder)")
     try:
         arr = np.load(path)
-    except (OSError, ValueError) as exc:  # missing, truncated, pickled
+    except (OSError, ValueError) as exc:  # truncated, pickled, not .npy at all
         raise InputError(f"{path}: not a readable depth map ({exc.__class__.__name__})") from None
     if not isinstance(arr, np.ndarray) or arr.ndim != 2:  # an .npz archive is not an array
         shape = getattr(arr, "shape", "an .npz archive")
