@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from tiny_data import fake_datasets, tiny_config
+from tiny_data import TINY, fake_datasets, tiny_config, write_prepared
 
 from egodepth.checkpoint import load_checkpoint, load_models
 from egodepth.cli import main
@@ -197,6 +197,68 @@ def test_interrupt_saves_and_resumes(fake_data, tmp_path, monkeypatch):
     assert train(cfg, tmp_path, resume=True, progress=False).steps == 3
 
 
+def _leaves(tree, prefix=""):
+    """(path, value) for every tensor and number of a nested checkpoint payload."""
+    if isinstance(tree, dict):
+        for k, v in tree.items():
+            yield from _leaves(v, f"{prefix}{k}.")
+    elif isinstance(tree, (list, tuple)):
+        for i, v in enumerate(tree):
+            yield from _leaves(v, f"{prefix}{i}.")
+    else:
+        yield prefix.rstrip("."), tree
+
+
+def _same(x, y) -> bool:
+    if isinstance(x, torch.Tensor):
+        return torch.equal(x, y)
+    if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
+        return True  # a validation metric undefined in both runs (e.g. a correlation)
+    return x == y
+
+
+def _differences(a: dict, b: dict) -> list[str]:
+    la, lb = dict(_leaves(a)), dict(_leaves(b))
+    if la.keys() != lb.keys():
+        return sorted(la.keys() ^ lb.keys())
+    return [k for k in la if not _same(la[k], lb[k])]
+
+
+def _signal_at(monkeypatch, signum: int, step: int) -> None:
+    """Deliver `signum` to this process during the forward pass of training step `step`."""
+    calls = {"n": 0}
+    forward = DepthPoseSystem.forward
+
+    def signalling(self, batch):
+        if self.training:
+            calls["n"] += 1
+            if calls["n"] == step:
+                os.kill(os.getpid(), signum)
+        return forward(self, batch)
+
+    monkeypatch.setattr(DepthPoseSystem, "forward", signalling)
+
+
+@pytest.mark.parametrize("signum, at", [(signal.SIGINT, 2), (signal.SIGTERM, 3)])
+def test_interrupt_and_resume_equals_an_uninterrupted_run(
+    fake_data, tmp_path, monkeypatch, signum, at
+):
+    # 3 batches an epoch: a stop at step 2 is mid-epoch, at step 3 on the epoch boundary;
+    # the augmentation draws from the global RNG, so a batch drawn and thrown away at the
+    # stop shifts every later draw
+    cfg = tiny_config("bf", "train.max_steps=5", "optim.lr_decay_steps=3")
+    straight = train(cfg, tmp_path / "a", progress=False)
+    with monkeypatch.context() as m:
+        _signal_at(m, signum, at)
+        stopped = train(cfg, tmp_path / "b", progress=False)
+    assert stopped.stopped_by == "interrupt" and stopped.steps == at
+    resumed = train(cfg, tmp_path / "b", resume=True, progress=False)
+    assert resumed.steps == straight.steps == 5
+    pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
+    assert {"disp_net", "pose_net", "optimizer", "scheduler", "rng"} <= pa.keys()
+    assert _differences(pa, pb) == []
+
+
 def test_cli_presets_and_errors(tmp_path, capsys):
     from egodepth.commands.train import preset_path
 
@@ -226,6 +288,47 @@ def test_cli_presets_and_errors(tmp_path, capsys):
         == 2
     )
     assert "float16" in capsys.readouterr().err
+
+
+def _cli_train(data, out, *extra) -> int:
+    return main(["train", "--data", str(data), "--out", str(out), "--no-progress", *TINY, *extra])
+
+
+def test_overrides_are_accepted_anywhere_on_the_command_line(tmp_path):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    argv = ["train", "optim.lr=1e-3", "--data", str(data), "train.max_steps=1"]
+    argv += ["--out", str(run), *TINY, "--no-progress", "train.max_steps=1", "optim.lr=3e-3"]
+    assert main(argv) == 0
+    cfg = load_config(run / "config.yaml")
+    assert cfg.optim.lr == 3e-3 and cfg.train.max_steps == 1  # the last of a key wins
+    assert load_checkpoint(run / "last.pt")["step"] == 1
+
+
+def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_path, capsys):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    assert _cli_train(data, run, "train.max_steps=2") == 0
+    before = (run / "config.yaml").read_bytes()
+    resume = ["train", "--resume", str(run), "--no-progress"]
+    assert main([*resume, "model.width=0.5", "train.max_steps=3"]) == 2
+    assert "model.width" in capsys.readouterr().err
+    assert (run / "config.yaml").read_bytes() == before
+    assert main([*resume, "train.max_steps=3"]) == 0
+    assert load_checkpoint(run / "last.pt")["step"] == 3
+    assert load_config(run / "config.yaml").train.max_steps == 3  # rewritten once it loaded
+
+
+def test_next_start_removes_temp_files_of_a_killed_checkpoint_write(tmp_path):
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    assert _cli_train(data, run, "train.max_steps=1") == 0
+    # what kill -9 during save_checkpoint leaves: mkstemp's .<name>.<random>.tmp
+    stale = [run / ".last.pt.k3x9q_1a.tmp", run / ".best.pt.zz01.tmp"]
+    for f in stale:
+        f.write_bytes(b"half a checkpoint")
+    (run / "notes.tmp").write_text("not ours\n")
+    assert main(["train", "--resume", str(run), "--no-progress", "train.max_steps=2"]) == 0
+    assert not any(f.exists() for f in stale)
+    assert (run / "notes.tmp").read_text() == "not ours\n"
+    assert load_checkpoint(run / "last.pt")["step"] == 2
 
 
 def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
