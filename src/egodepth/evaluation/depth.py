@@ -24,6 +24,8 @@ which monodepth2 reproduces (`export_gt_depth.py`, `evaluate_depth.py`), number 
 from __future__ import annotations
 
 import hashlib
+import os
+import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -292,39 +294,96 @@ def image_size(path: Path) -> tuple[int, int]:
     return h, w
 
 
+# Bump when velodyne_depth_map's output changes, so maps cached by older code are redone.
+GT_CACHE_VERSION = 2
+
+
+def gt_cache_key(velo_path: Path, P_velo_to_img: np.ndarray, shape: tuple[int, int],
+                 mode: str) -> str:
+    """Hex digest of every input of `velodyne_depth_map` for one frame.
+
+    The scan's bytes, the projection matrix (from calib_cam_to_cam.txt and
+    calib_velo_to_cam.txt), the image size, the GT mode and GT_CACHE_VERSION: a cached map
+    is reused only when none of them changed. A size + mtime stamp of the scan alone let an
+    edited calibration reuse the old maps and report wrong metrics silently (issue #12).
+    The crop, depth cap and scaling are applied to the map afterwards, so they are not in it.
+    """
+    h = hashlib.sha256(f"v{GT_CACHE_VERSION}|{mode}|{shape[0]}x{shape[1]}|".encode())
+    h.update(np.ascontiguousarray(P_velo_to_img, dtype=np.float64).tobytes())
+    with open(velo_path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _payload_digest(key: str, index: np.ndarray, value: np.ndarray) -> str:
+    return hashlib.sha256(key.encode() + index.tobytes() + value.tobytes()).hexdigest()
+
+
+def _read_cached_gt(path: Path, key: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """The map cached in `path` if it is a complete entry for `key`, else None.
+
+    The cache is disposable, so any entry that cannot be trusted is recomputed instead of
+    failing the evaluation: a truncated or foreign file (BadZipFile, EOFError, missing
+    arrays), another key, or a payload that does not match its digest (tampered).
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["key"]) != key:
+                return None
+            index, value, digest = z["index"], z["value"], str(z["digest"])
+    except Exception:  # whatever a damaged zip or .npy header raises; see the docstring
+        return None
+    if index.dtype != np.int64 or value.dtype != np.float32 or index.ndim != 1 \
+            or index.shape != value.shape or _payload_digest(key, index, value) != digest:
+        return None
+    if index.size and (index.min() < 0 or index.max() >= shape[0] * shape[1]):
+        return None
+    depth = np.zeros(shape, dtype=np.float32)
+    depth.flat[index] = value
+    return depth
+
+
+def _write_cached_gt(path: Path, key: str, depth: np.ndarray) -> None:
+    """Store the nonzero pixels of `depth`; temp file + rename, so a crash leaves no half entry."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    index = np.flatnonzero(depth).astype(np.int64)
+    value = depth.flat[index].astype(np.float32)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, key=key, index=index, value=value,
+                     digest=_payload_digest(key, index, value))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def gt_depth_for_frame(
     root: str | Path, frame: EigenFrame, mode: str = "velo-x", cache_dir: str | Path | None = None
 ) -> np.ndarray:
-    """Velodyne GT [H,W] for one frame, cached as a sparse npz keyed by file, mode and mtime."""
+    """Velodyne GT [H,W] for one frame; cached as a sparse npz keyed by `gt_cache_key`."""
+    from egodepth.data.kitti_raw import read_velodyne
+
     root = Path(root)
     velo_path = frame.velo_path(root)
     if not velo_path.is_file():
         raise InputError(f"{velo_path}: velodyne scan not found")
-    cache_file = None
-    stamp = f"{velo_path.stat().st_mtime_ns}:{velo_path.stat().st_size}"
-    if cache_dir is not None:
-        name = hashlib.sha1(f"{velo_path.resolve()}|{mode}".encode()).hexdigest()[:16]
-        cache_file = Path(cache_dir) / f"{frame.drive}_{frame.frame:010d}_{mode}_{name}.npz"
-        if cache_file.is_file():
-            try:
-                with np.load(cache_file) as z:
-                    if str(z["stamp"]) == stamp:
-                        depth = np.zeros(tuple(z["shape"]), dtype=np.float32)
-                        depth.flat[z["index"]] = z["value"]
-                        return depth
-            except (OSError, KeyError, ValueError):
-                pass  # unreadable cache entry: recompute and overwrite
     shape = image_size(frame.image_path(root))
     P = velo_to_image_matrix(root / frame.date)
-    from egodepth.data.kitti_raw import read_velodyne
-
+    cache_file = key = None
+    if cache_dir is not None:
+        key = gt_cache_key(velo_path, P, shape, mode)
+        # one entry per scan and mode: a changed input overwrites it instead of piling up
+        name = hashlib.sha1(str(velo_path.resolve()).encode()).hexdigest()[:16]
+        cache_file = Path(cache_dir) / f"{frame.drive}_{frame.frame:010d}_{mode}_{name}.npz"
+        depth = _read_cached_gt(cache_file, key, shape)
+        if depth is not None:
+            return depth
     depth = velodyne_depth_map(read_velodyne(velo_path), P, shape, mode)
     if cache_file is not None:
-        cache_file.parent.mkdir(parents=True, exist_ok=True)
-        idx = np.flatnonzero(depth).astype(np.int64)
-        tmp = cache_file.with_suffix(".tmp.npz")
-        np.savez(tmp, shape=np.array(depth.shape), index=idx, value=depth.flat[idx], stamp=stamp)
-        tmp.replace(cache_file)
+        _write_cached_gt(cache_file, key, depth)
     return depth
 
 
