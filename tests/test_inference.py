@@ -177,16 +177,22 @@ def test_chain_snippet_poses_recovers_known_trajectory(length):
 
 @pytest.mark.parametrize("length", [3, 5])
 def test_chaining_agrees_with_eval_pose(length):
-    # eval-pose chains the same network outputs; both must give the same trajectory.
-    from egodepth.evaluation.pose import trajectory_from_middle_poses
+    # eval-pose chains the same network outputs through its 5-frame snippets. Every pair
+    # is the same prediction, except that a 3-frame model's pair (1, 2) comes from middle 2
+    # there (T_{1 from 2}): middle 1's T_{2 from 1} is in no 5-frame snippet.
+    from egodepth.evaluation.pose import snippets_from_middle_poses, trajectory_from_snippets
 
     rng = np.random.default_rng(10 + length)
     n, c = 8, length // 2
     rel = np.array([[_se3(rng) for _ in range(length - 1)] for _ in range(n - length + 1)])
     offsets = [k - c for k in range(length) if k != c]
     middle = {s + c: dict(zip(offsets, rel[s], strict=True)) for s in range(n - length + 1)}
-    np.testing.assert_allclose(chain_snippet_poses(rel, n),
-                               trajectory_from_middle_poses(middle, n), atol=1e-9)
+    ours = chain_snippet_poses(rel, n)
+    theirs = trajectory_from_snippets(snippets_from_middle_poses(middle, n), n)
+    step = [np.linalg.inv(T[:-1]) @ T[1:] for T in (ours, theirs)]
+    same = [t for t in range(n - 1) if np.allclose(step[0][t], step[1][t], atol=1e-9)]
+    assert same == [t for t in range(n - 1) if not (length == 3 and t == 1)]
+    np.testing.assert_allclose(step[1][1], middle[2][-1], atol=1e-9)
 
 
 class _BrightnessPoseNet(torch.nn.Module):

@@ -89,3 +89,26 @@ def test_eval_pose_and_depth_cli_from_checkpoint(kitti_odometry, kitti_raw, tmp_
         assert 0 < m["mean"]["abs_rel"] and m["protocol"]["n_frames"] == 3
         assert 0.0 <= m["disparity_at_cap"] <= 1.0
         assert (tmp_path / "d" / "figures" / "attention.png").is_file()
+
+
+@pytest.mark.parametrize("snippet_length", [3, 5])
+def test_rescoring_written_snippets_gives_the_same_trajectory(kitti_odometry, tmp_path,
+                                                              snippet_length, make_checkpoint):
+    """Issue #12: --predictions on eval-pose's own snippet files changed the full-trajectory
+    ATE (the two modes chained differently; the files kept 6 decimals)."""
+    ckpt = make_checkpoint(tmp_path / "m.pt", snippet_length)
+    root, _ = kitti_odometry
+    common = ["--kitti-odometry", str(root), "--sequences", "09"]
+    assert main(["eval-pose", "--checkpoint", str(ckpt), *common, "--out",
+                 str(tmp_path / "a"), "--device", "cpu"]) == 0
+    assert main(["eval-pose", "--predictions", str(tmp_path / "a" / "snippets"), *common,
+                 "--out", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / x / "metrics.json").read_text()) for x in "ab")
+    ta, tb = a["sequences"]["09"]["trajectory"], b["sequences"]["09"]["trajectory"]
+    assert ta["ate_rmse"] > 0
+    for key in ("ate_rmse", "sim3_scale", "rpe_trans_rmse", "rpe_rot_rmse"):
+        assert tb[key] == pytest.approx(ta[key], rel=1e-6), key
+    assert a["sequences"]["09"]["snippet"] == pytest.approx(b["sequences"]["09"]["snippet"])
+    assert a["protocol"]["chaining"] == b["protocol"]["chaining"]
+    assert "centred" in a["protocol"]["chaining"]
+    assert "Trajectory chaining:" in (tmp_path / "a" / "table.md").read_text()

@@ -67,29 +67,45 @@ def test_population_std():
     assert res.ate_std == pytest.approx(np.std(ates)) and np.std(ates) > 0
 
 
-def test_snippet_files_round_trip(tmp_path):
+def test_snippet_files_round_trip_exactly(tmp_path):
     G = random_trajectory(10, seed=2)
     snippets = {s: P.gt_snippet(G, s) for s in P.snippet_starts(10)}
     times = np.arange(10) * 0.1
     P.write_snippets(tmp_path, snippets, times)
     assert sorted(f.name for f in tmp_path.iterdir())[0] == "000000.txt"
     first = (tmp_path / "000003.txt").read_text().splitlines()
-    assert len(first) == 5 and first[0].split()[0] == "0.300000"
+    assert len(first) == 5 and float(first[0].split()[0]) == times[3]
     back = P.read_snippets(tmp_path)
     for s in snippets:
-        np.testing.assert_allclose(back[s], snippets[s], atol=2e-6)
-    assert P.evaluate_snippets(G, back).ate_mean < 1e-5
+        # translations exact, rotations through the quaternion to float64 rounding
+        np.testing.assert_array_equal(back[s][:, :3, 3], snippets[s][:, :3, 3])
+        np.testing.assert_allclose(back[s], snippets[s], rtol=0, atol=1e-15)
+    assert P.evaluate_snippets(G, back).ate_mean < 1e-12
 
 
 def test_full_trajectory_chaining_from_network_and_snippets():
     G = random_trajectory(25, seed=4)
     expected = np.linalg.inv(G[0])[None] @ G
     for offsets in ((-1, 1), (-2, -1, 1, 2)):
-        traj = P.trajectory_from_middle_poses(middle_from_gt(G, offsets), len(G))
-        np.testing.assert_allclose(traj, expected, atol=1e-9)
+        snippets = P.snippets_from_middle_poses(middle_from_gt(G, offsets), len(G))
+        np.testing.assert_allclose(P.trajectory_from_snippets(snippets, len(G)), expected,
+                                   atol=1e-9)
     snippets = {s: P.gt_snippet(G, s) for s in P.snippet_starts(25)}
-    traj = P.chain_relative(P.relative_from_snippets(snippets, 25))
-    np.testing.assert_allclose(traj, expected, atol=1e-9)
+    np.testing.assert_allclose(P.trajectory_from_snippets(snippets, 25), expected, atol=1e-9)
+
+
+def test_each_pair_comes_from_the_snippet_centred_on_it():
+    """Snippets that disagree with each other: the pair (t, t+1) must be read from the
+    snippet whose middle is t (the network's own prediction), clamped at the ends."""
+    n = 12
+    snippets = {s: random_trajectory(5, seed=20 + s) for s in P.snippet_starts(n)}
+    rel = P.relative_from_snippets(snippets, n)
+    for t in range(n - 1):
+        first = min(max(t - 2, 0), n - 5)
+        S = snippets[first]
+        np.testing.assert_allclose(rel[t], np.linalg.inv(S[t - first]) @ S[t - first + 1])
+    # interior pairs are the middle -> next frame of their snippet
+    np.testing.assert_allclose(rel[5], np.linalg.inv(snippets[3][2]) @ snippets[3][3])
 
 
 def test_trajectory_ate_zero_and_scale_invariant():

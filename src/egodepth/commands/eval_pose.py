@@ -2,7 +2,9 @@
 
 Snippet ATE by SfMLearner's protocol (5-frame snippets in the first frame's coordinates,
 least-squares scale, sqrt(sum of squared errors) / 5, mean ± population std), with the
-true RMSE beside it. Full trajectory: chained relative poses, Sim(3)-aligned ATE and RPE
+true RMSE beside it. Full trajectory: relative poses chained from the snippets (each pair
+from the snippet centred on it, so --checkpoint and a re-scoring of its snippet files with
+--predictions give the same trajectory), Sim(3)-aligned ATE and RPE
 (evo) and KITTI's t_err / r_err over 100..800 m. A model trained on 3-frame snippets gets
 its 5-frame snippets by chaining neighbouring predictions. Writes metrics.json,
 per_snippet.csv, table.md, snippets/NN/%06d.txt (SfMLearner format), trajectories/ (KITTI
@@ -67,6 +69,7 @@ def run(args) -> int:
         "rmse": "true RMSE over the 4 non-identity frames, same scale",
         "trajectory": "chained relative poses, Sim(3) Umeyama alignment (evo), "
         "KITTI t_err/r_err over 100..800 m (devkit calcSequenceErrors)",
+        "chaining": P.CHAINING,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
     traj_rows: dict = {}
@@ -96,14 +99,13 @@ def run(args) -> int:
                 cfg.model.rotation, device, args.batch_size,
             )
             snippets = P.snippets_from_middle_poses(middle, n)
-            traj = P.trajectory_from_middle_poses(middle, n)
         else:
             pdir = Path(args.predictions)
             pdir = pdir / seq if (pdir / seq).is_dir() else pdir
             snippets = P.read_snippets(pdir)
-            traj = P.chain_relative(P.relative_from_snippets(snippets, n))
+        snip = P.evaluate_snippets(gt, snippets, seq)  # first, as it names missing snippets
+        traj = P.trajectory_from_snippets(snippets, n)
         P.write_snippets(out / "snippets" / seq, snippets, times)
-        snip = P.evaluate_snippets(gt, snippets, seq)
         gt0 = np.linalg.inv(gt[0])[None] @ gt
         tres, aligned = P.evaluate_trajectory(gt0, traj, times, seq)
         P.write_trajectory(out / "trajectories" / f"{seq}_pred", traj, times)
@@ -145,11 +147,13 @@ def run(args) -> int:
     )
     t3 = trajectory_table(traj_rows)
     t4 = diagnostics_table({seq: summary["sequences"][seq]["motion"] for seq in sequences})
-    (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n\n" + t4 + "\n")
+    chaining = f"Trajectory chaining: {P.CHAINING}."
+    (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n\n" + chaining + "\n\n" + t4 + "\n")
     print("KITTI odometry, snippet ATE (SfMLearner protocol), metres, mean ± std")
     print(t2)
     print("\nFull trajectory (chained, Sim(3)-aligned)")
     print(t3)
+    print(chaining)
     print("\nPer-frame motion, predicted vs true: least-squares gain (correlation), heading change")
     print(t4)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")

@@ -24,9 +24,11 @@ included), mean and population std over snippets. That value is reported as "sni
 (SfMLearner protocol)"; beside it the true RMSE, sqrt(mean ||.||^2) over the n-1 frames
 that are not the identity by construction.
 
-Full trajectory: relative poses of consecutive frames chained into T_world_from_cam with
-the first frame as world; Sim(3) (Umeyama, scale corrected) alignment, ATE and RPE with evo;
-KITTI's t_err (%) and r_err (deg/100 m) over 100..800 m subsequences. evo has no KITTI
+Full trajectory: relative poses of consecutive frames, each taken from the snippet centred
+on its first frame (`relative_from_snippets`), chained into T_world_from_cam with the first
+frame as world (chaining only from the snippets makes a checkpoint run and a re-scoring of
+its snippet files agree); Sim(3) (Umeyama, scale corrected) alignment, ATE and RPE with
+evo; KITTI's t_err (%) and r_err (deg/100 m) over 100..800 m subsequences. evo has no KITTI
 segment metric, so `kitti_odometry_errors` is the devkit's `calcSequenceErrors` by hand
 (first frames every 10, lengths 100..800 m of GT path length).
 """
@@ -119,25 +121,35 @@ def _chain(middle: Mapping[int, Mapping[int, np.ndarray]], t: int, o: int) -> np
     return _chain(middle, t + step, o - step) @ _chain(middle, t, step)
 
 
-def relative_from_snippets(snippets: Mapping[int, np.ndarray], n_frames: int) -> np.ndarray:
+# How the full trajectory is chained, for metrics.json and table.md.
+CHAINING = (
+    "pair (t, t+1) from the 5-frame snippet centred on t (the first/last snippet at the "
+    "ends), i.e. PoseNet's own target -> next source pose; the same for --checkpoint and "
+    "--predictions"
+)
+
+
+def relative_from_snippets(
+    snippets: Mapping[int, np.ndarray], n_frames: int, length: int = SNIPPET_LENGTH
+) -> np.ndarray:
     """Consecutive relative poses [n_frames-1,4,4] T_{t from t+1} from snippets.
 
-    snippets: first frame -> [L,4,4] T_first_from_k. For the pair (t, t+1) the snippet
-    starting at t is used (the last snippet for the tail).
+    snippets: first frame -> [length,4,4] T_first_from_k. The pair (t, t+1) comes from the
+    snippet centred on t (clamped to the first and last snippet at the ends, as in
+    `inference.chain_snippet_poses`): its middle frame is PoseNet's target, so the pair is
+    the network's own prediction rather than a product through a third frame. The snippets
+    are all a checkpoint run writes, so chaining only from them makes re-scoring those files
+    with --predictions give the same trajectory (issue #12).
     """
-    if not snippets:
-        raise ValueError("snippets: expected at least one snippet")
+    if n_frames < length:
+        raise ValueError(f"n_frames: expected >= {length}, got {n_frames}")
     rel = np.zeros((n_frames - 1, 4, 4))
     for t in range(n_frames - 1):
-        if t in snippets and len(snippets[t]) >= 2:
-            f = t
-        else:
-            cover = [x for x in snippets if x <= t and t + 1 < x + len(snippets[x])]
-            if not cover:
-                raise ValueError(f"snippets: no snippet covers frames {t}, {t + 1}")
-            f = max(cover)
-        P = snippets[f]
-        i = t - f
+        first = min(max(t - length // 2, 0), n_frames - length)
+        if first not in snippets:
+            raise ValueError(f"snippets: no snippet starting at frame {first}")
+        P = np.asarray(snippets[first], dtype=np.float64)
+        i = t - first
         rel[t] = np.linalg.inv(P[i]) @ P[i + 1]
     return rel
 
@@ -150,23 +162,9 @@ def chain_relative(rel: np.ndarray) -> np.ndarray:
     return np.stack(out)
 
 
-def trajectory_from_middle_poses(
-    middle: Mapping[int, Mapping[int, np.ndarray]], n_frames: int
-) -> np.ndarray:
-    """[n_frames,4,4] T_world_from_t chained from network predictions (see `_pair`)."""
-    rel = np.stack([_pair(middle, t) for t in range(n_frames - 1)])
-    return chain_relative(rel)
-
-
-def _pair(middle: Mapping[int, Mapping[int, np.ndarray]], t: int) -> np.ndarray:
-    """T_{t from t+1} from the nearest middle frame whose window holds both t and t+1."""
-    for m in (t, t + 1, t - 1, t + 2, t - 2, t + 3):
-        if m not in middle:
-            continue
-        preds = {0: np.eye(4), **middle[m]}
-        if t - m in preds and t + 1 - m in preds:
-            return preds[t - m] @ np.linalg.inv(preds[t + 1 - m])
-    raise ValueError(f"middle: no prediction covers frames {t}, {t + 1}")
+def trajectory_from_snippets(snippets: Mapping[int, np.ndarray], n_frames: int) -> np.ndarray:
+    """[n_frames,4,4] T_world_from_t, frame 0 = identity, chained as CHAINING says."""
+    return chain_relative(relative_from_snippets(snippets, n_frames))
 
 
 @dataclass
@@ -212,20 +210,21 @@ def evaluate_snippets(
 
 def write_snippets(out_dir: str | Path, snippets: Mapping[int, np.ndarray], times: np.ndarray):
     """SfMLearner's files: `%06d.txt` per snippet (its first frame), lines
-    `timestamp tx ty tz qx qy qz qw` of T_first_from_k, times from times.txt."""
+    `timestamp tx ty tz qx qy qz qw` of T_first_from_k, times from times.txt.
+
+    Numbers are written in Python's shortest round-trip form (repr), not SfMLearner's %f:
+    6 decimals moved the re-scored full trajectory (ATE 0.685 -> 1.068 on seq 00, #12).
+    """
     from scipy.spatial.transform import Rotation
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for first, P in snippets.items():
         q = Rotation.from_matrix(P[:, :3, :3]).as_quat()  # x, y, z, w
-        lines = []
-        for k in range(len(P)):
-            t = P[k, :3, 3]
-            lines.append(
-                f"{times[first + k]:f} {t[0]:f} {t[1]:f} {t[2]:f} "
-                f"{q[k, 0]:f} {q[k, 1]:f} {q[k, 2]:f} {q[k, 3]:f}"
-            )
+        lines = [
+            " ".join(repr(float(v)) for v in (times[first + k], *P[k, :3, 3], *q[k]))
+            for k in range(len(P))
+        ]
         (out_dir / f"{first:06d}.txt").write_text("\n".join(lines) + "\n")
 
 
