@@ -1,6 +1,124 @@
 """Bad inputs to eval-depth, eval-pose, infer and export (issue #12).
-CASES is collected by tests/test_bad_input.py."""
 
-from bad_input.case import Case
+CASES is collected by tests/test_bad_input.py. Trees and checkpoints come from
+tests/eval_trees.py; every setup builds its inputs under tmp_path, and where the command
+has an output folder, a result of an earlier run sits in it and must survive.
+"""
 
-CASES: list[Case] = []
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from eval_trees import build_kitti_odometry
+
+from bad_input.case import Call, Case
+
+
+def _earlier_output(tmp_path: Path) -> Path:
+    """An output folder holding a result that a failed run must leave alone."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"earlier": "run"}\n')
+    return out
+
+
+# eval-pose
+
+def _eval_pose(root: Path, source: list[str], out: Path, sequences=("09",)) -> list[str]:
+    return ["eval-pose", *source, "--kitti-odometry", str(root), "--sequences", *sequences,
+            "--out", str(out), "--device", "cpu"]
+
+
+def _gt_snippets(tmp_path: Path) -> tuple[Path, Path]:
+    """(odometry root, tmp_path/pred with 09/%06d.txt: the GT as SfMLearner snippet files)."""
+    from egodepth.evaluation import pose as P
+
+    root, G = build_kitti_odometry(tmp_path)
+    P.write_snippets(tmp_path / "pred" / "09",
+                     {s: P.gt_snippet(G, s) for s in P.snippet_starts(len(G))},
+                     np.arange(len(G)) * 0.1)
+    return root, tmp_path / "pred"
+
+
+def _bad_snippet(edit_lines):
+    """eval-pose --predictions where snippet 000003.txt went through edit_lines(lines)."""
+    def setup(tmp_path: Path) -> Call:
+        (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+        bad = pred / "09" / "000003.txt"
+        bad.write_text("\n".join(edit_lines(bad.read_text().splitlines())) + "\n")
+        return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(bad),
+                    keep=[pred, out])
+    return setup
+
+
+def _set_field(line: str, index: int, value: str) -> str:
+    fields = line.split()
+    fields[index] = value
+    return " ".join(fields)
+
+
+def _drop_line(lines: list[str]) -> list[str]:
+    return lines[:-1]
+
+
+def pose_snippet_not_text(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    bad = pred / "09" / "000003.txt"
+    bad.write_bytes(b"\xff\xfe\x00\x01" * 10)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(bad),
+                keep=[pred, out])
+
+
+def pose_gt_with_nan(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    poses = root / "poses" / "09.txt"
+    lines = poses.read_text().splitlines()
+    lines[7] = _set_field(lines[7], 3, "nan")
+    poses.write_text("\n".join(lines) + "\n")
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(poses),
+                keep=[poses, out])
+
+
+def pose_time_nan(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    times = root / "sequences" / "09" / "times.txt"
+    lines = times.read_text().splitlines()
+    lines[3] = "nan"
+    times.write_text("\n".join(lines) + "\n")
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(times),
+                keep=[times, out])
+
+
+def pose_bad_second_sequence(tmp_path: Path) -> Call:
+    """A bad file in sequence 10 must not let sequence 09 overwrite an earlier run's files."""
+    import shutil
+
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    shutil.copytree(root / "sequences" / "09", root / "sequences" / "10")
+    shutil.copy(root / "poses" / "09.txt", root / "poses" / "10.txt")
+    shutil.copytree(pred / "09", pred / "10")
+    bad = pred / "10" / "000004.txt"
+    bad.write_text(bad.read_text().replace(" ", " nan ", 1))
+    (out / "snippets" / "09").mkdir(parents=True)
+    (out / "snippets" / "09" / "000000.txt").write_text("an earlier run\n")
+    argv = _eval_pose(root, ["--predictions", str(pred)], out, sequences=("09", "10"))
+    return Call(argv, names=str(bad), keep=[pred, out])
+
+
+CASES: list[Case] = [
+    Case("eval-pose snippet with NaN", _bad_snippet(
+        lambda lines: [*lines[:2], _set_field(lines[2], 1, "nan"), *lines[3:]])),
+    Case("eval-pose snippet with inf", _bad_snippet(
+        lambda lines: [_set_field(lines[0], 7, "inf"), *lines[1:]])),
+    Case("eval-pose snippet of 4 lines", _bad_snippet(_drop_line)),
+    Case("eval-pose snippet of 6 lines", _bad_snippet(lambda lines: [*lines, lines[-1]])),
+    Case("eval-pose snippet with a zero quaternion", _bad_snippet(
+        lambda lines: [*lines[:4], " ".join(lines[4].split()[:4] + ["0"] * 4)])),
+    Case("eval-pose snippet with 7 numbers a line", _bad_snippet(
+        lambda lines: [" ".join(line.split()[:7]) for line in lines])),
+    Case("eval-pose snippet not text", pose_snippet_not_text),
+    Case("eval-pose GT pose with NaN", pose_gt_with_nan),
+    Case("eval-pose times.txt with NaN", pose_time_nan),
+    Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),
+]

@@ -16,7 +16,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # numpy is imported lazily, so `egodepth --help` stays fast
+    import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,14 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    import numpy as np
-
-    from egodepth.data.kitti_odometry import image_paths, read_poses, read_times
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
-    from egodepth.evaluation.motion import diagnostics_table, motion_diagnostics
+    from egodepth.evaluation.motion import diagnostics_table
     from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
-    from egodepth.visualize import six_dof_figure, trajectory_figure
 
     root = Path(args.kitti_odometry)
     if not root.is_dir():
@@ -63,6 +64,10 @@ def run(args) -> int:
         _, pose_net, cfg = load_models(args.checkpoint, device)
         nets = (pose_net, cfg, device)
 
+    # Every sequence is read and scored before anything is written, so a bad file in the
+    # last sequence leaves an earlier run's results in --out as they were.
+    results = {seq: _score_sequence(root, seq, args, nets) for seq in sequences}
+
     summary: dict = {"protocol": {
         "snippet": "snippet ATE (SfMLearner protocol): 5-frame snippets, first frame = origin, "
         "scale = sum(gt*pred)/sum(pred^2), sqrt(sum ||s*pred-gt||^2)/5, mean ± population std",
@@ -72,74 +77,25 @@ def run(args) -> int:
         "chaining": P.CHAINING,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
+    rmse_rows: dict = {}
     traj_rows: dict = {}
     per_snippet_rows = []
-    for seq in sequences:
-        gt = read_poses(root / "poses" / f"{seq}.txt")
-        times = read_times(root / "sequences" / seq / "times.txt")
-        if len(times) != len(gt):
-            raise InputError(
-                f"{root / 'sequences' / seq / 'times.txt'}: {len(times)} times for "
-                f"{len(gt)} poses"
-            )
-        n = len(gt)
-        if n < P.SNIPPET_LENGTH:
-            raise InputError(f"{root / 'poses' / f'{seq}.txt'}: {n} poses, need at least 5")
-        if nets is not None:
-            from egodepth.evaluation._net import predict_middle_poses
-
-            pose_net, cfg, device = nets
-            paths = image_paths(root, seq, 2)
-            if len(paths) != n:
-                raise InputError(
-                    f"{root / 'sequences' / seq / 'image_2'}: {len(paths)} images for {n} poses"
-                )
-            middle = predict_middle_poses(
-                pose_net, paths, cfg.data.height, cfg.data.width, cfg.data.snippet_length,
-                cfg.model.rotation, device, args.batch_size,
-            )
-            snippets = P.snippets_from_middle_poses(middle, n)
-        else:
-            pdir = Path(args.predictions)
-            pdir = pdir / seq if (pdir / seq).is_dir() else pdir
-            snippets = P.read_snippets(pdir)
-        snip = P.evaluate_snippets(gt, snippets, seq)  # first, as it names missing snippets
-        traj = P.trajectory_from_snippets(snippets, n)
-        P.write_snippets(out / "snippets" / seq, snippets, times)
-        gt0 = np.linalg.inv(gt[0])[None] @ gt
-        tres, aligned = P.evaluate_trajectory(gt0, traj, times, seq)
-        P.write_trajectory(out / "trajectories" / f"{seq}_pred", traj, times)
-        P.write_trajectory(out / "trajectories" / f"{seq}_pred_sim3", aligned, times)
-        P.write_trajectory(out / "trajectories" / f"{seq}_gt", gt0, times)
-        # Fig. 3 compares each DoF from the common start (frame 0 = identity in both), so
-        # the prediction gets only the Sim(3) scale: the alignment's rotation would tilt
-        # every orientation.
-        scaled = traj.copy()
-        scaled[:, :3, 3] *= tres.sim3_scale
-        six_dof_figure(out / "figures" / f"{seq}_six_dof.png", scaled, gt0,
-                       f"sequence {seq} (prediction scaled by the Sim(3) scale)")
-        trajectory_figure(
-            out / "figures" / f"{seq}_trajectory.png",
-            {"ground truth": gt0, "prediction (Sim(3))": aligned}, f"sequence {seq}",
-        )
-        d = P.result_dict(snip)
+    for seq, r in results.items():
+        _write_sequence(out, seq, r)
+        d = P.result_dict(r.snippet)
         rows = d.pop("per_snippet")
-        per_snippet_rows += [{"sequence": seq, **r} for r in rows]
-        summary["sequences"][seq] = {"snippet": d, "trajectory": P.result_dict(tres),
-                                     "motion": motion_diagnostics(traj, gt0)}
-        table_rows[seq] = (snip.ate_mean, snip.ate_std)
-        traj_rows[seq] = P.result_dict(tres)
+        per_snippet_rows += [{"sequence": seq, **row} for row in rows]
+        summary["sequences"][seq] = {"snippet": d, "trajectory": P.result_dict(r.trajectory),
+                                     "motion": r.motion}
+        table_rows[seq] = (r.snippet.ate_mean, r.snippet.ate_std)
+        rmse_rows[seq] = (r.snippet.rmse_mean, r.snippet.rmse_std)
+        traj_rows[seq] = P.result_dict(r.trajectory)
 
     (out / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     with open(out / "per_snippet.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["sequence", "first_frame", "ate", "rmse"])
         w.writeheader()
         w.writerows(per_snippet_rows)
-    rmse_rows = {
-        seq: (summary["sequences"][seq]["snippet"]["rmse_mean"],
-              summary["sequences"][seq]["snippet"]["rmse_std"])
-        for seq in sequences
-    }
     t2 = pose_table(
         {f"{args.name}: snippet ATE (SfMLearner protocol)": table_rows,
          f"{args.name}: snippet RMSE (true)": rmse_rows},
@@ -158,3 +114,100 @@ def run(args) -> int:
     print(t4)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")
     return 0
+
+
+@dataclass
+class _Scored:
+    """One sequence, scored and not yet written."""
+
+    times: np.ndarray  # [N] seconds
+    gt0: np.ndarray  # [N,4,4] GT with frame 0 as world
+    snippets: dict  # first frame -> [5,4,4] T_first_from_k
+    traj: np.ndarray  # [N,4,4] chained prediction
+    aligned: np.ndarray  # [N,4,4] traj after the Sim(3) alignment
+    snippet: object  # evaluation.pose.SnippetResult
+    trajectory: object  # evaluation.pose.TrajectoryResult
+    motion: dict  # evaluation.motion.motion_diagnostics
+
+
+def _read_ground_truth(root: Path, seq: str) -> tuple[np.ndarray, np.ndarray]:
+    """(poses [N,4,4], times [N]) of a sequence; InputError naming the file that is bad."""
+    import numpy as np
+
+    from egodepth.data.kitti_odometry import read_poses, read_times
+    from egodepth.errors import InputError
+    from egodepth.evaluation import pose as P
+
+    pose_file = root / "poses" / f"{seq}.txt"
+    times_file = root / "sequences" / seq / "times.txt"
+    gt = read_poses(pose_file)
+    P.check_gt_poses(gt, pose_file)
+    times = read_times(times_file)
+    if len(times) != len(gt):
+        raise InputError(f"{times_file}: {len(times)} times for {len(gt)} poses")
+    if not np.isfinite(times).all():  # a NaN time made every RPE nan, with exit 0
+        raise InputError(f"{times_file}: non-finite time; expected seconds, one a line")
+    if len(gt) < P.SNIPPET_LENGTH:
+        raise InputError(f"{pose_file}: {len(gt)} poses, need at least 5")
+    return gt, times
+
+
+def _predicted_snippets(root: Path, seq: str, n: int, args, nets) -> dict:
+    """first frame -> [5,4,4] T_first_from_k, from the network or the --predictions files."""
+    from egodepth.errors import InputError
+    from egodepth.evaluation import pose as P
+
+    if nets is None:
+        pdir = Path(args.predictions)
+        return P.read_snippets(pdir / seq if (pdir / seq).is_dir() else pdir)
+    from egodepth.data.kitti_odometry import image_paths
+    from egodepth.evaluation._net import predict_middle_poses
+
+    pose_net, cfg, device = nets
+    paths = image_paths(root, seq, 2)
+    if len(paths) != n:
+        raise InputError(f"{paths[0].parent if paths else root / 'sequences' / seq}: "
+                         f"{len(paths)} images for {n} poses")
+    middle = predict_middle_poses(
+        pose_net, paths, cfg.data.height, cfg.data.width, cfg.data.snippet_length,
+        cfg.model.rotation, device, args.batch_size,
+    )
+    return P.snippets_from_middle_poses(middle, n)
+
+
+def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
+    import numpy as np
+
+    from egodepth.evaluation import pose as P
+    from egodepth.evaluation.motion import motion_diagnostics
+
+    gt, times = _read_ground_truth(root, seq)
+    snippets = _predicted_snippets(root, seq, len(gt), args, nets)
+    snippet = P.evaluate_snippets(gt, snippets, seq)  # first: it names missing snippets
+    traj = P.trajectory_from_snippets(snippets, len(gt))
+    gt0 = np.linalg.inv(gt[0])[None] @ gt
+    trajectory, aligned = P.evaluate_trajectory(gt0, traj, times, seq)
+    return _Scored(times, gt0, snippets, traj, aligned, snippet, trajectory,
+                   motion_diagnostics(traj, gt0))
+
+
+def _write_sequence(out: Path, seq: str, r: _Scored) -> None:
+    """snippets/, trajectories/ and figures/ of one sequence."""
+    from egodepth.evaluation import pose as P
+    from egodepth.visualize import six_dof_figure, trajectory_figure
+
+    P.write_snippets(out / "snippets" / seq, r.snippets, r.times)
+    P.write_trajectory(out / "trajectories" / f"{seq}_pred", r.traj, r.times)
+    P.write_trajectory(out / "trajectories" / f"{seq}_pred_sim3", r.aligned, r.times)
+    P.write_trajectory(out / "trajectories" / f"{seq}_gt", r.gt0, r.times)
+    # Fig. 3 compares each DoF from the common start (frame 0 = identity in both), so
+    # the prediction gets only the Sim(3) scale: the alignment's rotation would tilt
+    # every orientation.
+    scaled = r.traj.copy()
+    scaled[:, :3, 3] *= r.trajectory.sim3_scale
+    six_dof_figure(out / "figures" / f"{seq}_six_dof.png", scaled, r.gt0,
+                   f"sequence {seq} (prediction scaled by the Sim(3) scale)")
+    trajectory_figure(
+        out / "figures" / f"{seq}_trajectory.png",
+        {"ground truth": r.gt0, "prediction (Sim(3))": r.aligned}, f"sequence {seq}",
+    )

@@ -228,30 +228,56 @@ def write_snippets(out_dir: str | Path, snippets: Mapping[int, np.ndarray], time
         (out_dir / f"{first:06d}.txt").write_text("\n".join(lines) + "\n")
 
 
-def read_snippets(pred_dir: str | Path) -> dict[int, np.ndarray]:
-    """A folder of SfMLearner snippet files -> first frame -> [L,4,4] T_first_from_k."""
-    from scipy.spatial.transform import Rotation
-
+def read_snippets(pred_dir: str | Path, length: int = SNIPPET_LENGTH) -> dict[int, np.ndarray]:
+    """A folder of SfMLearner snippet files -> first frame -> [length,4,4] T_first_from_k."""
     pred_dir = Path(pred_dir)
     if not pred_dir.is_dir():
         raise InputError(f"{pred_dir}: predictions folder not found")
-    out = {}
-    for f in sorted(pred_dir.glob("*.txt")):
-        if not f.stem.isdigit():
-            continue
-        try:
-            data = np.loadtxt(f, ndmin=2)
-        except ValueError:
-            data = np.zeros((0, 0))
-        if data.ndim != 2 or data.shape[1] != 8:
-            raise InputError(f"{f}: expected lines 'timestamp tx ty tz qx qy qz qw'")
-        P = np.tile(np.eye(4), (len(data), 1, 1))
-        P[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()
-        P[:, :3, 3] = data[:, 1:4]
-        out[int(f.stem)] = P
+    out = {
+        int(f.stem): read_snippet_file(f, length)
+        for f in sorted(pred_dir.glob("*.txt")) if f.stem.isdigit()
+    }
     if not out:
         raise InputError(f"{pred_dir}: no %06d.txt snippet files")
     return out
+
+
+def read_snippet_file(path: Path, length: int = SNIPPET_LENGTH) -> np.ndarray:
+    """One snippet file -> [length,4,4] T_first_from_k; InputError naming the file unless it
+    holds exactly `length` lines of 8 finite numbers with a non-zero quaternion (a NaN
+    used to come out as an ATE of "nan ± nan" with exit 0, #12)."""
+    from scipy.spatial.transform import Rotation
+
+    expected = f"expected {length} lines 'timestamp tx ty tz qx qy qz qw'"
+    try:
+        rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
+        data = np.array(rows, dtype=np.float64)
+    except (UnicodeDecodeError, ValueError):  # binary, words, ragged lines
+        raise InputError(f"{path}: {expected}") from None
+    if data.ndim != 2 or data.shape[1] != 8:
+        raise InputError(f"{path}: {expected}")
+    if len(data) != length:
+        raise InputError(f"{path}: {expected}, got {len(data)}")
+    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+    if bad.size:
+        raise InputError(f"{path}:{bad[0] + 1}: non-finite number; {expected} of finite values")
+    # SfMLearner's files carry 6 decimals, so a norm below 1e-6 is a zero quaternion
+    bad = np.flatnonzero(np.linalg.norm(data[:, 4:8], axis=1) < 1e-6)
+    if bad.size:
+        raise InputError(f"{path}:{bad[0] + 1}: zero quaternion; expected a rotation")
+    P = np.tile(np.eye(4), (length, 1, 1))
+    P[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()
+    P[:, :3, 3] = data[:, 1:4]
+    return P
+
+
+def check_gt_poses(poses: np.ndarray, path: Path) -> None:
+    """InputError naming the pose file if a GT pose is not finite (evo raised on NaN)."""
+    bad = np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2)))
+    if bad.size:
+        raise InputError(
+            f"{path}: pose {bad[0]} (0-based) is not finite; expected 12 finite numbers a line"
+        )
 
 
 def kitti_odometry_errors(
