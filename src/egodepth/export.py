@@ -149,11 +149,11 @@ def export_onnx(
     any output differs from PyTorch's by more than atol (the files are kept for inspection).
     """
     from egodepth import __version__
-    from egodepth.checkpoint import load_models
+    from egodepth.inference import load_networks
 
     if exporter not in EXPORTERS:
         raise ValueError(f"exporter: expected one of {EXPORTERS}, got {exporter!r}")
-    disp_net, pose_net, cfg = load_models(checkpoint, "cpu")
+    disp_net, pose_net, cfg = load_networks(checkpoint, "cpu")
     h = cfg.data.height if height is None else height
     w = cfg.data.width if width is None else width
     if h < 1 or w < 1:

@@ -98,6 +98,75 @@ def resolve_device(device: str | torch.device | None) -> torch.device:
         raise InputError(f"--device {device!r}: expected auto, cpu, cuda or cuda:N") from None
 
 
+def load_networks(checkpoint: str | Path, device: str | torch.device = "cpu"):
+    """(disp_net, pose_net, cfg) from a checkpoint, in eval mode on `device`.
+
+    What eval-depth, eval-pose, infer and export load. A file that passes
+    `torch.load(weights_only=True)` can still be the wrong data: a config outside the
+    schema, no 'disp_net', weights of another width, NaN weights (which gave all-NaN depth
+    maps with exit 0). Each is an InputError naming the checkpoint (issue #12).
+    """
+    from egodepth.checkpoint import load_checkpoint
+    from egodepth.models import build_disp_net, build_pose_net
+
+    payload = load_checkpoint(checkpoint)
+    where = f"checkpoint {checkpoint}"
+    cfg = _checkpoint_config(payload["config"], where)
+    disp_net = _load_network(payload, "disp_net", build_disp_net, cfg, where)
+    pose_net = _load_network(payload, "pose_net", build_pose_net, cfg, where)
+    return disp_net.to(device).eval(), pose_net.to(device).eval(), cfg
+
+
+def _load_network(payload: dict, name: str, build, cfg, where: str) -> torch.nn.Module:
+    """build(cfg) with payload[name] loaded into it; InputError for anything that does not fit."""
+    state = payload.get(name)
+    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
+        raise InputError(f"{where}: expected a {name!r} state dict of tensors")
+    bad = [k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()]
+    if bad:
+        raise InputError(f"{where}: non-finite weights ({name}.{bad[0]})")
+    try:
+        net = build(cfg)
+    except (ValueError, ZeroDivisionError) as exc:  # constructors check their arguments
+        raise InputError(f"{where}: its config builds no {name} ({_detail(exc)})") from None
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:  # missing / unexpected keys, size mismatch
+        raise InputError(f"{where}: {name} weights do not fit its config ({_detail(exc)})") \
+            from None
+    return net
+
+
+def _checkpoint_config(raw, where: str):
+    """The checkpoint's Config, checked as far as running the networks needs it."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from egodepth.config import config_from_dict
+
+    if not isinstance(raw, dict):
+        raise InputError(f"{where}: expected a config dict, got {type(raw).__name__}")
+    try:
+        cfg = config_from_dict(raw)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    except (OmegaConfBaseException, ValueError, TypeError) as exc:
+        raise InputError(f"{where}: config does not fit the schema ({_detail(exc)})") from None
+    for key in ("height", "width"):
+        value = getattr(cfg.data, key)
+        if value < 1:
+            raise InputError(f"{where}: data.{key}={value}, expected >= 1")
+    return cfg
+
+
+def _detail(exc: Exception) -> str:
+    """The first informative line of an exception (load_state_dict puts it second)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    line = lines[1] if len(lines) > 1 and lines[0].startswith("Error(s) in") else lines[0]
+    return line if len(line) <= 200 else line[:197] + "..."
+
+
 def _check_images(images: Tensor, name: str = "images") -> None:
     if not isinstance(images, Tensor) or images.dim() != 4 or images.shape[1] != 3:
         shape = list(images.shape) if isinstance(images, Tensor) else type(images).__name__
@@ -392,7 +461,6 @@ def infer(
     """
     from tqdm import tqdm
 
-    from egodepth.checkpoint import load_models
     from egodepth.visualize import colorize, save_png
 
     if batch_size < 1:
@@ -400,7 +468,7 @@ def infer(
     if not depth_scale > 0:
         raise ValueError(f"depth_scale: expected > 0, got {depth_scale}")
     dev = resolve_device(device)
-    disp_net, pose_net, cfg = load_models(checkpoint, dev)
+    disp_net, pose_net, cfg = load_networks(checkpoint, dev)
     height, width, length = cfg.data.height, cfg.data.width, cfg.data.snippet_length
     source = open_inputs(inputs, height=height, width=width)
     with_poses = source.is_sequence if trajectory is None else trajectory

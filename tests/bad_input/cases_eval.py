@@ -10,7 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from eval_trees import build_kitti_odometry
+import torch
+from eval_trees import build_kitti_odometry, build_kitti_raw, make_checkpoint
+from PIL import Image
 
 from bad_input.case import Call, Case
 
@@ -21,6 +23,58 @@ def _earlier_output(tmp_path: Path) -> Path:
     out.mkdir()
     (out / "metrics.json").write_text('{"earlier": "run"}\n')
     return out
+
+
+def _edited_checkpoint(tmp_path: Path, edit) -> Path:
+    """A tiny checkpoint whose loaded payload went through edit(payload) before saving;
+    still plain tensors and containers, so it loads under weights_only."""
+    path = make_checkpoint(tmp_path / "model.pt")
+    payload = torch.load(path, weights_only=True)
+    edit(payload)
+    torch.save(payload, path)
+    return path
+
+
+def _drop_disp_net(payload: dict) -> None:
+    del payload["disp_net"]
+
+
+def _wider_config(payload: dict) -> None:  # weights of width 0.25, config says 0.5
+    payload["config"]["model"]["width"] = 0.5
+
+
+def _nan_weights(payload: dict) -> None:
+    for value in payload["disp_net"].values():
+        if value.is_floating_point():
+            value.fill_(float("nan"))
+
+
+def _zero_height(payload: dict) -> None:
+    payload["config"]["data"]["height"] = 0
+
+
+def _zero_translation_scale(payload: dict) -> None:
+    payload["config"]["model"]["pose_translation_scale"] = 0.0
+
+
+def _unknown_config_key(payload: dict) -> None:
+    payload["config"]["model"]["depth"] = 3
+
+
+# eval-depth
+
+def _eval_depth(tmp_path: Path, source: list[str], out: Path, *extra: str) -> list[str]:
+    root, files, _ = build_kitti_raw(tmp_path)
+    return ["eval-depth", *source, "--kitti-raw", str(root), "--files", str(files),
+            "--out", str(out), "--device", "cpu", *extra]
+
+
+def _depth_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        return Call(_eval_depth(tmp_path, ["--checkpoint", str(ckpt)], out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
 
 
 # eval-pose
@@ -106,7 +160,55 @@ def pose_bad_second_sequence(tmp_path: Path) -> Call:
     return Call(argv, names=str(bad), keep=[pred, out])
 
 
+def _pose_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        root, _ = build_kitti_odometry(tmp_path)
+        return Call(_eval_pose(root, ["--checkpoint", str(ckpt)], out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
+
+
+# infer
+
+def _gif(path: Path, frames: int = 6) -> Path:
+    rng = np.random.default_rng(0)
+    images = [Image.fromarray(rng.integers(0, 256, (40, 60, 3), dtype=np.uint8))
+              for _ in range(frames)]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100)
+    return path
+
+
+def _infer(ckpt: Path, inputs: Path, out: Path) -> list[str]:
+    return ["infer", "--checkpoint", str(ckpt), str(inputs), "--out", str(out),
+            "--device", "cpu", "--no-progress"]
+
+
+def _infer_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        return Call(_infer(ckpt, _gif(tmp_path / "clip.gif"), out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
+
+
+# export
+
+def _export_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt = _edited_checkpoint(tmp_path, edit)
+        onnx = tmp_path / "onnx"
+        onnx.mkdir()
+        (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+        return Call(["export", "--checkpoint", str(ckpt), "--onnx", str(onnx)],
+                    names=f"checkpoint {ckpt}", keep=[ckpt, onnx])
+    return setup
+
+
 CASES: list[Case] = [
+    Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
+    Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
+    Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
     Case("eval-pose snippet with NaN", _bad_snippet(
         lambda lines: [*lines[:2], _set_field(lines[2], 1, "nan"), *lines[3:]])),
     Case("eval-pose snippet with inf", _bad_snippet(
@@ -121,4 +223,13 @@ CASES: list[Case] = [
     Case("eval-pose GT pose with NaN", pose_gt_with_nan),
     Case("eval-pose times.txt with NaN", pose_time_nan),
     Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),
+    Case("eval-pose checkpoint size mismatch", _pose_checkpoint(_wider_config)),
+    Case("eval-pose checkpoint unknown config key", _pose_checkpoint(_unknown_config_key)),
+    Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
+    Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
+    Case("infer checkpoint pose_translation_scale=0",
+         _infer_checkpoint(_zero_translation_scale)),
+    Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
+    Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
+    Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),
 ]

@@ -77,12 +77,11 @@ def run(args) -> int:
         predictions = preds
         cfg = None
     else:
-        from egodepth.checkpoint import load_models
         from egodepth.evaluation._net import predict_depths
-        from egodepth.inference import resolve_device
+        from egodepth.inference import load_networks, resolve_device
 
         device = resolve_device(args.device)
-        disp_net, _, cfg = load_models(args.checkpoint, device)
+        disp_net, _, cfg = load_networks(args.checkpoint, device)
         paths = [f.image_path(root) for f in frames]
         for p in paths:
             if not p.is_file():

@@ -57,11 +57,10 @@ def run(args) -> int:
 
     nets = None
     if args.checkpoint:
-        from egodepth.checkpoint import load_models
-        from egodepth.inference import resolve_device
+        from egodepth.inference import load_networks, resolve_device
 
         device = resolve_device(args.device)
-        _, pose_net, cfg = load_models(args.checkpoint, device)
+        _, pose_net, cfg = load_networks(args.checkpoint, device)
         nets = (pose_net, cfg, device)
 
     # Every sequence is read and scored before anything is written, so a bad file in the
