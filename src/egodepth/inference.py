@@ -461,6 +461,7 @@ def infer(
     """
     from tqdm import tqdm
 
+    from egodepth.paths import output_dir
     from egodepth.visualize import colorize, save_png
 
     if batch_size < 1:
@@ -478,8 +479,7 @@ def infer(
             f"(data.snippet_length), got {source.count}"
         )
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out_dir, "out_dir")
     result = InferResult(out_dir=out)
     records: list[dict] = []
     stamps: list[float] = []

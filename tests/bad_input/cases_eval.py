@@ -25,6 +25,12 @@ def _earlier_output(tmp_path: Path) -> Path:
     return out
 
 
+def _a_file(tmp_path: Path) -> Path:
+    path = tmp_path / "results.txt"
+    path.write_text("not a folder\n")
+    return path
+
+
 def _edited_checkpoint(tmp_path: Path, edit) -> Path:
     """A tiny checkpoint whose loaded payload went through edit(payload) before saving;
     still plain tensors and containers, so it loads under weights_only."""
@@ -67,6 +73,25 @@ def _eval_depth(tmp_path: Path, source: list[str], out: Path, *extra: str) -> li
     root, files, _ = build_kitti_raw(tmp_path)
     return ["eval-depth", *source, "--kitti-raw", str(root), "--files", str(files),
             "--out", str(out), "--device", "cpu", *extra]
+
+
+def _predictions(tmp_path: Path) -> Path:
+    path = tmp_path / "pred.npy"
+    np.save(path, np.full((3, 30, 100), 10.0, np.float32))
+    return path
+
+
+def depth_out_is_a_file(tmp_path: Path) -> Call:
+    out = _a_file(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out)
+    return Call(argv, names=str(out), keep=[out])
+
+
+def depth_cache_is_a_file(tmp_path: Path) -> Call:
+    cache, out = _a_file(tmp_path), _earlier_output(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out,
+                       "--cache", str(cache))
+    return Call(argv, names=str(cache), keep=[cache, out])
 
 
 def _depth_checkpoint(edit):
@@ -122,6 +147,12 @@ def pose_snippet_not_text(tmp_path: Path) -> Call:
     bad.write_bytes(b"\xff\xfe\x00\x01" * 10)
     return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(bad),
                 keep=[pred, out])
+
+
+def pose_out_is_a_file(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _a_file(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(out),
+                keep=[out])
 
 
 def pose_gt_with_nan(tmp_path: Path) -> Call:
@@ -184,6 +215,12 @@ def _infer(ckpt: Path, inputs: Path, out: Path) -> list[str]:
             "--device", "cpu", "--no-progress"]
 
 
+def infer_out_is_a_file(tmp_path: Path) -> Call:
+    out, gif = _a_file(tmp_path), _gif(tmp_path / "clip.gif")
+    return Call(_infer(make_checkpoint(tmp_path / "model.pt"), gif, out), names=str(out),
+                keep=[out])
+
+
 def _infer_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -205,10 +242,19 @@ def _export_checkpoint(edit):
     return setup
 
 
+def export_onnx_is_a_file(tmp_path: Path) -> Call:
+    onnx = _a_file(tmp_path)
+    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                 "--onnx", str(onnx)], names=str(onnx), keep=[onnx])
+
+
 CASES: list[Case] = [
+    Case("eval-depth --out is a file", depth_out_is_a_file),
+    Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
     Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
+    Case("eval-pose --out is a file", pose_out_is_a_file),
     Case("eval-pose snippet with NaN", _bad_snippet(
         lambda lines: [*lines[:2], _set_field(lines[2], 1, "nan"), *lines[3:]])),
     Case("eval-pose snippet with inf", _bad_snippet(
@@ -225,10 +271,12 @@ CASES: list[Case] = [
     Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),
     Case("eval-pose checkpoint size mismatch", _pose_checkpoint(_wider_config)),
     Case("eval-pose checkpoint unknown config key", _pose_checkpoint(_unknown_config_key)),
+    Case("infer --out is a file", infer_out_is_a_file),
     Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
     Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
     Case("infer checkpoint pose_translation_scale=0",
          _infer_checkpoint(_zero_translation_scale)),
+    Case("export --onnx is a file", export_onnx_is_a_file),
     Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
     Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
     Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),

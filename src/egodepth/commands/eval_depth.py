@@ -42,6 +42,7 @@ def run(args) -> int:
     from egodepth.errors import InputError
     from egodepth.evaluation import depth as D
     from egodepth.evaluation.report import depth_table, json_safe
+    from egodepth.paths import output_dir
 
     root = Path(args.kitti_raw)
     if not root.is_dir():
@@ -53,9 +54,8 @@ def run(args) -> int:
     frames = D.load_file_list(args.files)
     if not frames:
         raise InputError(f"{args.files}: the file list is empty")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    cache = Path(args.cache) if args.cache else out / "gt_cache"
+    out = output_dir(args.out)
+    cache = output_dir(args.cache, "--cache") if args.cache else out / "gt_cache"
 
     alphas: list = []
     at_cap: list[float] = []  # per frame, checkpoints only

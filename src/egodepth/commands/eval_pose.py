@@ -45,6 +45,7 @@ def run(args) -> int:
     from egodepth.evaluation import pose as P
     from egodepth.evaluation.motion import diagnostics_table
     from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
+    from egodepth.paths import output_dir
 
     root = Path(args.kitti_odometry)
     if not root.is_dir():
@@ -52,8 +53,7 @@ def run(args) -> int:
     if args.batch_size < 1:
         raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
 
     nets = None
     if args.checkpoint:

@@ -44,11 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from egodepth.errors import InputError
     from egodepth.inference import infer
+    from egodepth.paths import output_dir
 
     if args.batch_size < 1:
         raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
     if not args.scale > 0:
         raise InputError(f"--scale {args.scale}: expected > 0")
+    output_dir(args.out)  # before the checkpoint is loaded: fail fast on a bad --out
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     result = infer(
         args.checkpoint, inputs, args.out,
