@@ -303,8 +303,12 @@ def _gif_frames(path: Path, height: int, width: int) -> FrameSource:
         with Image.open(path) as img:
             count = getattr(img, "n_frames", 1)
             duration_ms = img.info.get("duration") or 0
-    except (UnidentifiedImageError, OSError) as exc:
-        raise InputError(f"{path}: not a readable GIF ({type(exc).__name__})") from None
+            # Decode every frame once up front (cheap for a GIF): a truncated file fails
+            # here, before any depth map is written, not after its first frames (#12).
+            for frame in ImageSequence.Iterator(img):
+                frame.load()
+    except (UnidentifiedImageError, OSError, EOFError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable GIF ({_detail(exc)})") from None
 
     def frames() -> Iterator[Frame]:
         with Image.open(path) as img:

@@ -94,6 +94,14 @@ def depth_cache_is_a_file(tmp_path: Path) -> Call:
     return Call(argv, names=str(cache), keep=[cache, out])
 
 
+def depth_npz_named_npy(tmp_path: Path) -> Call:
+    pred, out = tmp_path / "pred.npy", _earlier_output(tmp_path)
+    with open(pred, "wb") as fh:  # np.savez would append .npz to a name
+        np.savez(fh, depth=np.full((3, 30, 100), 10.0, np.float32))
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out), names=str(pred),
+                keep=[pred, out])
+
+
 def _depth_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -221,6 +229,14 @@ def infer_out_is_a_file(tmp_path: Path) -> Call:
                 keep=[out])
 
 
+def infer_truncated_gif(tmp_path: Path) -> Call:
+    gif, out = _gif(tmp_path / "clip.gif"), _earlier_output(tmp_path)
+    data = gif.read_bytes()
+    gif.write_bytes(data[: len(data) * 3 // 4])  # the first frames decode, a later one not
+    return Call(_infer(make_checkpoint(tmp_path / "model.pt"), gif, out), names=str(gif),
+                keep=[gif, out])
+
+
 def _infer_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -251,6 +267,7 @@ def export_onnx_is_a_file(tmp_path: Path) -> Call:
 CASES: list[Case] = [
     Case("eval-depth --out is a file", depth_out_is_a_file),
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
+    Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
     Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
@@ -272,6 +289,7 @@ CASES: list[Case] = [
     Case("eval-pose checkpoint size mismatch", _pose_checkpoint(_wider_config)),
     Case("eval-pose checkpoint unknown config key", _pose_checkpoint(_unknown_config_key)),
     Case("infer --out is a file", infer_out_is_a_file),
+    Case("infer truncated GIF", infer_truncated_gif),
     Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
     Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
     Case("infer checkpoint pose_translation_scale=0",

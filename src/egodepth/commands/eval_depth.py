@@ -62,19 +62,7 @@ def run(args) -> int:
     moving: list = []
     samples: list = []
     if args.predictions:
-        ppath = Path(args.predictions)
-        if not ppath.is_file():
-            raise InputError(f"{ppath}: predictions file not found")
-        try:
-            preds = np.load(ppath, mmap_mode="r")
-        except ValueError as exc:
-            raise InputError(f"{ppath}: not a .npy array ({exc})") from None
-        if preds.ndim != 3 or len(preds) != len(frames):
-            raise InputError(
-                f"{ppath}: expected depths [{len(frames)},H,W] (one per listed frame), "
-                f"got {list(preds.shape)}"
-            )
-        predictions = preds
+        predictions = _load_predictions(Path(args.predictions), len(frames))
         cfg = None
     else:
         from egodepth.evaluation._net import predict_depths
@@ -151,6 +139,29 @@ def run(args) -> int:
         _figures(out / "figures", root, frames, samples)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")
     return 0
+
+
+def _load_predictions(path: Path, n_frames: int):
+    """--predictions as a memory-mapped [n_frames,H,W] array, or InputError naming the file."""
+    import numpy as np
+
+    from egodepth.errors import InputError
+
+    if not path.is_file():
+        raise InputError(f"{path}: predictions file not found")
+    try:
+        preds = np.load(path, mmap_mode="r")
+    except (ValueError, OSError, EOFError) as exc:  # pickled, truncated, not numpy at all
+        raise InputError(f"{path}: not a readable .npy array ({exc})") from None
+    if not isinstance(preds, np.ndarray):  # np.load opens a zip whatever the file is named
+        preds.close()
+        raise InputError(f"{path}: an .npz archive; expected a .npy array of depths [N,H,W]")
+    if preds.dtype.kind not in "fiu" or preds.ndim != 3 or len(preds) != n_frames:
+        raise InputError(
+            f"{path}: expected depths [{n_frames},H,W] (one per listed frame), "
+            f"got {preds.dtype} {list(preds.shape)}"
+        )
+    return preds
 
 
 def _figures(fig_dir: Path, root: Path, frames, samples) -> None:
