@@ -102,6 +102,13 @@ def depth_npz_named_npy(tmp_path: Path) -> Call:
                 keep=[pred, out])
 
 
+def depth_truncated_npy(tmp_path: Path) -> Call:
+    pred, out = _predictions(tmp_path), _earlier_output(tmp_path)
+    pred.write_bytes(pred.read_bytes()[:1000])  # the header promises more than is there
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out), names=str(pred),
+                keep=[pred, out])
+
+
 def _depth_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -268,6 +275,7 @@ CASES: list[Case] = [
     Case("eval-depth --out is a file", depth_out_is_a_file),
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
+    Case("eval-depth --predictions truncated .npy", depth_truncated_npy),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
     Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
