@@ -1,6 +1,309 @@
 """Bad inputs to eval-depth, eval-pose, infer and export (issue #12).
-CASES is collected by tests/test_bad_input.py."""
 
-from bad_input.case import Case
+CASES is collected by tests/test_bad_input.py. Trees and checkpoints come from
+tests/eval_trees.py; every setup builds its inputs under tmp_path, and where the command
+has an output folder, a result of an earlier run sits in it and must survive.
+"""
 
-CASES: list[Case] = []
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from eval_trees import build_kitti_odometry, build_kitti_raw, make_checkpoint
+from PIL import Image
+
+from bad_input.case import Call, Case
+
+
+def _earlier_output(tmp_path: Path) -> Path:
+    """An output folder holding a result that a failed run must leave alone."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"earlier": "run"}\n')
+    return out
+
+
+def _a_file(tmp_path: Path) -> Path:
+    path = tmp_path / "results.txt"
+    path.write_text("not a folder\n")
+    return path
+
+
+def _edited_checkpoint(tmp_path: Path, edit) -> Path:
+    """A tiny checkpoint whose loaded payload went through edit(payload) before saving;
+    still plain tensors and containers, so it loads under weights_only."""
+    path = make_checkpoint(tmp_path / "model.pt")
+    payload = torch.load(path, weights_only=True)
+    edit(payload)
+    torch.save(payload, path)
+    return path
+
+
+def _drop_disp_net(payload: dict) -> None:
+    del payload["disp_net"]
+
+
+def _wider_config(payload: dict) -> None:  # weights of width 0.25, config says 0.5
+    payload["config"]["model"]["width"] = 0.5
+
+
+def _nan_weights(payload: dict) -> None:
+    for value in payload["disp_net"].values():
+        if value.is_floating_point():
+            value.fill_(float("nan"))
+
+
+def _zero_height(payload: dict) -> None:
+    payload["config"]["data"]["height"] = 0
+
+
+def _zero_translation_scale(payload: dict) -> None:
+    payload["config"]["model"]["pose_translation_scale"] = 0.0
+
+
+def _unknown_config_key(payload: dict) -> None:
+    payload["config"]["model"]["depth"] = 3
+
+
+# eval-depth
+
+def _eval_depth(tmp_path: Path, source: list[str], out: Path, *extra: str) -> list[str]:
+    root, files, _ = build_kitti_raw(tmp_path)
+    return ["eval-depth", *source, "--kitti-raw", str(root), "--files", str(files),
+            "--out", str(out), "--device", "cpu", *extra]
+
+
+def _predictions(tmp_path: Path) -> Path:
+    path = tmp_path / "pred.npy"
+    np.save(path, np.full((3, 30, 100), 10.0, np.float32))
+    return path
+
+
+def depth_out_is_a_file(tmp_path: Path) -> Call:
+    out = _a_file(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out)
+    return Call(argv, names=str(out), keep=[out])
+
+
+def depth_cache_is_a_file(tmp_path: Path) -> Call:
+    cache, out = _a_file(tmp_path), _earlier_output(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out,
+                       "--cache", str(cache))
+    return Call(argv, names=str(cache), keep=[cache, out])
+
+
+def depth_npz_named_npy(tmp_path: Path) -> Call:
+    pred, out = tmp_path / "pred.npy", _earlier_output(tmp_path)
+    with open(pred, "wb") as fh:  # np.savez would append .npz to a name
+        np.savez(fh, depth=np.full((3, 30, 100), 10.0, np.float32))
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out), names=str(pred),
+                keep=[pred, out])
+
+
+def depth_truncated_npy(tmp_path: Path) -> Call:
+    pred, out = _predictions(tmp_path), _earlier_output(tmp_path)
+    pred.write_bytes(pred.read_bytes()[:1000])  # the header promises more than is there
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out), names=str(pred),
+                keep=[pred, out])
+
+
+def _depth_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        return Call(_eval_depth(tmp_path, ["--checkpoint", str(ckpt)], out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
+
+
+# eval-pose
+
+def _eval_pose(root: Path, source: list[str], out: Path, sequences=("09",)) -> list[str]:
+    return ["eval-pose", *source, "--kitti-odometry", str(root), "--sequences", *sequences,
+            "--out", str(out), "--device", "cpu"]
+
+
+def _gt_snippets(tmp_path: Path) -> tuple[Path, Path]:
+    """(odometry root, tmp_path/pred with 09/%06d.txt: the GT as SfMLearner snippet files)."""
+    from egodepth.evaluation import pose as P
+
+    root, G = build_kitti_odometry(tmp_path)
+    P.write_snippets(tmp_path / "pred" / "09",
+                     {s: P.gt_snippet(G, s) for s in P.snippet_starts(len(G))},
+                     np.arange(len(G)) * 0.1)
+    return root, tmp_path / "pred"
+
+
+def _bad_snippet(edit_lines):
+    """eval-pose --predictions where snippet 000003.txt went through edit_lines(lines)."""
+    def setup(tmp_path: Path) -> Call:
+        (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+        bad = pred / "09" / "000003.txt"
+        bad.write_text("\n".join(edit_lines(bad.read_text().splitlines())) + "\n")
+        return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(bad),
+                    keep=[pred, out])
+    return setup
+
+
+def _set_field(line: str, index: int, value: str) -> str:
+    fields = line.split()
+    fields[index] = value
+    return " ".join(fields)
+
+
+def _drop_line(lines: list[str]) -> list[str]:
+    return lines[:-1]
+
+
+def pose_snippet_not_text(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    bad = pred / "09" / "000003.txt"
+    bad.write_bytes(b"\xff\xfe\x00\x01" * 10)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(bad),
+                keep=[pred, out])
+
+
+def pose_out_is_a_file(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _a_file(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(out),
+                keep=[out])
+
+
+def pose_gt_with_nan(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    poses = root / "poses" / "09.txt"
+    lines = poses.read_text().splitlines()
+    lines[7] = _set_field(lines[7], 3, "nan")
+    poses.write_text("\n".join(lines) + "\n")
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(poses),
+                keep=[poses, out])
+
+
+def pose_time_nan(tmp_path: Path) -> Call:
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    times = root / "sequences" / "09" / "times.txt"
+    lines = times.read_text().splitlines()
+    lines[3] = "nan"
+    times.write_text("\n".join(lines) + "\n")
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out), names=str(times),
+                keep=[times, out])
+
+
+def pose_bad_second_sequence(tmp_path: Path) -> Call:
+    """A bad file in sequence 10 must not let sequence 09 overwrite an earlier run's files."""
+    import shutil
+
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    shutil.copytree(root / "sequences" / "09", root / "sequences" / "10")
+    shutil.copy(root / "poses" / "09.txt", root / "poses" / "10.txt")
+    shutil.copytree(pred / "09", pred / "10")
+    bad = pred / "10" / "000004.txt"
+    bad.write_text(bad.read_text().replace(" ", " nan ", 1))
+    (out / "snippets" / "09").mkdir(parents=True)
+    (out / "snippets" / "09" / "000000.txt").write_text("an earlier run\n")
+    argv = _eval_pose(root, ["--predictions", str(pred)], out, sequences=("09", "10"))
+    return Call(argv, names=str(bad), keep=[pred, out])
+
+
+def _pose_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        root, _ = build_kitti_odometry(tmp_path)
+        return Call(_eval_pose(root, ["--checkpoint", str(ckpt)], out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
+
+
+# infer
+
+def _gif(path: Path, frames: int = 6) -> Path:
+    rng = np.random.default_rng(0)
+    images = [Image.fromarray(rng.integers(0, 256, (40, 60, 3), dtype=np.uint8))
+              for _ in range(frames)]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100)
+    return path
+
+
+def _infer(ckpt: Path, inputs: Path, out: Path) -> list[str]:
+    return ["infer", "--checkpoint", str(ckpt), str(inputs), "--out", str(out),
+            "--device", "cpu", "--no-progress"]
+
+
+def infer_out_is_a_file(tmp_path: Path) -> Call:
+    out, gif = _a_file(tmp_path), _gif(tmp_path / "clip.gif")
+    return Call(_infer(make_checkpoint(tmp_path / "model.pt"), gif, out), names=str(out),
+                keep=[out])
+
+
+def infer_truncated_gif(tmp_path: Path) -> Call:
+    gif, out = _gif(tmp_path / "clip.gif"), _earlier_output(tmp_path)
+    data = gif.read_bytes()
+    gif.write_bytes(data[: len(data) * 3 // 4])  # the first frames decode, a later one not
+    return Call(_infer(make_checkpoint(tmp_path / "model.pt"), gif, out), names=str(gif),
+                keep=[gif, out])
+
+
+def _infer_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
+        return Call(_infer(ckpt, _gif(tmp_path / "clip.gif"), out),
+                    names=f"checkpoint {ckpt}", keep=[ckpt, out])
+    return setup
+
+
+# export
+
+def _export_checkpoint(edit):
+    def setup(tmp_path: Path) -> Call:
+        ckpt = _edited_checkpoint(tmp_path, edit)
+        onnx = tmp_path / "onnx"
+        onnx.mkdir()
+        (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+        return Call(["export", "--checkpoint", str(ckpt), "--onnx", str(onnx)],
+                    names=f"checkpoint {ckpt}", keep=[ckpt, onnx])
+    return setup
+
+
+def export_onnx_is_a_file(tmp_path: Path) -> Call:
+    onnx = _a_file(tmp_path)
+    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                 "--onnx", str(onnx)], names=str(onnx), keep=[onnx])
+
+
+CASES: list[Case] = [
+    Case("eval-depth --out is a file", depth_out_is_a_file),
+    Case("eval-depth --cache is a file", depth_cache_is_a_file),
+    Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
+    Case("eval-depth --predictions truncated .npy", depth_truncated_npy),
+    Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
+    Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
+    Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
+    Case("eval-pose --out is a file", pose_out_is_a_file),
+    Case("eval-pose snippet with NaN", _bad_snippet(
+        lambda lines: [*lines[:2], _set_field(lines[2], 1, "nan"), *lines[3:]])),
+    Case("eval-pose snippet with inf", _bad_snippet(
+        lambda lines: [_set_field(lines[0], 7, "inf"), *lines[1:]])),
+    Case("eval-pose snippet of 4 lines", _bad_snippet(_drop_line)),
+    Case("eval-pose snippet of 6 lines", _bad_snippet(lambda lines: [*lines, lines[-1]])),
+    Case("eval-pose snippet with a zero quaternion", _bad_snippet(
+        lambda lines: [*lines[:4], " ".join(lines[4].split()[:4] + ["0"] * 4)])),
+    Case("eval-pose snippet with 7 numbers a line", _bad_snippet(
+        lambda lines: [" ".join(line.split()[:7]) for line in lines])),
+    Case("eval-pose snippet not text", pose_snippet_not_text),
+    Case("eval-pose GT pose with NaN", pose_gt_with_nan),
+    Case("eval-pose times.txt with NaN", pose_time_nan),
+    Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),
+    Case("eval-pose checkpoint size mismatch", _pose_checkpoint(_wider_config)),
+    Case("eval-pose checkpoint unknown config key", _pose_checkpoint(_unknown_config_key)),
+    Case("infer --out is a file", infer_out_is_a_file),
+    Case("infer truncated GIF", infer_truncated_gif),
+    Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
+    Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
+    Case("infer checkpoint pose_translation_scale=0",
+         _infer_checkpoint(_zero_translation_scale)),
+    Case("export --onnx is a file", export_onnx_is_a_file),
+    Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
+    Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
+    Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),
+]
