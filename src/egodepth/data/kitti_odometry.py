@@ -14,6 +14,7 @@ import numpy as np
 
 from egodepth.data.kitti_raw import read_calib_file
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 
 def read_odometry_calib(path: str | Path) -> dict[str, np.ndarray]:
@@ -54,7 +55,8 @@ def read_times(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: times file not found")
     try:
-        return np.array([float(x) for x in path.read_text().split()], dtype=np.float64)
+        text = read_text(path, "one number (seconds) a line")
+        return np.array([float(x) for x in text.split()], dtype=np.float64)
     except ValueError:
         raise InputError(f"{path}: expected one number (seconds) a line") from None
 
@@ -65,7 +67,8 @@ def read_poses(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: pose file not found")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    text = read_text(path, "a KITTI pose file (12 numbers a line)")
+    for lineno, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 
 def read_calib_file(path: str | Path) -> dict[str, np.ndarray | str]:
@@ -21,7 +22,7 @@ def read_calib_file(path: str | Path) -> dict[str, np.ndarray | str]:
     if not path.is_file():
         raise InputError(f"{path}: calibration file not found")
     out: dict[str, np.ndarray | str] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "a KITTI calibration file").splitlines(), 1):
         if not line.strip():
             continue
         key, sep, value = line.partition(":")
@@ -197,7 +198,7 @@ def read_oxts(path: str | Path) -> OxtsPacket:
     if not path.is_file():
         raise InputError(f"{path}: oxts record not found")
     try:
-        values = [float(x) for x in path.read_text().split()]
+        values = [float(x) for x in read_text(path, "an oxts record").split()]
     except ValueError:
         raise InputError(f"{path}: expected 30 numbers (an oxts record)") from None
     if len(values) != len(OXTS_FIELDS):
@@ -268,7 +269,8 @@ def read_timestamps(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: timestamps file not found")
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    text = read_text(path, "KITTI raw timestamps")
+    for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()
         if not line:
             continue

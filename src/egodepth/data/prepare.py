@@ -36,6 +36,7 @@ from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.errors import InputError
 from egodepth.splits import read_static_frames, read_test_scenes
+from egodepth.textfile import read_text
 
 SHIPPED = "shipped"  # use the list shipped in egodepth/splits
 SNIPPET_RADIUS = 2  # train.txt lists targets with 2 neighbours each side (5-frame snippets)
@@ -586,7 +587,7 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
     path = Path(calib)
     if not path.is_file():
         raise InputError(f"{path}: calibration file not found")
-    text = path.read_text()
+    text = read_text(path, "a 3x3 K, a 3x4 P or a KITTI calibration file")
     if ":" in text:
         values = raw.read_calib_file(path)
         for key in ("P_rect_02", "P2", "K", "P"):

@@ -17,6 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 NAMES = ("test_scenes_eigen.txt", "static_frames.txt", "test_files_eigen.txt")
 
@@ -32,7 +33,8 @@ def _lines(path: str | Path) -> list[str]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: split list not found")
-    return [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    text = read_text(path, "a split list (one entry a line)")
+    return [line.strip() for line in text.splitlines() if line.strip()]
 
 
 def read_test_scenes(path: str | Path | None = None) -> set[str]:
