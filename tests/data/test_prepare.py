@@ -242,7 +242,7 @@ def test_images_folder_with_intrinsics_and_calib(tmp_path):
     np.testing.assert_allclose(read_intrinsics(calib=tmp_path / "K.txt"), K)
     np.testing.assert_allclose(read_intrinsics(calib=SAMPLE_DATE / "calib_cam_to_cam.txt"),
                                raw.read_raw_calib(SAMPLE_DATE).K(2))
-    for bad in ("1,2,3", "a,b,c,d", "0,1,1,1"):
+    for bad in ("1,2,3", "a,b,c,d", "0,1,1,1", "nan,1,1,1", "1,1,inf,1"):
         with pytest.raises(InputError, match="--intrinsics"):
             read_intrinsics(bad)
     (tmp_path / "empty").mkdir()

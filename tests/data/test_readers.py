@@ -78,6 +78,26 @@ def test_missing_calibration_names_the_file(tmp_path):
         raw.read_raw_calib(tmp_path / "2011_09_26")
 
 
+@pytest.mark.parametrize("key, index, value, message", [
+    ("P_rect_02", 0, "nan", "P_rect_02 holds nan or inf"),
+    ("P_rect_03", 5, "0", "P_rect_03 has focal lengths fx=721.538, fy=0"),
+    ("P_rect_02", 0, "-721.5", "P_rect_02 has focal lengths fx=-721.5"),
+    ("R_rect_00", 4, "inf", "R_rect_00 holds nan or inf"),
+])
+def test_calibration_with_impossible_numbers_is_refused(tmp_path, key, index, value, message):
+    make_drive(tmp_path, "2011_09_26", 1, frames=5)
+    path = tmp_path / "2011_09_26" / "calib_cam_to_cam.txt"
+    lines = path.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(key + ":"):
+            numbers = line.split()[1:]
+            numbers[index] = value
+            lines[i] = f"{key}: {' '.join(numbers)}"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=f"calib_cam_to_cam.txt: {message}"):
+        raw.read_raw_calib(tmp_path / "2011_09_26")
+
+
 def _packets(tmp_path, positions, yaw):
     lat0, lon0 = 49.0, 8.4
     paths = []

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from egodepth.data.kitti_raw import read_calib_file
+from egodepth.data.kitti_raw import check_projection, read_calib_file
 from egodepth.errors import InputError
 from egodepth.textfile import read_text
 
@@ -29,11 +29,13 @@ def read_odometry_calib(path: str | Path) -> dict[str, np.ndarray]:
         v = raw.get(key)
         if not isinstance(v, np.ndarray) or v.size != 12:
             raise InputError(f"{path}: expected key {key!r} with 12 numbers")
-        out[key] = v.reshape(3, 4)
+        out[key] = check_projection(v.reshape(3, 4), path, key)
     tr = raw.get("Tr")
     if isinstance(tr, np.ndarray):
         if tr.size != 12:
             raise InputError(f"{path}: expected 'Tr' with 12 numbers, got {tr.size}")
+        if not np.isfinite(tr).all():
+            raise InputError(f"{path}: 'Tr' holds nan or inf (expected finite numbers)")
         out["Tr"] = np.vstack([tr.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
     return out
 

@@ -39,7 +39,25 @@ def _mat(calib: dict, key: str, shape: tuple[int, ...], path: Path) -> np.ndarra
     value = calib.get(key)
     if not isinstance(value, np.ndarray) or value.size != int(np.prod(shape)):
         raise InputError(f"{path}: expected key {key!r} with {int(np.prod(shape))} numbers")
+    # float() parses "nan" and "inf": a calibration holding them would flow into cam.txt
+    # and stop training much later with NaN losses or a LinAlgError.
+    if not np.isfinite(value).all():
+        raise InputError(f"{path}: {key} holds nan or inf (expected finite numbers)")
     return value.reshape(shape)
+
+
+def check_projection(P: np.ndarray, path: str | Path, key: str) -> np.ndarray:
+    """P ([3,3] K or [3,4] K [I | t]) unchanged, or InputError naming `path` and `key` when
+    its focal lengths are not positive and finite or any entry is nan / inf."""
+    P = np.asarray(P, dtype=np.float64)
+    if not np.isfinite(P).all():
+        raise InputError(f"{path}: {key} holds nan or inf (expected finite numbers)")
+    fx, fy = P[0, 0], P[1, 1]
+    if fx <= 0 or fy <= 0:
+        raise InputError(
+            f"{path}: {key} has focal lengths fx={fx:g}, fy={fy:g} (expected both > 0)"
+        )
+    return P
 
 
 def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -121,9 +139,12 @@ def read_raw_calib(date_dir: str | Path) -> RawCalib:
         s = _mat(c2c, key, (2,), c2c_path)
         return int(round(s[0])), int(round(s[1]))
 
+    def projection(key: str) -> np.ndarray:
+        return check_projection(_mat(c2c, key, (3, 4), c2c_path), c2c_path, key)
+
     return RawCalib(
-        P_rect_02=_mat(c2c, "P_rect_02", (3, 4), c2c_path),
-        P_rect_03=_mat(c2c, "P_rect_03", (3, 4), c2c_path),
+        P_rect_02=projection("P_rect_02"),
+        P_rect_03=projection("P_rect_03"),
         R_rect_00=_mat(c2c, "R_rect_00", (3, 3), c2c_path),
         T_cam0_from_velo=_rigid(_mat(v2c, "R", (3, 3), v2c_path), _mat(v2c, "T", (3,), v2c_path)),
         T_velo_from_imu=_rigid(_mat(i2v, "R", (3, 3), i2v_path), _mat(i2v, "T", (3,), i2v_path)),

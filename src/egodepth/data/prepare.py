@@ -581,9 +581,8 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
             fx, fy, cx, cy = (float(v) for v in spec.split(","))
         except ValueError:
             raise InputError(f"--intrinsics {spec!r}: expected fx,fy,cx,cy (4 numbers)") from None
-        if fx <= 0 or fy <= 0:
-            raise InputError(f"--intrinsics {spec!r}: focal lengths must be positive")
-        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+        return raw.check_projection(K, f"--intrinsics {spec!r}", "fx,fy,cx,cy")
     path = Path(calib)
     if not path.is_file():
         raise InputError(f"{path}: calibration file not found")
@@ -593,7 +592,7 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
         for key in ("P_rect_02", "P2", "K", "P"):
             v = values.get(key)
             if isinstance(v, np.ndarray) and v.size in (9, 12):
-                return v.reshape(3, -1)[:, :3].copy()
+                return raw.check_projection(v.reshape(3, -1)[:, :3].copy(), path, key)
         raise InputError(f"{path}: expected a key P_rect_02, P2 or K with 9 or 12 numbers")
     try:
         v = np.array([float(x) for x in text.split()])
@@ -601,7 +600,7 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
         v = np.array([])
     if v.size not in (9, 12):
         raise InputError(f"{path}: expected 9 numbers (3x3 K) or 12 numbers (3x4 P)")
-    return v.reshape(3, -1)[:, :3].copy()
+    return raw.check_projection(v.reshape(3, -1)[:, :3].copy(), path, "K")
 
 
 def prepare_images(
@@ -625,6 +624,8 @@ def prepare_images(
     K = np.asarray(intrinsics, dtype=np.float64)
     if K.shape != (3, 3):
         raise ValueError(f"intrinsics: expected [3,3], got {list(K.shape)}")
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"intrinsics: expected finite values and fx, fy > 0, got {K.tolist()}")
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: image folder not found")
