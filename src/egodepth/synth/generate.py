@@ -96,7 +96,8 @@ def synthesize(
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
     10x when another job holds a core, so one is the default.
-    Raises InputError when `out` is a non-empty folder and not `force`.
+    Raises InputError when `out` is a non-empty folder and not `force`, or the trajectory
+    file is unreadable or too short; in both cases before anything is written or removed.
     """
     import torch
 
@@ -119,9 +120,15 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
     size = (int(size[0]), int(size[1]))
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise InputError(f"{out}: folder is not empty (use --force to overwrite)")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"{out}: folder is not empty (use --force to overwrite)")
+    # Read the trajectory before --force clears anything: a bad file must cost nothing.
+    file_poses = None
+    if trajectory is not None:
+        file_poses = tr.read_kitti_poses(trajectory)
+        if len(file_poses) < frames:
+            raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
+    if force and out.is_dir():
         _clear_own(out)
     out.mkdir(parents=True, exist_ok=True)
     if layout == "both":
@@ -131,7 +138,6 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         odo_root = out if layout == "odometry" else None
 
     rig = kitti_rig(size)
-    file_poses = tr.read_kitti_poses(trajectory) if trajectory is not None else None
     cams = (2, 3) if stereo else (2,)
     n_test = 0 if drives < 2 else max(1, drives // 4)
     summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
@@ -149,8 +155,6 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
             T_imu = tr.procedural_trajectory(frames, rng)
         else:
             n_avail = len(file_poses) - frames + 1
-            if n_avail < 1:
-                raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
             start = (d * frames) % n_avail
             T_imu = tr.trajectory_from_kitti_poses(file_poses, rig.T_cam_from_imu(0), start,
                                                    frames)

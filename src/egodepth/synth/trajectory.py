@@ -8,6 +8,7 @@ positive = front down. Poses are float64 arrays [F,4,4] of T_world_from_imu.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.signal import lfilter
 
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 EARTH_RADIUS = 6378137.0  # metres, as in KITTI's devkit (latToScale / latlonToMercator)
 GRAVITY = 9.81
@@ -228,12 +230,17 @@ def read_kitti_poses(path: Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: trajectory file not found")
+    text = read_text(path, "12 floats a line (KITTI poses)")
     try:
-        rows = np.loadtxt(path, dtype=np.float64, ndmin=2)
+        rows = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2)
     except ValueError as exc:
         raise InputError(f"{path}: expected 12 floats a line (KITTI poses): {exc}") from None
     if rows.ndim != 2 or rows.shape[1] != 12 or len(rows) == 0:
         raise InputError(f"{path}: expected 12 floats a line (KITTI poses), got {rows.shape}")
+    # A nan or inf pose would render a whole drive of empty frames without complaint.
+    bad = np.flatnonzero(~np.isfinite(rows).all(axis=1))
+    if bad.size:
+        raise InputError(f"{path}:{bad[0] + 1}: pose holds nan or inf (expected finite numbers)")
     T = np.tile(np.eye(4), (len(rows), 1, 1))
     T[:, :3, :] = rows.reshape(-1, 3, 4)
     return T
