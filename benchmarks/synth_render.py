@@ -1,7 +1,9 @@
 """Synthetic-world render speed: camera frames/s at 416x128, velodyne scan time, and the
-wall time of a whole world (drives x frames, written to disk). Prints JSON.
+wall time of a whole world (drives x frames, written to disk; both cameras as synth writes
+by default, or camera 2 only with --mono). Prints JSON.
 
     python benchmarks/synth_render.py [--frames 30] [--world-drives 4 --world-frames 200]
+                                      [--mono]
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ def main() -> None:
     ap.add_argument("--world-drives", type=int, default=4)
     ap.add_argument("--world-frames", type=int, default=200)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--mono", action="store_true", help="world with camera 2 only")
     a = ap.parse_args()
     w, h = (int(x) for x in a.size.split("x"))
     torch.set_num_threads(a.threads)
@@ -62,7 +65,9 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             synthesize(os.path.join(tmp, "w"), layout="raw", drives=a.world_drives,
-                       frames=a.world_frames, size=(w, h), seed=0, threads=a.threads)
+                       frames=a.world_frames, size=(w, h), seed=0, threads=a.threads,
+                       stereo=not a.mono)
+            result["world_cameras"] = 1 if a.mono else 2
             result[f"world_{a.world_drives}x{a.world_frames}_s"] = round(
                 time.perf_counter() - t0, 1)
     print(json.dumps(result))

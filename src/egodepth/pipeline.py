@@ -37,8 +37,11 @@ def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], se
 
     summary_path = out / "synth_summary.json"
     if not summary_path.is_file():
+        # Camera 2 only: demo and reproduce train and evaluate on it, and a second camera
+        # would double the render time and change the training set their reports describe.
         synthesize(out, layout="both", drives=drives, frames=frames, size=size, seed=seed,
-                   velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress)
+                   velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress,
+                   stereo=False)
     s = json.loads(summary_path.read_text())
     if not s["test_sequences"]:
         raise InputError(f"{summary_path}: the world has no held-out test drive (drives >= 2)")

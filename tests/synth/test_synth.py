@@ -8,7 +8,7 @@ import pytest
 import torch
 from PIL import Image
 
-from egodepth.cli import main
+from egodepth.cli import build_parser, main
 from egodepth.data.kitti_raw import read_calib_file
 from egodepth.errors import InputError
 from egodepth.geometry import inverse_warp
@@ -350,7 +350,7 @@ def test_cli_refuses_non_empty_folder(tmp_path, capsys):
 def test_cli_writes_a_world_with_preview(tmp_path):
     out = tmp_path / "o"
     rc = main(["synth", "--out", str(out), "--layout", "odometry", "--drives", "1",
-               "--frames", "3", "--size", "48x16", "--stereo", "--preview"])
+               "--frames", "3", "--size", "48x16", "--preview"])
     assert rc == 0
     seq = out / "sequences" / "00"
     assert len(list((seq / "image_3").glob("*.png"))) == 3
@@ -480,3 +480,80 @@ def test_culled_cast_equals_brute_force():
     assert torch.equal(hits.t[is_box], t_box[is_box])
     # where no box was reported, no box is nearer than the reported hit
     assert (t_box[~is_box] >= hits.t[~is_box]).all()
+
+
+CALIB_KEYS = {
+    "calib_cam_to_cam.txt": {"calib_time", "corner_dist"} | {
+        f"{k}_0{i}" for i in range(4)
+        for k in ("S", "K", "D", "R", "T", "S_rect", "R_rect", "P_rect")},
+    "calib_velo_to_cam.txt": {"calib_time", "R", "T", "delta_f", "delta_c"},
+    "calib_imu_to_velo.txt": {"calib_time", "R", "T"},
+}
+
+
+def _sfmlearner_cameras(drive: Path) -> list[str]:
+    """The cameras SfmLearner-Pytorch's data/kitti_raw_loader.py collect_scenes keeps for a
+    drive: it walks oxts/data and, for 02 then 03, gives up on the whole drive when that
+    camera's first frame image_0X/data/0000000000.png is missing."""
+    kept = []
+    for cam in ("02", "03"):
+        if not sorted((drive / "oxts" / "data").glob("*.txt")):
+            return []
+        if not (drive / f"image_{cam}" / "data" / "0000000000.png").is_file():
+            return []
+        kept.append(cam)
+    return kept
+
+
+def test_raw_layout_is_what_kitti_raw_loaders_open(world):
+    """The KITTI raw devkit layout, as SfmLearner-Pytorch (kitti_raw_loader.py), monodepth2
+    (KITTIRAWDataset: image_0{2,3}/data/%010d.png, velodyne_points/data/%010d.bin, the date's
+    calib_cam_to_cam / calib_velo_to_cam) and pykitti.raw (per-sensor globs, oxts/timestamps)
+    open it. The grey cameras image_00 / image_01 are not rendered: none of them reads them."""
+    date = world.raw_root / "2011_09_26"
+    assert sorted(p.name for p in date.iterdir() if p.is_file()) == sorted(CALIB_KEYS)
+    for name, keys in CALIB_KEYS.items():
+        assert set(read_calib_file(date / name)) == keys, name
+    cam = read_calib_file(date / "calib_cam_to_cam.txt")
+    for i in (2, 3):
+        np.testing.assert_array_equal(cam[f"S_rect_0{i}"], SIZE)
+        assert cam[f"P_rect_0{i}"].size == 12
+    assert sorted(p.name for p in date.iterdir() if p.is_dir()) == world.drives
+    ids = [f"{i:010d}" for i in range(FRAMES)]
+    for name in world.drives:
+        d = date / name
+        assert re.fullmatch(r"2011_09_26_drive_\d{4}_sync", name)
+        assert {p.name for p in d.iterdir()} == {
+            "image_02", "image_03", "oxts", "velodyne_points", "egodepth_gt"}
+        for c in ("02", "03"):
+            assert sorted(p.stem for p in (d / f"image_{c}" / "data").glob("*.png")) == ids
+            with Image.open(d / f"image_{c}" / "data" / f"{ids[-1]}.png") as img:
+                assert img.mode == "RGB" and img.size == SIZE  # the colour cameras
+        assert sorted(p.stem for p in (d / "oxts" / "data").glob("*.txt")) == ids
+        bins = sorted((d / "velodyne_points" / "data").glob("*.bin"))
+        assert [p.stem for p in bins] == ids and all(p.stat().st_size % 16 == 0 for p in bins)
+        for sub in ("image_02", "image_03", "oxts", "velodyne_points"):
+            assert len((d / sub / "timestamps.txt").read_text().splitlines()) == FRAMES, sub
+        assert _sfmlearner_cameras(d) == ["02", "03"]
+    if SAMPLES.is_dir():  # every file of the real sample drive has its counterpart here
+        real = SAMPLES / DRIVE
+        for f in (p for p in real.rglob("*") if p.is_file()):
+            assert (_drive(world) / f.relative_to(real)).is_file(), f.relative_to(real)
+    seq = world.odometry_root / "sequences" / "00"
+    assert len(list((seq / "image_3").glob("*.png"))) == FRAMES
+
+
+def test_mono_world_has_camera_2_only(tmp_path):
+    s = synthesize(tmp_path / "m", layout="raw", drives=1, frames=2, size=(32, 8),
+                   velodyne=False, stereo=False)
+    d = s.raw_root / "2011_09_26" / s.drives[0]
+    assert len(list((d / "image_02" / "data").glob("*.png"))) == 2
+    assert not (d / "image_03").exists() and not s.stereo
+    assert _sfmlearner_cameras(d) == []  # why both cameras are the default
+    parser = build_parser()
+    assert parser.parse_args(["synth", "--out", "x"]).stereo is True
+    assert parser.parse_args(["synth", "--out", "x", "--mono"]).stereo is False
+    assert parser.parse_args(["synth", "--out", "x", "--stereo"]).stereo is True
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args(["synth", "--out", "x", "--mono", "--stereo"])
+    assert exc.value.code == 2

@@ -1,5 +1,11 @@
 """Render a synthetic driving world with exact depth, poses and moving-object masks,
-written in the real KITTI raw and/or odometry layouts (see egodepth.synth)."""
+written in the real KITTI raw and/or odometry layouts (see egodepth.synth).
+
+Both colour cameras (image_02 and image_03, odometry image_2 and image_3) are written by
+default, as in KITTI raw: tools such as SfmLearner-Pytorch's prepare_train_data.py skip a
+drive that lacks image_03. --mono writes camera 2 only: two thirds of the CPU time with
+velodyne scans (measured at 416x128), half without.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +34,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="world seed: same seed, same bytes")
     parser.add_argument("--trajectory", type=Path, default=None,
                         help="KITTI odometry poses file to drive along (default procedural)")
-    parser.add_argument("--stereo", action="store_true", help="also render image_03 / image_3")
+    cams = parser.add_mutually_exclusive_group()
+    cams.add_argument("--mono", dest="stereo", action="store_false",
+                      help="render camera 2 only (image_02 / image_2); not KITTI raw to tools "
+                           "that expect both cameras")
+    cams.add_argument("--stereo", dest="stereo", action="store_true",
+                      help="both cameras (the default; kept so older command lines still run)")
+    parser.set_defaults(stereo=True)
     parser.add_argument("--no-velodyne", action="store_true", help="skip the velodyne scans")
     parser.add_argument("--velo-azimuth-step", type=float, default=0.08,
                         help="degrees between velodyne firings (KITTI: 0.08)")

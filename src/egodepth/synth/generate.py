@@ -38,7 +38,7 @@ class SynthSummary:
     frames: int = 0
     size: tuple[int, int] = (416, 128)
     seed: int = 0
-    stereo: bool = False
+    stereo: bool = True
     velodyne: bool = True
     preview: Path | None = None
 
@@ -76,7 +76,7 @@ def synthesize(
     size: tuple[int, int] = (416, 128),
     seed: int = 0,
     trajectory: Path | None = None,
-    stereo: bool = False,
+    stereo: bool = True,
     force: bool = False,
     progress: bool = False,
     velodyne: bool = True,
@@ -91,7 +91,8 @@ def synthesize(
     layout "raw" writes the KITTI raw layout in `out`, "odometry" the odometry layout in
     `out`, "both" writes `out/raw` and `out/odometry` from the same renderings.
     trajectory: a KITTI odometry poses file to drive along (drive i starts at pose
-    i * frames); default procedural. velo_azimuth_step: degrees between velodyne firings
+    i * frames); default procedural. stereo: render cameras 2 and 3 (KITTI raw has both;
+    False renders camera 2 only). velo_azimuth_step: degrees between velodyne firings
     (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
