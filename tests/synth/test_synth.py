@@ -17,6 +17,7 @@ from egodepth.synth import synthesize
 from egodepth.synth import trajectory as tr
 from egodepth.synth import world as W
 from egodepth.synth.calib import kitti_rig, resize_matrix
+from egodepth.synth.generate import static_frame_ids
 
 SAMPLES = Path(__file__).resolve().parents[3] / "shared" / "kitti_format_samples" / "2011_09_26"
 POSES_09 = Path(__file__).resolve().parents[3] / "shared" / "kitti_odometry_poses" / "09.txt"
@@ -557,3 +558,22 @@ def test_mono_world_has_camera_2_only(tmp_path):
     with pytest.raises(SystemExit) as exc:
         parser.parse_args(["synth", "--out", "x", "--mono", "--stereo"])
     assert exc.value.code == 2
+
+
+def test_world_lists_its_own_static_frames():
+    T = np.tile(np.eye(4), (8, 1, 1))
+    T[:, 2, 3] = [0.0, 1.0, 2.0, 2.02, 2.04, 2.06, 3.0, 4.0]  # stands still over frames 3-4
+    assert static_frame_ids(T) == [3, 4]
+    T[:, 2, 3] = 0.0  # never moves: every frame, both ends included
+    assert static_frame_ids(T) == list(range(8))
+    assert static_frame_ids(T[:1]) == []
+
+
+def test_static_frames_file_lists_the_stops(world):
+    lines = (world.raw_root / "static_frames.txt").read_text().splitlines()
+    assert len(lines) == world.static_count
+    for name in world.drives:
+        poses = _poses(world.raw_root / "2011_09_26" / name / "egodepth_gt" / "poses_02.txt")
+        mine = [int(x.split()[2]) for x in lines if x.split()[1] == name]
+        assert mine == static_frame_ids(poses)
+    assert all(re.fullmatch(r"2011_09_26 2011_09_26_drive_\d{4}_sync \d{10}", x) for x in lines)

@@ -77,6 +77,8 @@ def run(args) -> int:
             print(f"{label}: {root}")
     if s.test_scenes is not None:
         print(f"test scenes: {s.test_scenes} ({', '.join(s.test_drives) or 'none'})")
+        print(f"static frames: {s.static_frames} ({s.static_count} frames where the car is "
+              "still; prepare reads both lists from the root)")
     if s.preview is not None:
         print(f"preview: {s.preview}")
     return 0

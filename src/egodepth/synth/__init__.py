@@ -12,7 +12,8 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
             poses_02.txt         T_world_from_cam02 per frame (12 floats), world = the
                                  drive's first camera-02 frame (first line = identity)
             (_03 likewise: both cameras are written unless stereo=False)
-          <root>/test_files_eigen.txt, <root>/test_scenes_eigen.txt (the test drives)
+          <root>/test_files_eigen.txt, <root>/test_scenes_eigen.txt (the test drives),
+          <root>/static_frames.txt (frames where the car stands; prepare reads both lists)
     odometry: <root>/sequences/NN/egodepth_gt/{depth_2,motion_2}/%06d.{npy,png},
           poses_2.txt; <root>/poses/NN.txt = rectified cam 0 poses in its first frame.
 

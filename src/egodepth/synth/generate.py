@@ -17,6 +17,10 @@ from egodepth.synth.calib import kitti_rig
 from egodepth.synth.world import build_world
 
 LAYOUTS = ("raw", "odometry", "both")
+# SfMLearner never uses a frame where the car stands as a training target (the warp is the
+# identity, whatever the depth). The world lists its own: camera 2 moving under 5 cm to and
+# from its neighbours, i.e. below 0.5 m/s at 10 Hz, which marks the trajectory's stops.
+STATIC_STEP_M = 0.05
 
 
 @dataclass
@@ -34,7 +38,9 @@ class SynthSummary:
     test_drives: list[str] = field(default_factory=list)  # `2011_09_26_drive_NNNN`
     test_sequences: list[str] = field(default_factory=list)
     test_files: Path | None = None  # raw: Eigen-style test_files_eigen.txt
-    test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (for prepare --test-scenes)
+    test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (prepare reads it from the root)
+    static_frames: Path | None = None  # raw: static_frames.txt, frames where the car is still
+    static_count: int = 0
     frames: int = 0
     size: tuple[int, int] = (416, 128)
     seed: int = 0
@@ -150,6 +156,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
 
         bar = tqdm(total=drives * frames, desc="synth", unit="frame")
     preview_frames = []
+    static_lines: list[str] = []
     for d in range(drives):
         rng = np.random.default_rng([seed, d])
         if file_poses is None:
@@ -166,6 +173,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         seq = f"{d:02d}"
         summary.drives.append(drive)
         summary.sequences.append(seq)
+        static_lines += [f"{wr.DATE} {drive} {f:010d}\n" for f in static_frame_ids(T_cam[2])]
         if d >= drives - n_test:
             summary.test_drives.append(drive[:-5])
             summary.test_sequences.append(seq)
@@ -233,6 +241,9 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         summary.test_scenes = (raw_root / "test_scenes_eigen.txt").resolve()
         wr.write_text(summary.test_files, "".join(lines))
         wr.write_text(summary.test_scenes, "".join(t + "\n" for t in summary.test_drives))
+        summary.static_frames = (raw_root / "static_frames.txt").resolve()
+        summary.static_count = len(static_lines)
+        wr.write_text(summary.static_frames, "".join(static_lines))
     if preview_frames:
         from egodepth.synth.preview import contact_sheet
 
@@ -240,6 +251,17 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         wr.write_png(summary.preview, contact_sheet(preview_frames))
     wr.write_text(out / "synth_summary.json", json.dumps(summary.to_json(), indent=2) + "\n")
     return summary
+
+
+def static_frame_ids(T_world_from_cam: np.ndarray) -> list[int]:
+    """Frames [F] of a drive where the camera moved under STATIC_STEP_M from the previous
+    frame and to the next one (only the one neighbour at either end)."""
+    step = np.linalg.norm(np.diff(T_world_from_cam[:, :3, 3], axis=0), axis=1)
+    if step.size == 0:
+        return []
+    before = np.concatenate([step[:1], step])  # frame 0 has no predecessor: use its successor
+    after = np.concatenate([step, step[-1:]])
+    return np.flatnonzero(np.maximum(before, after) < STATIC_STEP_M).tolist()
 
 
 def _abs(p: Path | None) -> Path | None:
@@ -266,7 +288,8 @@ def _clear_own(out: Path) -> None:
     for name in (wr.DATE, "sequences", "poses"):
         if (out / name).is_dir():
             shutil.rmtree(out / name)
-    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "synth_summary.json",
+    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "static_frames.txt",
+                 "synth_summary.json",
                  "synth_preview.png"):
         if (out / name).exists():
             (out / name).unlink()
