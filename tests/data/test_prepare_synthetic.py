@@ -1,8 +1,12 @@
 """Prepare a tiny world from `egodepth synth` in both KITTI layouts and check the result."""
 
+import json
+import shutil
+
 import numpy as np
 import pytest
 
+from egodepth.cli import main
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.data.dataset import SnippetDataset
@@ -85,3 +89,62 @@ def test_odometry_world(world, tmp_path):
         cam2 = odo.read_poses(root / "poses" / f"{q}.txt") @ np.linalg.inv(odo.T_cam_from_cam0(P2))
         gt2 = odo.read_poses(root / "sequences" / q / "egodepth_gt" / "poses_2.txt")
         np.testing.assert_allclose(_rel(cam2), _rel(gt2), atol=1e-5)
+
+
+RENAMED = "2011_09_26_drive_0022_sync"  # real KITTI: frames 2 and 3 listed as static
+
+
+@pytest.fixture(scope="module")
+def world3(tmp_path_factory):
+    """Three drives: the world holds out drive 0003, the shipped Eigen list names 0002.
+    Drive 0001 is renamed 0022, whose target frames 2 and 3 the shipped static list drops;
+    the world's own static list names frame 3 only."""
+    out = tmp_path_factory.mktemp("synth3") / "world"
+    s = synthesize(out, layout="raw", drives=3, frames=FRAMES, size=SRC_WH, seed=1,
+                   stereo=False, velodyne=False)
+    date = s.raw_root / "2011_09_26"
+    (date / "2011_09_26_drive_0001_sync").rename(date / RENAMED)
+    (s.raw_root / "static_frames.txt").write_text(f"2011_09_26 {RENAMED} 0000000003\n")
+    return s
+
+
+def _targets(out):
+    text = (out / "train.txt").read_text() + (out / "val.txt").read_text()
+    return sorted(tuple(x.split()) for x in text.splitlines())
+
+
+def test_world_lists_win_over_the_shipped_kitti_lists(world3, tmp_path, capsys):
+    from egodepth.splits import read_static_frames
+
+    assert {(RENAMED, 2), (RENAMED, 3)} <= read_static_frames()  # else this test proves nothing
+    root = world3.raw_root
+    assert world3.test_drives == ["2011_09_26_drive_0003"]
+    out = tmp_path / "out"
+    assert main(["prepare", "kitti-raw", "--root", str(root), "--out", str(out),
+                 "--size", "8x24", "--val-fraction", "0"]) == 0
+    said = capsys.readouterr().out
+    assert f"test scenes: {root / 'test_scenes_eigen.txt'} (the root's own list" in said
+    assert f"static frames: {root / 'static_frames.txt'} (the root's own list" in said
+    summary = json.loads((out / "summary.json").read_text())
+    assert [e["name"] for e in summary["excluded"]] == ["2011_09_26_drive_0003_sync"]
+    assert _targets(out) == [("2011_09_26_drive_0002_sync_02", "2"),
+                             ("2011_09_26_drive_0002_sync_02", "3"), (f"{RENAMED}_02", "2")]
+    assert summary["static_targets_excluded"] == 1 and len(summary["notes"]) == 2
+
+
+def test_shipped_lists_skip_synthetic_drives_of_a_world_without_lists(world3, tmp_path):
+    root = tmp_path / "raw"
+    shutil.copytree(world3.raw_root, root)
+    (root / "static_frames.txt").unlink()  # a world written before it carried this list
+    s = prepare_kitti_raw(root, tmp_path / "a", size=SIZE, val_fraction=0.0)
+    assert "not applied to the 3 synthetic drives" in s.notes[1]
+    assert s.static_targets_excluded == 0 and s.train == 4  # 2 drives x targets 2, 3
+    assert [e["name"] for e in s.excluded] == ["2011_09_26_drive_0003_sync"]
+    (root / "test_scenes_eigen.txt").unlink()
+    s = prepare_kitti_raw(root, tmp_path / "b", size=SIZE, val_fraction=0.0)
+    assert s.excluded == [] and s.train == 6  # no list at all: 3 drives x targets 2, 3
+    # asked for by name, the shipped lists apply to every drive: 0002 is an Eigen test scene
+    s = prepare_kitti_raw(root, tmp_path / "c", size=SIZE, val_fraction=0.0,
+                          test_scenes="shipped", static_frames="shipped")
+    assert [e["name"] for e in s.excluded] == ["2011_09_26_drive_0002_sync"]
+    assert s.static_targets_excluded == 2 and s.train == 2

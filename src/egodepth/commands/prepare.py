@@ -53,12 +53,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = add("kitti-raw", "KITTI raw drives (cameras 02 and 03 as separate sequences)")
     p.add_argument("--root", required=True, help="KITTI raw root: <date>/<date>_drive_NNNN_sync")
     p.add_argument(
-        "--static-frames", default="shipped",
-        help="list of static frames never used as targets ('shipped' = SfMLearner's, 'none')",
+        "--static-frames", default="auto",
+        help="list of static frames never used as targets: a file, 'shipped' (SfMLearner's), "
+             "'none', or 'auto' (default): ROOT/static_frames.txt if there, else the shipped "
+             "list for real (not synthetic) drives",
     )
     p.add_argument(
-        "--test-scenes", default="shipped",
-        help="list of drives left out ('shipped' = the Eigen test scenes, 'none')",
+        "--test-scenes", default="auto",
+        help="list of drives left out: a file, 'shipped' (the Eigen test scenes), 'none', or "
+             "'auto' (default): ROOT/test_scenes_eigen.txt if there (a synthetic world writes "
+             "it), else the shipped list for real drives",
     )
     p.add_argument("--cameras", default="2,3", help="cameras to prepare (2,3)")
     _common(p)
@@ -78,7 +82,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _list_arg(value: str) -> str | None:
-    return None if value.strip().lower() == "none" else value
+    """'none' -> None; 'auto' / 'shipped' in any case -> the keyword; else a file path."""
+    word = value.strip().lower()
+    if word == "none":
+        return None
+    return word if word in ("auto", "shipped") else value
 
 
 def _cameras(spec: str) -> tuple[int, ...]:
@@ -124,8 +132,10 @@ def run(args: argparse.Namespace) -> int:
         K = prepare.read_intrinsics(args.intrinsics, args.calib)
         summary = prepare.prepare_images(args.folder, args.out, intrinsics=K, **common)
 
-    for w in summary.warnings:
-        print(f"egodepth prepare: warning: {w}", file=sys.stderr)
+    for note in summary.notes:
+        print(f"egodepth prepare: {note}")
+    for warning in summary.warnings:
+        print(f"egodepth prepare: warning: {warning}", file=sys.stderr)
     for s in summary.skipped:
         print(f"egodepth prepare: warning: skipped {s.name}: {s.reason}", file=sys.stderr)
     done = [s for s in summary.sequences if s.status == "prepared"]

@@ -6,8 +6,9 @@ one folder per sequence with frames, cam.txt, poses.txt, depth/, motion/, .done)
 What is an error and what is a warning (the CLI's --help says the same):
 
 - InputError (exit 2, nothing written): the root is missing or holds no
-  drives/sequences/images; a calibration file is missing or malformed; an unreadable
-  split list; bad --size / --intrinsics / --calib.
+  drives/sequences/images; a calibration file is missing, malformed, not UTF-8 text or
+  holds a focal length that is not positive and finite; an unreadable split list; bad
+  --size / --intrinsics / --calib.
 - Warning, and the sequence is skipped (reported in summary.json, no `.done`, redone by
   the next run): a corrupt or unreadable frame, a gap in the frame numbering, frames of
   different sizes within a sequence, fewer than 5 frames, a requested odometry sequence
@@ -39,6 +40,11 @@ from egodepth.splits import read_static_frames, read_test_scenes
 from egodepth.textfile import read_text
 
 SHIPPED = "shipped"  # use the list shipped in egodepth/splits
+# The root's own list (e.g. a synthetic world's) when it carries one, else the shipped one,
+# which then skips synthetic drives: their names collide with real KITTI drives.
+AUTO = "auto"
+ROOT_LISTS = {"test_scenes": "test_scenes_eigen.txt", "static_frames": "static_frames.txt"}
+SYNTHETIC_MARK = "egodepth_gt"  # a drive folder holding this was rendered by egodepth synth
 SNIPPET_RADIUS = 2  # train.txt lists targets with 2 neighbours each side (5-frame snippets)
 MIN_FRAMES = 2 * SNIPPET_RADIUS + 1
 VAL_SEED = 8964  # SfMLearner's prepare_train_data.py: np.random.seed(8964), p = 0.1
@@ -72,6 +78,7 @@ class PrepareSummary:
     val: int = 0
     static_targets_excluded: int = 0
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # which split lists were used, and why
 
     @property
     def prepared(self) -> list[SequenceResult]:
@@ -293,6 +300,7 @@ def _finish(
     val_fraction: float,
     val_sequences: Sequence[str],
     seed: int,
+    notes: Sequence[str] = (),
 ) -> PrepareSummary:
     """Targets -> train.txt / val.txt (SfMLearner's frame-level split), summary.json."""
     rng = np.random.RandomState(seed)
@@ -325,6 +333,7 @@ def _finish(
         val=len(val),
         static_targets_excluded=static_excluded,
         warnings=warnings + [f"{r.name}: {w}" for r in results for w in r.warnings],
+        notes=list(notes),
     )
     _write_atomic(out / "train.txt", "".join(line + "\n" for line in train))
     _write_atomic(out / "val.txt", "".join(line + "\n" for line in val))
@@ -374,14 +383,46 @@ def _poses_from_file(path: Path, n: int, job: _Job) -> np.ndarray | None:
     return poses
 
 
+@dataclass
+class _SplitList:
+    """One split list as prepare applies it."""
+
+    entries: set
+    source: str  # where it came from, for the summary's notes
+    synthetic_too: bool = True  # False: the shipped list picked by AUTO, for real drives only
+
+    def applies(self, drive: Path) -> bool:
+        return self.synthetic_too or not (drive / SYNTHETIC_MARK).is_dir()
+
+
+def _split_list(root: Path, choice, key: str, reader, drives: list[Path]) -> _SplitList:
+    """Read the test-scene or static-frame list that `choice` (AUTO, SHIPPED, None or a
+    path) names for the drives under `root`."""
+    if choice is None:
+        return _SplitList(set(), "none")
+    if choice == AUTO:
+        own = root / ROOT_LISTS[key]
+        if own.is_file():
+            return _SplitList(reader(own), f"{own} (the root's own list; the shipped one is "
+                                           "not used)")
+        synthetic = sum((d / SYNTHETIC_MARK).is_dir() for d in drives)
+        source = "the shipped KITTI list"
+        if synthetic:
+            source += f", not applied to the {synthetic} synthetic drives (names only collide)"
+        return _SplitList(reader(None), source, synthetic_too=False)
+    if choice == SHIPPED:
+        return _SplitList(reader(None), "the shipped KITTI list")
+    return _SplitList(reader(choice), str(choice))
+
+
 def prepare_kitti_raw(
     root: str | Path,
     out: str | Path,
     *,
     size: tuple[int, int] = (128, 416),
     cameras: Sequence[int] = (2, 3),
-    static_frames: str | Path | None = SHIPPED,
-    test_scenes: str | Path | None = SHIPPED,
+    static_frames: str | Path | None = AUTO,
+    test_scenes: str | Path | None = AUTO,
     val_fraction: float = 0.1,
     val_sequences: Sequence[str] = (),
     seed: int = VAL_SEED,
@@ -393,7 +434,9 @@ def prepare_kitti_raw(
     resized to size = (H, W) with P_rect_0X's intrinsics scaled to match. Drives in
     `test_scenes` are not prepared; frames in `static_frames` are kept (as neighbours) but
     never listed as targets. Each list is a file path, SHIPPED (the lists in
-    egodepth/splits) or None (no exclusion).
+    egodepth/splits), None (no exclusion) or AUTO: `<root>/test_scenes_eigen.txt` /
+    `<root>/static_frames.txt` when the root carries them (a synthetic world does), else
+    the shipped list for the real drives only. Which list was used is in `notes`.
 
     Poses (T_world_from_cam of that camera, world = the camera at frame 0): from
     `egodepth_gt/poses_0X.txt` when a synthetic world provides it (exact), else from oxts
@@ -406,66 +449,75 @@ def prepare_kitti_raw(
     for c in cameras:
         if c not in (2, 3):
             raise ValueError(f"cameras: expected 2 and/or 3, got {cameras!r}")
+    root = Path(root)
     drives = raw.list_drives(root)
     if not drives:
         raise InputError(
             f"{root}: no KITTI raw drives found (expected <date>/<date>_drive_NNNN_sync)"
         )
-    scenes = (
-        read_test_scenes(test_scenes if test_scenes != SHIPPED else None) if test_scenes else set()
-    )
-    static = (
-        read_static_frames(static_frames if static_frames != SHIPPED else None)
-        if static_frames
-        else set()
-    )
+    scenes = _split_list(root, test_scenes, "test_scenes", read_test_scenes, drives)
+    static = _split_list(root, static_frames, "static_frames", read_static_frames, drives)
+    notes = [f"test scenes: {scenes.source}", f"static frames: {static.source}"]
     calibs = {d.parent: raw.read_raw_calib(d.parent) for d in drives}
 
     jobs_list: list[_Job] = []
     excluded: list[dict[str, str]] = []
     warnings: list[str] = []
-    results_skipped: list[tuple[_Job, SequenceResult]] = []
+    skipped: list[tuple[_Job, SequenceResult]] = []
     for drive in drives:
-        stem = drive.name.removesuffix("_sync")
-        if stem in scenes:
+        if drive.name.removesuffix("_sync") in scenes.entries and scenes.applies(drive):
             excluded.append({"name": drive.name, "reason": "test scene"})
             continue
-        calib = calibs[drive.parent]
+        drive_static = static.entries if static.applies(drive) else set()
         found = False
         for cam in cameras:
-            images = raw.image_paths(drive, cam)
-            if not images:
+            job = _raw_job(drive, cam, calibs[drive.parent], out, size, drive_static)
+            if job is None:
                 continue
             found = True
-            name = f"{drive.name}_{cam:02d}"
-            job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size)
-            ids = _frame_ids(images)
-            reason = _gap(images) or (
-                f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
-                if len(images) < MIN_FRAMES
-                else ""
-            )
+            reason = _too_short(job.images)
             if reason:
-                results_skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
-                continue
-            first = ids[0] if ids else 0
-            job.static = {fid - first for (d, fid) in static if d == drive.name}
-            gt_dir = drive / "egodepth_gt"
-            if (gt_dir / f"poses_{cam:02d}.txt").exists():
-                job.poses = _poses_from_file(gt_dir / f"poses_{cam:02d}.txt", len(images), job)
+                skipped.append((job, SequenceResult(job.name, "skipped", reason=reason)))
             else:
-                job.poses = _oxts_poses(drive, ids, calib, cam, job)
-            _ground_truth(job, gt_dir, f"depth_{cam:02d}", f"motion_{cam:02d}", ids, "%010d")
-            jobs_list.append(job)
+                jobs_list.append(job)
         if not found:
             warnings.append(f"{drive}: no image_02/ image_03 frames; drive skipped")
+    all_jobs = jobs_list + [j for j, _ in skipped]
     results = _run_jobs(jobs_list, jobs, "prepare kitti-raw")
-    all_jobs = jobs_list + [j for j, _ in results_skipped]
-    all_results = results + [r for _, r in results_skipped]
     return _finish(
-        "kitti-raw", out, size, all_jobs, all_results, excluded, warnings,
-        val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        "kitti-raw", out, size, all_jobs, results + [r for _, r in skipped], excluded,
+        warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        notes=notes,
     )
+
+
+def _too_short(images: list[Path]) -> str:
+    """Why a sequence cannot be prepared ('' if it can): a numbering gap or < 5 frames."""
+    if len(images) < MIN_FRAMES:
+        return f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
+    return _gap(images)
+
+
+def _raw_job(drive: Path, cam: int, calib: raw.RawCalib, out: Path, size: tuple[int, int],
+             static: set[tuple[str, int]]) -> _Job | None:
+    """The job for camera `cam` of a raw drive, with its ground truth; None if no frames."""
+    images = raw.image_paths(drive, cam)
+    if not images:
+        return None
+    name = f"{drive.name}_{cam:02d}"
+    job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size)
+    if _too_short(images):
+        return job
+    ids = _frame_ids(images)
+    first = ids[0] if ids else 0
+    job.static = {fid - first for (d, fid) in static if d == drive.name}
+    gt_dir = drive / SYNTHETIC_MARK
+    if (gt_dir / f"poses_{cam:02d}.txt").exists():
+        job.poses = _poses_from_file(gt_dir / f"poses_{cam:02d}.txt", len(images), job)
+    else:
+        job.poses = _oxts_poses(drive, ids, calib, cam, job)
+    _ground_truth(job, gt_dir, f"depth_{cam:02d}", f"motion_{cam:02d}", ids, "%010d")
+    return job
 
 
 def _oxts_poses(
@@ -541,15 +593,11 @@ def prepare_kitti_odometry(
             if not images:
                 warnings.append(f"{seq_dir / f'image_{cam}'}: no frames; skipped")
                 continue
-            reason = _gap(images) or (
-                f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
-                if len(images) < MIN_FRAMES
-                else ""
-            )
+            reason = _too_short(images)
             if reason:
                 skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
                 continue
-            gt_dir = seq_dir / "egodepth_gt"
+            gt_dir = seq_dir / SYNTHETIC_MARK
             if (gt_dir / f"poses_{cam}.txt").exists():
                 job.poses = _poses_from_file(gt_dir / f"poses_{cam}.txt", len(images), job)
             elif (root / "poses" / f"{s}.txt").exists():
@@ -560,11 +608,11 @@ def prepare_kitti_odometry(
             jobs_list.append(job)
     if not jobs_list and not skipped:
         raise InputError(f"{root / 'sequences'}: no image_{cameras[0]} frames found")
+    all_jobs = jobs_list + [j for j, _ in skipped]
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
-        "kitti-odometry", out, size,
-        jobs_list + [j for j, _ in skipped], results + [r for _, r in skipped], [], warnings,
-        val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        "kitti-odometry", out, size, all_jobs, results + [r for _, r in skipped], [],
+        warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
     )
 
 
@@ -647,9 +695,9 @@ def prepare_images(
             skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
         else:
             jobs_list.append(job)
+    all_jobs = jobs_list + [j for j, _ in skipped]
     results = _run_jobs(jobs_list, jobs, "prepare images")
     return _finish(
-        "images", out, size,
-        jobs_list + [j for j, _ in skipped], results + [r for _, r in skipped], [], [],
+        "images", out, size, all_jobs, results + [r for _, r in skipped], [], [],
         val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
     )
