@@ -92,8 +92,12 @@ def test_val_split_is_seeded_and_can_hold_out_sequences(raw_root, tmp_path):
         "2011_09_26_drive_0005_sync_02", "2011_09_26_drive_0005_sync_03"
     }
     assert c.val == 6 and c.train == 8
-    d = prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE, val_sequences=["drive_9"])
-    assert any("drive_9" in w for w in d.warnings)
+    with pytest.raises(InputError, match="--val-sequences drive_9: no such sequence"):
+        prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE, val_sequences=["drive_9"])
+    with pytest.raises(InputError, match="is a test scene"):
+        prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE,
+                          val_sequences=["2011_09_26_drive_0002"])
+    assert not (tmp_path / "d").exists()
 
 
 def test_resume_keeps_finished_and_redoes_half_written(raw_root, tmp_path):
@@ -291,3 +295,17 @@ def test_cli_odometry_and_images(tmp_path, capsys):
     errs = capsys.readouterr().err.splitlines()
     assert len(errs) == 2 and "nope.txt: split list not found" in errs[0]
     assert "--size" in errs[1] and not (tmp_path / "o3").exists()
+
+
+def test_other_size_into_a_prepared_folder_is_refused(raw_root, tmp_path):
+    out = tmp_path / "out"
+    prepare_kitti_raw(raw_root, out, size=SIZE)
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    with pytest.raises(InputError, match=r"already prepared at 39x12 .* asked for 40x12"):
+        prepare_kitti_raw(raw_root, out, size=(12, 40))
+    (out / "summary.json").unlink()  # an interrupted run: only the sequences' .done say it
+    del before[out / "summary.json"]
+    with pytest.raises(InputError, match=r"39x12 \(2011_09_26_drive_000\d_sync_0\d/.done\)"):
+        prepare_kitti_raw(raw_root, out, size=(12, 40))
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
+    assert prepare_kitti_raw(raw_root, out, size=SIZE).train > 0  # the same size resumes

@@ -8,7 +8,10 @@ What is an error and what is a warning (the CLI's --help says the same):
 - InputError (exit 2, nothing written): the root is missing or holds no
   drives/sequences/images; a calibration file is missing, malformed, not UTF-8 text or
   holds a focal length that is not positive and finite; an unreadable split list; bad
-  --size / --intrinsics / --calib.
+  --size / --intrinsics / --calib; an output folder prepared at another size; a name in
+  val_sequences that matches no sequence.
+- InputError after the sequences were written (the lists and summary.json are not):
+  every sequence was skipped, or no target is left for train.txt.
 - Warning, and the sequence is skipped (reported in summary.json, no `.done`, redone by
   the next run): a corrupt or unreadable frame, a gap in the frame numbering, frames of
   different sizes within a sequence, fewer than 5 frames, a requested odometry sequence
@@ -267,7 +270,9 @@ def _run_jobs(jobs: list[_Job], num_workers: int, desc: str) -> list[SequenceRes
             results[job.name] = _done_result(job)
         else:
             todo.append(job)
-    bar = tqdm(total=len(todo), desc=desc, unit="seq", disable=not todo)
+    # disable=None: a bar on a terminal, none in logs and pipes, where its carriage-return
+    # updates would bury the one-line messages.
+    bar = tqdm(total=len(todo), desc=desc, unit="seq", disable=None if todo else True)
     if num_workers <= 1 or len(todo) <= 1:
         for job in todo:
             results[job.name] = _prepare_sequence(job)
@@ -288,8 +293,53 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _held_out(name: str, v: str) -> bool:
+    """Whether sequence `name` is `v` or one of its cameras (`v` a drive or sequence id)."""
+    return name == v or name.startswith(v + "_")
+
+
+def _split(
+    jobs: list[_Job], results: list[SequenceResult], *, val_fraction: float,
+    val_sequences: Sequence[str], seed: int,
+) -> tuple[list[str], list[str], int]:
+    """(train lines, val lines, static targets left out): SfMLearner's frame-level split."""
+    rng = np.random.RandomState(seed)
+    train, val = [], []
+    static_excluded = 0
+    for job, res in sorted(zip(jobs, results, strict=True), key=lambda jr: jr[0].name):
+        if res.status == "skipped":
+            continue
+        whole_val = any(_held_out(job.name, v) for v in val_sequences)
+        for t in range(SNIPPET_RADIUS, res.frames - SNIPPET_RADIUS):
+            if t in job.static:
+                static_excluded += 1
+                continue
+            # One draw per target whatever the outcome, so holding out a sequence does not
+            # reshuffle the split of the others.
+            to_val = rng.rand() < val_fraction
+            (val if whole_val or to_val else train).append(f"{job.name} {t}")
+    return train, val, static_excluded
+
+
+def _check_prepared(source: Path, results: list[SequenceResult], excluded: list[dict],
+                    warnings: list[str]) -> None:
+    """InputError unless some sequence is usable: a run that skipped everything failed,
+    whatever it wrote on the way (its half-written sequences are redone by the next run)."""
+    if any(r.status != "skipped" for r in results):
+        return
+    if results:
+        first = sorted(results, key=lambda r: r.name)[0]
+        raise InputError(
+            f"{source}: every sequence was skipped ({len(results)}), nothing to train on; "
+            f"first, {first.name}: {first.reason}"
+        )
+    why = warnings[0] if warnings else f"all {len(excluded)} drives are test scenes"
+    raise InputError(f"{source}: no sequence to prepare ({why})")
+
+
 def _finish(
     dataset: str,
+    source: Path,
     out: Path,
     size: tuple[int, int],
     jobs: list[_Job],
@@ -302,27 +352,16 @@ def _finish(
     seed: int,
     notes: Sequence[str] = (),
 ) -> PrepareSummary:
-    """Targets -> train.txt / val.txt (SfMLearner's frame-level split), summary.json."""
-    rng = np.random.RandomState(seed)
-    held_out = set(val_sequences)
-    train, val = [], []
-    static_excluded = 0
-    for job, res in sorted(zip(jobs, results, strict=True), key=lambda jr: jr[0].name):
-        if res.status == "skipped":
-            continue
-        whole_val = job.name in held_out or any(job.name.startswith(v + "_") for v in held_out)
-        for t in range(SNIPPET_RADIUS, res.frames - SNIPPET_RADIUS):
-            if t in job.static:
-                static_excluded += 1
-                continue
-            # One draw per target whatever the outcome, so holding out a sequence does not
-            # reshuffle the split of the others.
-            to_val = rng.rand() < val_fraction
-            (val if whole_val or to_val else train).append(f"{job.name} {t}")
-    names = [j.name for j in jobs]
-    for v in held_out:
-        if not any(n == v or n.startswith(v + "_") for n in names):
-            warnings = warnings + [f"--val-sequences {v}: no such sequence; nothing held out"]
+    """Targets -> train.txt / val.txt, summary.json; InputError (and none of the three
+    written) when nothing was prepared or no target is left to train on."""
+    _check_prepared(source, results, excluded, warnings)
+    train, val, static_excluded = _split(jobs, results, val_fraction=val_fraction,
+                                         val_sequences=val_sequences, seed=seed)
+    if not train:
+        raise InputError(
+            f"{out / 'train.txt'}: would be empty ({len(val)} targets all in val.txt); "
+            "expected a smaller --val-fraction or fewer --val-sequences"
+        )
     summary = PrepareSummary(
         dataset=dataset,
         out=str(out),
@@ -341,16 +380,69 @@ def _finish(
     return summary
 
 
+def _prepared_sizes(out: Path) -> list[tuple[Path, tuple[int, int]]]:
+    """(file, (H, W)) of what an earlier run wrote to `out`: summary.json, then each .done."""
+    found = []
+    for path in [out / "summary.json", *sorted(out.glob("*/.done"))]:
+        try:
+            h, w = json.loads(read_text(path, "JSON"))["size"]
+            found.append((path, (int(h), int(w))))
+        except (InputError, ValueError, KeyError, TypeError):
+            continue  # absent, damaged or from before sizes were recorded: nothing to compare
+    return found
+
+
+def _check_output(out: Path, size: tuple[int, int]) -> None:
+    """InputError when `out` holds frames of another size: finished sequences are kept as
+    they are, so resuming there would mix sizes under a summary.json naming one."""
+    if not out.is_dir():
+        return
+    for path, (h0, w0) in _prepared_sizes(out):
+        if (h0, w0) != size:
+            raise InputError(
+                f"{out}: already prepared at {w0}x{h0} ({path.relative_to(out)}), asked for "
+                f"{size[1]}x{size[0]} (WIDTHxHEIGHT); expected the same --size, another --out "
+                "or the folder removed"
+            )
+
+
 def _check_common(out, size, val_fraction, jobs) -> tuple[Path, tuple[int, int]]:
     size = _check_size(size)
     if not 0.0 <= val_fraction <= 1.0:
         raise ValueError(f"val_fraction: expected in [0, 1], got {val_fraction!r}")
+    if val_fraction == 1.0:
+        raise InputError(
+            "--val-fraction 1: every target would go to val.txt and leave train.txt empty "
+            "(expected a fraction below 1)"
+        )
     if jobs < 1:
         raise ValueError(f"jobs: expected >= 1, got {jobs!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder (expected the output folder)")
+    _check_output(out, size)
     return out, size
+
+
+def _check_val_sequences(val_sequences: Sequence[str], names: Sequence[str],
+                         excluded: Sequence[str] = ()) -> None:
+    """InputError for a --val-sequences entry that matches no sequence (a typo would leave
+    the intended validation drive in train.txt) or for entries holding out every one."""
+    if names and val_sequences and all(
+        any(_held_out(n, v) for v in val_sequences) for n in names
+    ):
+        raise InputError(f"--val-sequences {','.join(val_sequences)}: holds out every sequence, "
+                         "leaving train.txt empty (expected some left for training)")
+    for v in val_sequences:
+        if any(_held_out(n, v) for n in names):
+            continue
+        if any(_held_out(n, v) for n in excluded):
+            raise InputError(f"--val-sequences {v}: is a test scene, not prepared at all "
+                             "(expected a training sequence or drive)")
+        known = sorted(set(names))
+        shown = ", ".join(known[:4]) + (", ..." if len(known) > 4 else "")
+        raise InputError(f"--val-sequences {v}: no such sequence or drive (expected one of "
+                         f"{shown or 'none'})")
 
 
 def _ground_truth(
@@ -483,9 +575,11 @@ def prepare_kitti_raw(
         if not found:
             warnings.append(f"{drive}: no image_02/ image_03 frames; drive skipped")
     all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs],
+                         [e["name"] for e in excluded])
     results = _run_jobs(jobs_list, jobs, "prepare kitti-raw")
     return _finish(
-        "kitti-raw", out, size, all_jobs, results + [r for _, r in skipped], excluded,
+        "kitti-raw", root, out, size, all_jobs, results + [r for _, r in skipped], excluded,
         warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
         notes=notes,
     )
@@ -609,9 +703,10 @@ def prepare_kitti_odometry(
     if not jobs_list and not skipped:
         raise InputError(f"{root / 'sequences'}: no image_{cameras[0]} frames found")
     all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs])
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
-        "kitti-odometry", out, size, all_jobs, results + [r for _, r in skipped], [],
+        "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped], [],
         warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
     )
 
@@ -696,8 +791,9 @@ def prepare_images(
         else:
             jobs_list.append(job)
     all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs])
     results = _run_jobs(jobs_list, jobs, "prepare images")
     return _finish(
-        "images", out, size, all_jobs, results + [r for _, r in skipped], [], [],
+        "images", folder, out, size, all_jobs, results + [r for _, r in skipped], [], [],
         val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
     )
