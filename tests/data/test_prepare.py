@@ -11,7 +11,6 @@ from egodepth.cli import main
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.data.prepare import (
-    parse_size,
     prepare_images,
     prepare_kitti_odometry,
     prepare_kitti_raw,
@@ -20,6 +19,7 @@ from egodepth.data.prepare import (
 )
 from egodepth.errors import InputError
 from egodepth.geometry import scale_intrinsics
+from egodepth.sizes import parse_size
 
 SIZE = (12, 39)
 
@@ -160,14 +160,14 @@ def test_errors_before_anything_is_written(tmp_path):
         prepare_kitti_raw(root, tmp_path / "out", size=SIZE)
     assert not (tmp_path / "out").exists()
     with pytest.raises(InputError, match="--size"):
-        parse_size("128by416")
-    assert parse_size("128x416") == (128, 416)
+        parse_size("416by128")
+    assert parse_size("416x128") == (416, 128)  # (width, height)
 
 
 def test_cli_exit_codes(raw_root, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["prepare", "kitti-raw", "--root", str(raw_root), "--out", str(out),
-                 "--size", "12x39", "--jobs", "2"]) == 0
+                 "--size", "39x12", "--jobs", "2"]) == 0
     assert "4 sequences prepared" in capsys.readouterr().out
     (tmp_path / "empty").mkdir()
     assert main(["prepare", "kitti-raw", "--root", str(tmp_path / "empty"), "--out",
@@ -277,13 +277,13 @@ def test_never_writes_into_a_file(tmp_path, raw_root):
 def test_cli_odometry_and_images(tmp_path, capsys):
     make_odometry(tmp_path / "odo", "00", frames=6)
     assert main(["prepare", "kitti-odometry", "--root", str(tmp_path / "odo"), "--out",
-                 str(tmp_path / "o1"), "--sequences", "00", "--size", "12x39"]) == 0
+                 str(tmp_path / "o1"), "--sequences", "00", "--size", "39x12"]) == 0
     assert (tmp_path / "o1" / "00_2" / ".done").exists()
     for i in range(5):
         write_image(tmp_path / "vid" / f"{i}.png", np.zeros((10, 20, 3), np.uint8))
     (tmp_path / "K.txt").write_text("10 0 9.5 0 10 4.5 0 0 1\n")
     assert main(["prepare", "images", "--folder", str(tmp_path / "vid"), "--out",
-                 str(tmp_path / "o2"), "--calib", str(tmp_path / "K.txt"), "--size", "5x10"]) == 0
+                 str(tmp_path / "o2"), "--calib", str(tmp_path / "K.txt"), "--size", "10x5"]) == 0
     np.testing.assert_allclose(np.loadtxt(tmp_path / "o2" / "vid" / "cam.txt"),
                                [[5, 0, 4.5], [0, 5, 2], [0, 0, 1]])
     make_drive(tmp_path / "raw", "2011_09_26", 1, frames=5)
@@ -309,3 +309,14 @@ def test_other_size_into_a_prepared_folder_is_refused(raw_root, tmp_path):
         prepare_kitti_raw(raw_root, out, size=(12, 40))
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
     assert prepare_kitti_raw(raw_root, out, size=SIZE).train > 0  # the same size resumes
+
+
+def test_size_order_follows_the_source_orientation(tmp_path):
+    for i in range(5):  # a phone held upright: portrait frames, portrait size is fine
+        write_image(tmp_path / "up" / f"{i}.png", np.zeros((40, 20, 3), np.uint8))
+    K = read_intrinsics("20,20,9.5,19.5")
+    assert prepare_images(tmp_path / "up", tmp_path / "o", intrinsics=K, size=(20, 10),
+                          val_fraction=0.0).train == 1
+    with pytest.raises(InputError, match="expected WIDTHxHEIGHT; that is landscape"):
+        prepare_images(tmp_path / "up", tmp_path / "o2", intrinsics=K, size=(10, 20))
+    assert not (tmp_path / "o2").exists()

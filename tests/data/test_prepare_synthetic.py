@@ -121,7 +121,7 @@ def test_world_lists_win_over_the_shipped_kitti_lists(world3, tmp_path, capsys):
     assert world3.test_drives == ["2011_09_26_drive_0003"]
     out = tmp_path / "out"
     assert main(["prepare", "kitti-raw", "--root", str(root), "--out", str(out),
-                 "--size", "8x24", "--val-fraction", "0"]) == 0
+                 "--size", "24x8", "--val-fraction", "0"]) == 0
     said = capsys.readouterr().out
     assert f"test scenes: {root / 'test_scenes_eigen.txt'} (the root's own list" in said
     assert f"static frames: {root / 'static_frames.txt'} (the root's own list" in said

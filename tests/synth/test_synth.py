@@ -577,3 +577,10 @@ def test_static_frames_file_lists_the_stops(world):
         mine = [int(x.split()[2]) for x in lines if x.split()[1] == name]
         assert mine == static_frame_ids(poses)
     assert all(re.fullmatch(r"2011_09_26 2011_09_26_drive_\d{4}_sync \d{10}", x) for x in lines)
+
+
+def test_size_is_width_by_height_and_the_other_order_is_named(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path / "p"), "--size", "128x416"]) == 2
+    err = capsys.readouterr().err
+    assert "expected WIDTHxHEIGHT" in err and "Did you mean 416x128?" in err
+    assert not (tmp_path / "p").exists()

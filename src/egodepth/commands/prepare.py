@@ -4,8 +4,8 @@ Errors (exit status 2, one line naming the file; nothing already prepared is tou
   the root/folder is missing or holds no drives, sequences or images; a calibration file
   (calib_cam_to_cam.txt, calib_velo_to_cam.txt, calib_imu_to_velo.txt, calib.txt) is
   missing, malformed, not UTF-8 text or has a focal length that is not positive and
-  finite; a --static-frames / --test-scenes list cannot be read; bad --size, --intrinsics
-  or --calib;
+  finite; a --static-frames / --test-scenes list cannot be read; bad --size (WIDTHxHEIGHT;
+  portrait for landscape frames means the order is swapped), --intrinsics or --calib;
   --out already prepared at another --size; --val-fraction 1; a --val-sequences name that
   matches no sequence; every sequence skipped; no target left for train.txt.
 Warnings, the sequence skipped (listed in summary.json, redone by the next run):
@@ -21,12 +21,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from egodepth import sizes
+
 EPILOG = "Run `egodepth prepare SOURCE --help` for the options of each source."
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (created; finished sequences kept)")
-    p.add_argument("--size", default="128x416", help="HEIGHTxWIDTH of the frames (128x416)")
+    p.add_argument("--size", default="416x128",
+                   help=f"frame size, {sizes.HELP} (416x128, as synth --size)")
     p.add_argument(
         "--val-fraction", type=float, default=0.1,
         help="probability that a target frame goes to val.txt, in [0, 1) (0.1, fixed seed 8964)",
@@ -108,14 +111,14 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.data import prepare
     from egodepth.errors import InputError
 
-    size = prepare.parse_size(args.size)
+    w, h = sizes.parse_size(args.size)
     if not 0.0 <= args.val_fraction < 1.0:
         raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1) "
                          "(1 would leave train.txt empty)")
     if args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: expected >= 1")
     common = dict(
-        size=size,
+        size=(h, w),
         val_fraction=args.val_fraction,
         val_sequences=[v.strip() for v in args.val_sequences.split(",") if v.strip()],
         seed=args.seed,

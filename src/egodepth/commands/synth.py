@@ -11,16 +11,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from egodepth import sizes
 from egodepth.errors import InputError
 
 
 def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size: expected WxH like 416x128, got {text!r}") from None
-    if w < 8 or h < 8:
-        raise InputError(f"--size: expected W, H >= 8, got {text!r}")
+    from egodepth.synth.calib import KITTI_SIZE  # lazily: egodepth.synth imports torch
+
+    w, h = sizes.parse_size(text, minimum=8)
+    # The rig is KITTI's 1242x375 camera scaled to the size: a portrait size would squeeze
+    # it 10x horizontally, so it can only be a WIDTHxHEIGHT typed the other way round.
+    sizes.check_orientation(w, h, *KITTI_SIZE, "the KITTI camera synth renders")
     return w, h
 
 
@@ -30,7 +31,8 @@ def add_arguments(parser) -> None:
                         help="KITTI raw, odometry, or both (then OUT/raw and OUT/odometry)")
     parser.add_argument("--drives", type=int, default=4, help="number of drives / sequences")
     parser.add_argument("--frames", type=int, default=200, help="frames per drive (10 Hz)")
-    parser.add_argument("--size", default="416x128", help="render size WxH (default 416x128)")
+    parser.add_argument("--size", default="416x128",
+                        help=f"render size, {sizes.HELP} (416x128, as prepare --size)")
     parser.add_argument("--seed", type=int, default=0, help="world seed: same seed, same bytes")
     parser.add_argument("--trajectory", type=Path, default=None,
                         help="KITTI odometry poses file to drive along (default procedural)")

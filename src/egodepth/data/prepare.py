@@ -8,7 +8,8 @@ What is an error and what is a warning (the CLI's --help says the same):
 - InputError (exit 2, nothing written): the root is missing or holds no
   drives/sequences/images; a calibration file is missing, malformed, not UTF-8 text or
   holds a focal length that is not positive and finite; an unreadable split list; bad
-  --size / --intrinsics / --calib; an output folder prepared at another size; a name in
+  --size / --intrinsics / --calib; a --size in the other order than the source frames
+  (portrait for landscape); an output folder prepared at another size; a name in
   val_sequences that matches no sequence.
 - InputError after the sequences were written (the lists and summary.json are not):
   every sequence was skipped, or no target is left for train.txt.
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -39,6 +39,7 @@ from PIL import Image
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.errors import InputError
+from egodepth.sizes import check_orientation
 from egodepth.splits import read_static_frames, read_test_scenes
 from egodepth.textfile import read_text
 
@@ -109,14 +110,6 @@ class _Job:
     motion: list[Path] | None = None
     static: set[int] = field(default_factory=set)  # frame positions never used as targets
     warnings: list[str] = field(default_factory=list)
-
-
-def parse_size(spec: str) -> tuple[int, int]:
-    """`128x416` -> (128, 416) = (height, width)."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", spec)
-    if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
-        raise InputError(f"--size {spec!r}: expected HEIGHTxWIDTH, e.g. 128x416")
-    return int(m.group(1)), int(m.group(2))
 
 
 def resize_intrinsics(
@@ -445,6 +438,19 @@ def _check_val_sequences(val_sequences: Sequence[str], names: Sequence[str],
                          f"{shown or 'none'})")
 
 
+def _check_orientation(size: tuple[int, int], jobs: list[_Job]) -> None:
+    """InputError when --size is portrait for landscape source frames (or the other way):
+    the sign of a size given in the other order (see egodepth.sizes)."""
+    h, w = size
+    for job in jobs:
+        try:
+            with Image.open(job.images[0]) as img:
+                src_w, src_h = img.size
+        except (OSError, SyntaxError, ValueError):
+            continue  # reported (and the sequence skipped) when it is prepared
+        check_orientation(w, h, src_w, src_h, f"frames in {job.images[0].parent}")
+
+
 def _ground_truth(
     job: _Job, gt_dir: Path, depth_name: str, motion_name: str, ids: list[int] | None, fmt: str
 ) -> None:
@@ -577,6 +583,7 @@ def prepare_kitti_raw(
     all_jobs = jobs_list + [j for j, _ in skipped]
     _check_val_sequences(val_sequences, [j.name for j in all_jobs],
                          [e["name"] for e in excluded])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-raw")
     return _finish(
         "kitti-raw", root, out, size, all_jobs, results + [r for _, r in skipped], excluded,
@@ -704,6 +711,7 @@ def prepare_kitti_odometry(
         raise InputError(f"{root / 'sequences'}: no image_{cameras[0]} frames found")
     all_jobs = jobs_list + [j for j, _ in skipped]
     _check_val_sequences(val_sequences, [j.name for j in all_jobs])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
         "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped], [],
@@ -792,6 +800,7 @@ def prepare_images(
             jobs_list.append(job)
     all_jobs = jobs_list + [j for j, _ in skipped]
     _check_val_sequences(val_sequences, [j.name for j in all_jobs])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare images")
     return _finish(
         "images", folder, out, size, all_jobs, results + [r for _, r in skipped], [], [],
