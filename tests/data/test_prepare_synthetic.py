@@ -11,6 +11,7 @@ from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.data.dataset import SnippetDataset
 from egodepth.data.prepare import prepare_kitti_odometry, prepare_kitti_raw, resize_intrinsics
+from egodepth.errors import InputError
 
 try:
     from egodepth.synth import synthesize
@@ -75,7 +76,7 @@ def test_odometry_world(world, tmp_path):
     root = world.odometry_root
     out = tmp_path / "out"
     s = prepare_kitti_odometry(root, out, sequences=",".join(world.sequences), size=SIZE,
-                               cameras=(2, 3))
+                               cameras=(2, 3), test_sequences=None)  # all, test one too
     assert sorted(r.name for r in s.prepared) == sorted(
         f"{q}_{c}" for q in world.sequences for c in (2, 3)
     )
@@ -148,3 +149,15 @@ def test_shipped_lists_skip_synthetic_drives_of_a_world_without_lists(world3, tm
                           test_scenes="shipped", static_frames="shipped")
     assert [e["name"] for e in s.excluded] == ["2011_09_26_drive_0002_sync"]
     assert s.static_targets_excluded == 2 and s.train == 2
+
+
+def test_odometry_world_leaves_its_test_sequence_out(world, tmp_path):
+    root = world.odometry_root
+    assert world.test_sequences == ["01"]
+    s = prepare_kitti_odometry(root, tmp_path / "out", sequences="00-01", size=SIZE,
+                               val_fraction=0.0)
+    assert [r.name for r in s.prepared] == ["00_2"]
+    assert s.excluded == [{"name": "01", "reason": "test sequence"}]
+    assert s.notes == [f"test sequences: {root / 'test_sequences.txt'} (the root's own list)"]
+    with pytest.raises(InputError, match="no sequence to prepare .all 1 left out as test seq"):
+        prepare_kitti_odometry(root, tmp_path / "o2", sequences="01", size=SIZE)

@@ -77,6 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--root", required=True, help="KITTI odometry root: sequences/NN, poses/NN.txt")
     p.add_argument("--sequences", default="00-08", help="e.g. 00-08 or 09,10 (00-08)")
     p.add_argument("--cameras", default="2", help="cameras to prepare (2)")
+    p.add_argument(
+        "--test-sequences", default="auto",
+        help="list of sequences left out even if --sequences names them: a file, 'none', or "
+             "'auto' (default): ROOT/test_sequences.txt if there (a synthetic world writes it)",
+    )
     _common(p)
 
     p = add("images", "a folder of video frames (or of such folders) with known intrinsics")
@@ -133,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.source == "kitti-odometry":
         summary = prepare.prepare_kitti_odometry(
             args.root, args.out, sequences=args.sequences, cameras=_cameras(args.cameras),
-            **common,
+            test_sequences=_list_arg(args.test_sequences), **common,
         )
     else:
         K = prepare.read_intrinsics(args.intrinsics, args.calib)

@@ -81,6 +81,8 @@ def run(args) -> int:
         print(f"test scenes: {s.test_scenes} ({', '.join(s.test_drives) or 'none'})")
         print(f"static frames: {s.static_frames} ({s.static_count} frames where the car is "
               "still; prepare reads both lists from the root)")
+    if s.test_sequence_list is not None:
+        print(f"test sequences: {s.test_sequence_list} ({', '.join(s.test_sequences) or 'none'})")
     if s.preview is not None:
         print(f"preview: {s.preview}")
     return 0

@@ -47,7 +47,8 @@ SHIPPED = "shipped"  # use the list shipped in egodepth/splits
 # The root's own list (e.g. a synthetic world's) when it carries one, else the shipped one,
 # which then skips synthetic drives: their names collide with real KITTI drives.
 AUTO = "auto"
-ROOT_LISTS = {"test_scenes": "test_scenes_eigen.txt", "static_frames": "static_frames.txt"}
+ROOT_LISTS = {"test_scenes": "test_scenes_eigen.txt", "static_frames": "static_frames.txt",
+              "test_sequences": "test_sequences.txt"}  # the last in an odometry root
 SYNTHETIC_MARK = "egodepth_gt"  # a drive folder holding this was rendered by egodepth synth
 SNIPPET_RADIUS = 2  # train.txt lists targets with 2 neighbours each side (5-frame snippets)
 MIN_FRAMES = 2 * SNIPPET_RADIUS + 1
@@ -326,7 +327,8 @@ def _check_prepared(source: Path, results: list[SequenceResult], excluded: list[
             f"{source}: every sequence was skipped ({len(results)}), nothing to train on; "
             f"first, {first.name}: {first.reason}"
         )
-    why = warnings[0] if warnings else f"all {len(excluded)} drives are test scenes"
+    why = (f"all {len(excluded)} left out as {excluded[0]['reason']}s" if excluded
+           else warnings[0] if warnings else "nothing found")
     raise InputError(f"{source}: no sequence to prepare ({why})")
 
 
@@ -652,6 +654,7 @@ def prepare_kitti_odometry(
     val_sequences: Sequence[str] = (),
     seed: int = VAL_SEED,
     jobs: int = 1,
+    test_sequences: str | Path | None = AUTO,
 ) -> PrepareSummary:
     """Prepare KITTI odometry sequences (`<root>/sequences/NN/image_2`, calib.txt).
 
@@ -660,7 +663,10 @@ def prepare_kitti_odometry(
     synthetic world provides it (exact, preferred), else KITTI's `poses/NN.txt` (camera 0)
     moved to camera 2 through P2's offset: T_world_from_cam2 = T_world_from_cam0 @
     inv(T_cam2_from_cam0); the world stays KITTI's (camera 0 at frame 0). Depth / motion
-    from `egodepth_gt/depth_2`, `motion_2` when present.
+    from `egodepth_gt/depth_2`, `motion_2` when present. Sequences listed in
+    `test_sequences` (a file, None, or AUTO: `<root>/test_sequences.txt` when the root
+    carries one, as a synthetic world does) are left out even when `sequences` names them;
+    real KITTI has no such file: there `sequences` (00-08) keeps 09 and 10 out.
     """
     out, size = _check_common(out, size, val_fraction, jobs)
     if isinstance(sequences, str):
@@ -670,14 +676,17 @@ def prepare_kitti_odometry(
             raise ValueError(f"cameras: expected 2 and/or 3, got {cameras!r}")
     root = Path(root)
     available = set(odo.list_sequences(root))
+    held_out, source = _odometry_test_sequences(root, test_sequences)
     warnings: list[str] = []
-    present = []
+    present, excluded = [], []
     for s in sequences:
-        if s in available:
-            present.append(s)
-        else:
+        if s not in available:
             warnings.append(f"{root / 'sequences' / s}: sequence not found; skipped")
-    if not present:
+        elif s in held_out:
+            excluded.append({"name": s, "reason": "test sequence"})
+        else:
+            present.append(s)
+    if not present and not excluded:
         raise InputError(
             f"{root / 'sequences'}: none of the sequences {', '.join(sequences)} found"
         )
@@ -707,16 +716,33 @@ def prepare_kitti_odometry(
                     job.poses = cam0 @ np.linalg.inv(odo.T_cam_from_cam0(P))
             _ground_truth(job, gt_dir, f"depth_{cam}", f"motion_{cam}", _frame_ids(images), "%06d")
             jobs_list.append(job)
-    if not jobs_list and not skipped:
+    if not jobs_list and not skipped and not excluded:
         raise InputError(f"{root / 'sequences'}: no image_{cameras[0]} frames found")
     all_jobs = jobs_list + [j for j, _ in skipped]
-    _check_val_sequences(val_sequences, [j.name for j in all_jobs])
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs],
+                         [e["name"] for e in excluded])
     _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
-        "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped], [],
-        warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped],
+        excluded, warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        notes=[f"test sequences: {source}"],
     )
+
+
+def _odometry_test_sequences(root: Path, choice) -> tuple[set[str], str]:
+    """(held-out sequence ids, where they came from) for prepare_kitti_odometry."""
+    if choice == AUTO:
+        own = root / ROOT_LISTS["test_sequences"]
+        if not own.is_file():
+            return set(), "none (the root carries no test_sequences.txt; --sequences chooses)"
+        choice, source = own, f"{own} (the root's own list)"
+    elif choice is None:
+        return set(), "none"
+    else:
+        source = str(choice)
+    text = read_text(choice, "a list of odometry sequence ids, one a line")
+    return {line.split()[0] for line in text.splitlines() if line.strip()}, source
 
 
 def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) -> np.ndarray:

@@ -15,7 +15,8 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
           <root>/test_files_eigen.txt, <root>/test_scenes_eigen.txt (the test drives),
           <root>/static_frames.txt (frames where the car stands; prepare reads both lists)
     odometry: <root>/sequences/NN/egodepth_gt/{depth_2,motion_2}/%06d.{npy,png},
-          poses_2.txt; <root>/poses/NN.txt = rectified cam 0 poses in its first frame.
+          poses_2.txt; <root>/poses/NN.txt = rectified cam 0 poses in its first frame;
+          <root>/test_sequences.txt (the held-out sequences; prepare reads it).
 
 Modules: trajectory (drives, oxts encoding), world (the street), render (ray caster),
 calib (the 2011_09_26 rig), writers (file formats), preview (contact sheet).

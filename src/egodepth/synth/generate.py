@@ -41,6 +41,7 @@ class SynthSummary:
     test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (prepare reads it from the root)
     static_frames: Path | None = None  # raw: static_frames.txt, frames where the car is still
     static_count: int = 0
+    test_sequence_list: Path | None = None  # odometry: test_sequences.txt (prepare reads it)
     frames: int = 0
     size: tuple[int, int] = (416, 128)
     seed: int = 0
@@ -230,6 +231,10 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
             wr.write_text(odo_root / "poses" / f"{seq}.txt", wr.poses_text(rel0))
     if bar is not None:
         bar.close()
+    if odo_root is not None:
+        summary.test_sequence_list = (odo_root / "test_sequences.txt").resolve()
+        wr.write_text(summary.test_sequence_list,
+                      "".join(q + "\n" for q in summary.test_sequences))
     if raw_root is not None:
         date_dir = raw_root / wr.DATE
         wr.write_text(date_dir / "calib_cam_to_cam.txt", wr.calib_cam_to_cam_text(rig))
@@ -289,7 +294,7 @@ def _clear_own(out: Path) -> None:
         if (out / name).is_dir():
             shutil.rmtree(out / name)
     for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "static_frames.txt",
-                 "synth_summary.json",
+                 "test_sequences.txt", "synth_summary.json",
                  "synth_preview.png"):
         if (out / name).exists():
             (out / name).unlink()
