@@ -11,7 +11,6 @@ from egodepth.cli import main
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.data.prepare import (
-    parse_size,
     prepare_images,
     prepare_kitti_odometry,
     prepare_kitti_raw,
@@ -20,6 +19,7 @@ from egodepth.data.prepare import (
 )
 from egodepth.errors import InputError
 from egodepth.geometry import scale_intrinsics
+from egodepth.sizes import parse_size
 
 SIZE = (12, 39)
 
@@ -92,8 +92,12 @@ def test_val_split_is_seeded_and_can_hold_out_sequences(raw_root, tmp_path):
         "2011_09_26_drive_0005_sync_02", "2011_09_26_drive_0005_sync_03"
     }
     assert c.val == 6 and c.train == 8
-    d = prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE, val_sequences=["drive_9"])
-    assert any("drive_9" in w for w in d.warnings)
+    with pytest.raises(InputError, match="--val-sequences drive_9: no such sequence"):
+        prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE, val_sequences=["drive_9"])
+    with pytest.raises(InputError, match="is a test scene"):
+        prepare_kitti_raw(raw_root, tmp_path / "d", size=SIZE,
+                          val_sequences=["2011_09_26_drive_0002"])
+    assert not (tmp_path / "d").exists()
 
 
 def test_resume_keeps_finished_and_redoes_half_written(raw_root, tmp_path):
@@ -156,14 +160,14 @@ def test_errors_before_anything_is_written(tmp_path):
         prepare_kitti_raw(root, tmp_path / "out", size=SIZE)
     assert not (tmp_path / "out").exists()
     with pytest.raises(InputError, match="--size"):
-        parse_size("128by416")
-    assert parse_size("128x416") == (128, 416)
+        parse_size("416by128")
+    assert parse_size("416x128") == (416, 128)  # (width, height)
 
 
 def test_cli_exit_codes(raw_root, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["prepare", "kitti-raw", "--root", str(raw_root), "--out", str(out),
-                 "--size", "12x39", "--jobs", "2"]) == 0
+                 "--size", "39x12", "--jobs", "2"]) == 0
     assert "4 sequences prepared" in capsys.readouterr().out
     (tmp_path / "empty").mkdir()
     assert main(["prepare", "kitti-raw", "--root", str(tmp_path / "empty"), "--out",
@@ -242,7 +246,7 @@ def test_images_folder_with_intrinsics_and_calib(tmp_path):
     np.testing.assert_allclose(read_intrinsics(calib=tmp_path / "K.txt"), K)
     np.testing.assert_allclose(read_intrinsics(calib=SAMPLE_DATE / "calib_cam_to_cam.txt"),
                                raw.read_raw_calib(SAMPLE_DATE).K(2))
-    for bad in ("1,2,3", "a,b,c,d", "0,1,1,1"):
+    for bad in ("1,2,3", "a,b,c,d", "0,1,1,1", "nan,1,1,1", "1,1,inf,1"):
         with pytest.raises(InputError, match="--intrinsics"):
             read_intrinsics(bad)
     (tmp_path / "empty").mkdir()
@@ -273,13 +277,13 @@ def test_never_writes_into_a_file(tmp_path, raw_root):
 def test_cli_odometry_and_images(tmp_path, capsys):
     make_odometry(tmp_path / "odo", "00", frames=6)
     assert main(["prepare", "kitti-odometry", "--root", str(tmp_path / "odo"), "--out",
-                 str(tmp_path / "o1"), "--sequences", "00", "--size", "12x39"]) == 0
+                 str(tmp_path / "o1"), "--sequences", "00", "--size", "39x12"]) == 0
     assert (tmp_path / "o1" / "00_2" / ".done").exists()
     for i in range(5):
         write_image(tmp_path / "vid" / f"{i}.png", np.zeros((10, 20, 3), np.uint8))
     (tmp_path / "K.txt").write_text("10 0 9.5 0 10 4.5 0 0 1\n")
     assert main(["prepare", "images", "--folder", str(tmp_path / "vid"), "--out",
-                 str(tmp_path / "o2"), "--calib", str(tmp_path / "K.txt"), "--size", "5x10"]) == 0
+                 str(tmp_path / "o2"), "--calib", str(tmp_path / "K.txt"), "--size", "10x5"]) == 0
     np.testing.assert_allclose(np.loadtxt(tmp_path / "o2" / "vid" / "cam.txt"),
                                [[5, 0, 4.5], [0, 5, 2], [0, 0, 1]])
     make_drive(tmp_path / "raw", "2011_09_26", 1, frames=5)
@@ -291,3 +295,28 @@ def test_cli_odometry_and_images(tmp_path, capsys):
     errs = capsys.readouterr().err.splitlines()
     assert len(errs) == 2 and "nope.txt: split list not found" in errs[0]
     assert "--size" in errs[1] and not (tmp_path / "o3").exists()
+
+
+def test_other_size_into_a_prepared_folder_is_refused(raw_root, tmp_path):
+    out = tmp_path / "out"
+    prepare_kitti_raw(raw_root, out, size=SIZE)
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    with pytest.raises(InputError, match=r"already prepared at 39x12 .* asked for 40x12"):
+        prepare_kitti_raw(raw_root, out, size=(12, 40))
+    (out / "summary.json").unlink()  # an interrupted run: only the sequences' .done say it
+    del before[out / "summary.json"]
+    with pytest.raises(InputError, match=r"39x12 \(2011_09_26_drive_000\d_sync_0\d/.done\)"):
+        prepare_kitti_raw(raw_root, out, size=(12, 40))
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
+    assert prepare_kitti_raw(raw_root, out, size=SIZE).train > 0  # the same size resumes
+
+
+def test_size_order_follows_the_source_orientation(tmp_path):
+    for i in range(5):  # a phone held upright: portrait frames, portrait size is fine
+        write_image(tmp_path / "up" / f"{i}.png", np.zeros((40, 20, 3), np.uint8))
+    K = read_intrinsics("20,20,9.5,19.5")
+    assert prepare_images(tmp_path / "up", tmp_path / "o", intrinsics=K, size=(20, 10),
+                          val_fraction=0.0).train == 1
+    with pytest.raises(InputError, match="expected WIDTHxHEIGHT; that is landscape"):
+        prepare_images(tmp_path / "up", tmp_path / "o2", intrinsics=K, size=(10, 20))
+    assert not (tmp_path / "o2").exists()

@@ -3,8 +3,11 @@
 Errors (exit status 2, one line naming the file; nothing already prepared is touched):
   the root/folder is missing or holds no drives, sequences or images; a calibration file
   (calib_cam_to_cam.txt, calib_velo_to_cam.txt, calib_imu_to_velo.txt, calib.txt) is
-  missing or malformed; a --static-frames / --test-scenes list cannot be read; bad
-  --size, --intrinsics or --calib.
+  missing, malformed, not UTF-8 text or has a focal length that is not positive and
+  finite; a --static-frames / --test-scenes list cannot be read; bad --size (WIDTHxHEIGHT;
+  portrait for landscape frames means the order is swapped), --intrinsics or --calib;
+  --out already prepared at another --size; --val-fraction 1; a --val-sequences name that
+  matches no sequence; every sequence skipped; no target left for train.txt.
 Warnings, the sequence skipped (listed in summary.json, redone by the next run):
   a corrupt or unreadable frame, a gap in the frame numbering, frames of different sizes
   in one sequence, fewer than 5 frames, a requested odometry sequence that is not there.
@@ -18,15 +21,18 @@ from __future__ import annotations
 import argparse
 import sys
 
+from egodepth import sizes
+
 EPILOG = "Run `egodepth prepare SOURCE --help` for the options of each source."
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (created; finished sequences kept)")
-    p.add_argument("--size", default="128x416", help="HEIGHTxWIDTH of the frames (128x416)")
+    p.add_argument("--size", default="416x128",
+                   help=f"frame size, {sizes.HELP} (416x128, as synth --size)")
     p.add_argument(
         "--val-fraction", type=float, default=0.1,
-        help="probability that a target frame goes to val.txt (0.1, fixed seed 8964)",
+        help="probability that a target frame goes to val.txt, in [0, 1) (0.1, fixed seed 8964)",
     )
     p.add_argument(
         "--val-sequences", default="",
@@ -53,12 +59,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = add("kitti-raw", "KITTI raw drives (cameras 02 and 03 as separate sequences)")
     p.add_argument("--root", required=True, help="KITTI raw root: <date>/<date>_drive_NNNN_sync")
     p.add_argument(
-        "--static-frames", default="shipped",
-        help="list of static frames never used as targets ('shipped' = SfMLearner's, 'none')",
+        "--static-frames", default="auto",
+        help="list of static frames never used as targets: a file, 'shipped' (SfMLearner's), "
+             "'none', or 'auto' (default): ROOT/static_frames.txt if there, else the shipped "
+             "list for real (not synthetic) drives",
     )
     p.add_argument(
-        "--test-scenes", default="shipped",
-        help="list of drives left out ('shipped' = the Eigen test scenes, 'none')",
+        "--test-scenes", default="auto",
+        help="list of drives left out: a file, 'shipped' (the Eigen test scenes), 'none', or "
+             "'auto' (default): ROOT/test_scenes_eigen.txt if there (a synthetic world writes "
+             "it), else the shipped list for real drives",
     )
     p.add_argument("--cameras", default="2,3", help="cameras to prepare (2,3)")
     _common(p)
@@ -67,6 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--root", required=True, help="KITTI odometry root: sequences/NN, poses/NN.txt")
     p.add_argument("--sequences", default="00-08", help="e.g. 00-08 or 09,10 (00-08)")
     p.add_argument("--cameras", default="2", help="cameras to prepare (2)")
+    p.add_argument(
+        "--test-sequences", default="auto",
+        help="list of sequences left out even if --sequences names them: a file, 'none', or "
+             "'auto' (default): ROOT/test_sequences.txt if there (a synthetic world writes it)",
+    )
     _common(p)
 
     p = add("images", "a folder of video frames (or of such folders) with known intrinsics")
@@ -78,7 +93,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _list_arg(value: str) -> str | None:
-    return None if value.strip().lower() == "none" else value
+    """'none' -> None; 'auto' / 'shipped' in any case -> the keyword; else a file path."""
+    word = value.strip().lower()
+    if word == "none":
+        return None
+    return word if word in ("auto", "shipped") else value
 
 
 def _cameras(spec: str) -> tuple[int, ...]:
@@ -97,15 +116,16 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.data import prepare
     from egodepth.errors import InputError
 
-    size = prepare.parse_size(args.size)
-    if not 0.0 <= args.val_fraction <= 1.0:
-        raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1]")
+    w, h = sizes.parse_size(args.size)
+    if not 0.0 <= args.val_fraction < 1.0:
+        raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1) "
+                         "(1 would leave train.txt empty)")
     if args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: expected >= 1")
     common = dict(
-        size=size,
+        size=(h, w),
         val_fraction=args.val_fraction,
-        val_sequences=[v for v in args.val_sequences.split(",") if v.strip()],
+        val_sequences=[v.strip() for v in args.val_sequences.split(",") if v.strip()],
         seed=args.seed,
         jobs=args.jobs,
     )
@@ -118,14 +138,16 @@ def run(args: argparse.Namespace) -> int:
     elif args.source == "kitti-odometry":
         summary = prepare.prepare_kitti_odometry(
             args.root, args.out, sequences=args.sequences, cameras=_cameras(args.cameras),
-            **common,
+            test_sequences=_list_arg(args.test_sequences), **common,
         )
     else:
         K = prepare.read_intrinsics(args.intrinsics, args.calib)
         summary = prepare.prepare_images(args.folder, args.out, intrinsics=K, **common)
 
-    for w in summary.warnings:
-        print(f"egodepth prepare: warning: {w}", file=sys.stderr)
+    for note in summary.notes:
+        print(f"egodepth prepare: {note}")
+    for warning in summary.warnings:
+        print(f"egodepth prepare: warning: {warning}", file=sys.stderr)
     for s in summary.skipped:
         print(f"egodepth prepare: warning: skipped {s.name}: {s.reason}", file=sys.stderr)
     done = [s for s in summary.sequences if s.status == "prepared"]

@@ -1,20 +1,27 @@
 """Render a synthetic driving world with exact depth, poses and moving-object masks,
-written in the real KITTI raw and/or odometry layouts (see egodepth.synth)."""
+written in the real KITTI raw and/or odometry layouts (see egodepth.synth).
+
+Both colour cameras (image_02 and image_03, odometry image_2 and image_3) are written by
+default, as in KITTI raw: tools such as SfmLearner-Pytorch's prepare_train_data.py skip a
+drive that lacks image_03. --mono writes camera 2 only: two thirds of the CPU time with
+velodyne scans (measured at 416x128), half without.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from egodepth import sizes
 from egodepth.errors import InputError
 
 
 def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size: expected WxH like 416x128, got {text!r}") from None
-    if w < 8 or h < 8:
-        raise InputError(f"--size: expected W, H >= 8, got {text!r}")
+    from egodepth.synth.calib import KITTI_SIZE  # lazily: egodepth.synth imports torch
+
+    w, h = sizes.parse_size(text, minimum=8)
+    # The rig is KITTI's 1242x375 camera scaled to the size: a portrait size would squeeze
+    # it 10x horizontally, so it can only be a WIDTHxHEIGHT typed the other way round.
+    sizes.check_orientation(w, h, *KITTI_SIZE, "the KITTI camera synth renders")
     return w, h
 
 
@@ -24,11 +31,18 @@ def add_arguments(parser) -> None:
                         help="KITTI raw, odometry, or both (then OUT/raw and OUT/odometry)")
     parser.add_argument("--drives", type=int, default=4, help="number of drives / sequences")
     parser.add_argument("--frames", type=int, default=200, help="frames per drive (10 Hz)")
-    parser.add_argument("--size", default="416x128", help="render size WxH (default 416x128)")
+    parser.add_argument("--size", default="416x128",
+                        help=f"render size, {sizes.HELP} (416x128, as prepare --size)")
     parser.add_argument("--seed", type=int, default=0, help="world seed: same seed, same bytes")
     parser.add_argument("--trajectory", type=Path, default=None,
                         help="KITTI odometry poses file to drive along (default procedural)")
-    parser.add_argument("--stereo", action="store_true", help="also render image_03 / image_3")
+    cams = parser.add_mutually_exclusive_group()
+    cams.add_argument("--mono", dest="stereo", action="store_false",
+                      help="render camera 2 only (image_02 / image_2); not KITTI raw to tools "
+                           "that expect both cameras")
+    cams.add_argument("--stereo", dest="stereo", action="store_true",
+                      help="both cameras (the default; kept so older command lines still run)")
+    parser.set_defaults(stereo=True)
     parser.add_argument("--no-velodyne", action="store_true", help="skip the velodyne scans")
     parser.add_argument("--velo-azimuth-step", type=float, default=0.08,
                         help="degrees between velodyne firings (KITTI: 0.08)")
@@ -65,6 +79,10 @@ def run(args) -> int:
             print(f"{label}: {root}")
     if s.test_scenes is not None:
         print(f"test scenes: {s.test_scenes} ({', '.join(s.test_drives) or 'none'})")
+        print(f"static frames: {s.static_frames} ({s.static_count} frames where the car is "
+              "still; prepare reads both lists from the root)")
+    if s.test_sequence_list is not None:
+        print(f"test sequences: {s.test_sequence_list} ({', '.join(s.test_sequences) or 'none'})")
     if s.preview is not None:
         print(f"preview: {s.preview}")
     return 0

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from egodepth.data.kitti_raw import read_calib_file
+from egodepth.data.kitti_raw import check_projection, read_calib_file
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 
 def read_odometry_calib(path: str | Path) -> dict[str, np.ndarray]:
@@ -28,11 +29,13 @@ def read_odometry_calib(path: str | Path) -> dict[str, np.ndarray]:
         v = raw.get(key)
         if not isinstance(v, np.ndarray) or v.size != 12:
             raise InputError(f"{path}: expected key {key!r} with 12 numbers")
-        out[key] = v.reshape(3, 4)
+        out[key] = check_projection(v.reshape(3, 4), path, key)
     tr = raw.get("Tr")
     if isinstance(tr, np.ndarray):
         if tr.size != 12:
             raise InputError(f"{path}: expected 'Tr' with 12 numbers, got {tr.size}")
+        if not np.isfinite(tr).all():
+            raise InputError(f"{path}: 'Tr' holds nan or inf (expected finite numbers)")
         out["Tr"] = np.vstack([tr.reshape(3, 4), [0.0, 0.0, 0.0, 1.0]])
     return out
 
@@ -54,7 +57,8 @@ def read_times(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: times file not found")
     try:
-        return np.array([float(x) for x in path.read_text().split()], dtype=np.float64)
+        text = read_text(path, "one number (seconds) a line")
+        return np.array([float(x) for x in text.split()], dtype=np.float64)
     except ValueError:
         raise InputError(f"{path}: expected one number (seconds) a line") from None
 
@@ -65,7 +69,8 @@ def read_poses(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise InputError(f"{path}: pose file not found")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    text = read_text(path, "a KITTI pose file (12 numbers a line)")
+    for lineno, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:

@@ -6,8 +6,13 @@ one folder per sequence with frames, cam.txt, poses.txt, depth/, motion/, .done)
 What is an error and what is a warning (the CLI's --help says the same):
 
 - InputError (exit 2, nothing written): the root is missing or holds no
-  drives/sequences/images; a calibration file is missing or malformed; an unreadable
-  split list; bad --size / --intrinsics / --calib.
+  drives/sequences/images; a calibration file is missing, malformed, not UTF-8 text or
+  holds a focal length that is not positive and finite; an unreadable split list; bad
+  --size / --intrinsics / --calib; a --size in the other order than the source frames
+  (portrait for landscape); an output folder prepared at another size; a name in
+  val_sequences that matches no sequence.
+- InputError after the sequences were written (the lists and summary.json are not):
+  every sequence was skipped, or no target is left for train.txt.
 - Warning, and the sequence is skipped (reported in summary.json, no `.done`, redone by
   the next run): a corrupt or unreadable frame, a gap in the frame numbering, frames of
   different sizes within a sequence, fewer than 5 frames, a requested odometry sequence
@@ -23,7 +28,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -35,9 +39,17 @@ from PIL import Image
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.errors import InputError
+from egodepth.sizes import check_orientation
 from egodepth.splits import read_static_frames, read_test_scenes
+from egodepth.textfile import read_text
 
 SHIPPED = "shipped"  # use the list shipped in egodepth/splits
+# The root's own list (e.g. a synthetic world's) when it carries one, else the shipped one,
+# which then skips synthetic drives: their names collide with real KITTI drives.
+AUTO = "auto"
+ROOT_LISTS = {"test_scenes": "test_scenes_eigen.txt", "static_frames": "static_frames.txt",
+              "test_sequences": "test_sequences.txt"}  # the last in an odometry root
+SYNTHETIC_MARK = "egodepth_gt"  # a drive folder holding this was rendered by egodepth synth
 SNIPPET_RADIUS = 2  # train.txt lists targets with 2 neighbours each side (5-frame snippets)
 MIN_FRAMES = 2 * SNIPPET_RADIUS + 1
 VAL_SEED = 8964  # SfMLearner's prepare_train_data.py: np.random.seed(8964), p = 0.1
@@ -71,6 +83,7 @@ class PrepareSummary:
     val: int = 0
     static_targets_excluded: int = 0
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # which split lists were used, and why
 
     @property
     def prepared(self) -> list[SequenceResult]:
@@ -98,14 +111,6 @@ class _Job:
     motion: list[Path] | None = None
     static: set[int] = field(default_factory=set)  # frame positions never used as targets
     warnings: list[str] = field(default_factory=list)
-
-
-def parse_size(spec: str) -> tuple[int, int]:
-    """`128x416` -> (128, 416) = (height, width)."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", spec)
-    if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
-        raise InputError(f"--size {spec!r}: expected HEIGHTxWIDTH, e.g. 128x416")
-    return int(m.group(1)), int(m.group(2))
 
 
 def resize_intrinsics(
@@ -259,7 +264,9 @@ def _run_jobs(jobs: list[_Job], num_workers: int, desc: str) -> list[SequenceRes
             results[job.name] = _done_result(job)
         else:
             todo.append(job)
-    bar = tqdm(total=len(todo), desc=desc, unit="seq", disable=not todo)
+    # disable=None: a bar on a terminal, none in logs and pipes, where its carriage-return
+    # updates would bury the one-line messages.
+    bar = tqdm(total=len(todo), desc=desc, unit="seq", disable=None if todo else True)
     if num_workers <= 1 or len(todo) <= 1:
         for job in todo:
             results[job.name] = _prepare_sequence(job)
@@ -280,8 +287,54 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _held_out(name: str, v: str) -> bool:
+    """Whether sequence `name` is `v` or one of its cameras (`v` a drive or sequence id)."""
+    return name == v or name.startswith(v + "_")
+
+
+def _split(
+    jobs: list[_Job], results: list[SequenceResult], *, val_fraction: float,
+    val_sequences: Sequence[str], seed: int,
+) -> tuple[list[str], list[str], int]:
+    """(train lines, val lines, static targets left out): SfMLearner's frame-level split."""
+    rng = np.random.RandomState(seed)
+    train, val = [], []
+    static_excluded = 0
+    for job, res in sorted(zip(jobs, results, strict=True), key=lambda jr: jr[0].name):
+        if res.status == "skipped":
+            continue
+        whole_val = any(_held_out(job.name, v) for v in val_sequences)
+        for t in range(SNIPPET_RADIUS, res.frames - SNIPPET_RADIUS):
+            if t in job.static:
+                static_excluded += 1
+                continue
+            # One draw per target whatever the outcome, so holding out a sequence does not
+            # reshuffle the split of the others.
+            to_val = rng.rand() < val_fraction
+            (val if whole_val or to_val else train).append(f"{job.name} {t}")
+    return train, val, static_excluded
+
+
+def _check_prepared(source: Path, results: list[SequenceResult], excluded: list[dict],
+                    warnings: list[str]) -> None:
+    """InputError unless some sequence is usable: a run that skipped everything failed,
+    whatever it wrote on the way (its half-written sequences are redone by the next run)."""
+    if any(r.status != "skipped" for r in results):
+        return
+    if results:
+        first = sorted(results, key=lambda r: r.name)[0]
+        raise InputError(
+            f"{source}: every sequence was skipped ({len(results)}), nothing to train on; "
+            f"first, {first.name}: {first.reason}"
+        )
+    why = (f"all {len(excluded)} left out as {excluded[0]['reason']}s" if excluded
+           else warnings[0] if warnings else "nothing found")
+    raise InputError(f"{source}: no sequence to prepare ({why})")
+
+
 def _finish(
     dataset: str,
+    source: Path,
     out: Path,
     size: tuple[int, int],
     jobs: list[_Job],
@@ -292,28 +345,18 @@ def _finish(
     val_fraction: float,
     val_sequences: Sequence[str],
     seed: int,
+    notes: Sequence[str] = (),
 ) -> PrepareSummary:
-    """Targets -> train.txt / val.txt (SfMLearner's frame-level split), summary.json."""
-    rng = np.random.RandomState(seed)
-    held_out = set(val_sequences)
-    train, val = [], []
-    static_excluded = 0
-    for job, res in sorted(zip(jobs, results, strict=True), key=lambda jr: jr[0].name):
-        if res.status == "skipped":
-            continue
-        whole_val = job.name in held_out or any(job.name.startswith(v + "_") for v in held_out)
-        for t in range(SNIPPET_RADIUS, res.frames - SNIPPET_RADIUS):
-            if t in job.static:
-                static_excluded += 1
-                continue
-            # One draw per target whatever the outcome, so holding out a sequence does not
-            # reshuffle the split of the others.
-            to_val = rng.rand() < val_fraction
-            (val if whole_val or to_val else train).append(f"{job.name} {t}")
-    names = [j.name for j in jobs]
-    for v in held_out:
-        if not any(n == v or n.startswith(v + "_") for n in names):
-            warnings = warnings + [f"--val-sequences {v}: no such sequence; nothing held out"]
+    """Targets -> train.txt / val.txt, summary.json; InputError (and none of the three
+    written) when nothing was prepared or no target is left to train on."""
+    _check_prepared(source, results, excluded, warnings)
+    train, val, static_excluded = _split(jobs, results, val_fraction=val_fraction,
+                                         val_sequences=val_sequences, seed=seed)
+    if not train:
+        raise InputError(
+            f"{out / 'train.txt'}: would be empty ({len(val)} targets all in val.txt); "
+            "expected a smaller --val-fraction or fewer --val-sequences"
+        )
     summary = PrepareSummary(
         dataset=dataset,
         out=str(out),
@@ -324,6 +367,7 @@ def _finish(
         val=len(val),
         static_targets_excluded=static_excluded,
         warnings=warnings + [f"{r.name}: {w}" for r in results for w in r.warnings],
+        notes=list(notes),
     )
     _write_atomic(out / "train.txt", "".join(line + "\n" for line in train))
     _write_atomic(out / "val.txt", "".join(line + "\n" for line in val))
@@ -331,16 +375,82 @@ def _finish(
     return summary
 
 
+def _prepared_sizes(out: Path) -> list[tuple[Path, tuple[int, int]]]:
+    """(file, (H, W)) of what an earlier run wrote to `out`: summary.json, then each .done."""
+    found = []
+    for path in [out / "summary.json", *sorted(out.glob("*/.done"))]:
+        try:
+            h, w = json.loads(read_text(path, "JSON"))["size"]
+            found.append((path, (int(h), int(w))))
+        except (InputError, ValueError, KeyError, TypeError):
+            continue  # absent, damaged or from before sizes were recorded: nothing to compare
+    return found
+
+
+def _check_output(out: Path, size: tuple[int, int]) -> None:
+    """InputError when `out` holds frames of another size: finished sequences are kept as
+    they are, so resuming there would mix sizes under a summary.json naming one."""
+    if not out.is_dir():
+        return
+    for path, (h0, w0) in _prepared_sizes(out):
+        if (h0, w0) != size:
+            raise InputError(
+                f"{out}: already prepared at {w0}x{h0} ({path.relative_to(out)}), asked for "
+                f"{size[1]}x{size[0]} (WIDTHxHEIGHT); expected the same --size, another --out "
+                "or the folder removed"
+            )
+
+
 def _check_common(out, size, val_fraction, jobs) -> tuple[Path, tuple[int, int]]:
     size = _check_size(size)
     if not 0.0 <= val_fraction <= 1.0:
         raise ValueError(f"val_fraction: expected in [0, 1], got {val_fraction!r}")
+    if val_fraction == 1.0:
+        raise InputError(
+            "--val-fraction 1: every target would go to val.txt and leave train.txt empty "
+            "(expected a fraction below 1)"
+        )
     if jobs < 1:
         raise ValueError(f"jobs: expected >= 1, got {jobs!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder (expected the output folder)")
+    _check_output(out, size)
     return out, size
+
+
+def _check_val_sequences(val_sequences: Sequence[str], names: Sequence[str],
+                         excluded: Sequence[str] = ()) -> None:
+    """InputError for a --val-sequences entry that matches no sequence (a typo would leave
+    the intended validation drive in train.txt) or for entries holding out every one."""
+    if names and val_sequences and all(
+        any(_held_out(n, v) for v in val_sequences) for n in names
+    ):
+        raise InputError(f"--val-sequences {','.join(val_sequences)}: holds out every sequence, "
+                         "leaving train.txt empty (expected some left for training)")
+    for v in val_sequences:
+        if any(_held_out(n, v) for n in names):
+            continue
+        if any(_held_out(n, v) for n in excluded):
+            raise InputError(f"--val-sequences {v}: is a test scene, not prepared at all "
+                             "(expected a training sequence or drive)")
+        known = sorted(set(names))
+        shown = ", ".join(known[:4]) + (", ..." if len(known) > 4 else "")
+        raise InputError(f"--val-sequences {v}: no such sequence or drive (expected one of "
+                         f"{shown or 'none'})")
+
+
+def _check_orientation(size: tuple[int, int], jobs: list[_Job]) -> None:
+    """InputError when --size is portrait for landscape source frames (or the other way):
+    the sign of a size given in the other order (see egodepth.sizes)."""
+    h, w = size
+    for job in jobs:
+        try:
+            with Image.open(job.images[0]) as img:
+                src_w, src_h = img.size
+        except (OSError, SyntaxError, ValueError):
+            continue  # reported (and the sequence skipped) when it is prepared
+        check_orientation(w, h, src_w, src_h, f"frames in {job.images[0].parent}")
 
 
 def _ground_truth(
@@ -373,14 +483,46 @@ def _poses_from_file(path: Path, n: int, job: _Job) -> np.ndarray | None:
     return poses
 
 
+@dataclass
+class _SplitList:
+    """One split list as prepare applies it."""
+
+    entries: set
+    source: str  # where it came from, for the summary's notes
+    synthetic_too: bool = True  # False: the shipped list picked by AUTO, for real drives only
+
+    def applies(self, drive: Path) -> bool:
+        return self.synthetic_too or not (drive / SYNTHETIC_MARK).is_dir()
+
+
+def _split_list(root: Path, choice, key: str, reader, drives: list[Path]) -> _SplitList:
+    """Read the test-scene or static-frame list that `choice` (AUTO, SHIPPED, None or a
+    path) names for the drives under `root`."""
+    if choice is None:
+        return _SplitList(set(), "none")
+    if choice == AUTO:
+        own = root / ROOT_LISTS[key]
+        if own.is_file():
+            return _SplitList(reader(own), f"{own} (the root's own list; the shipped one is "
+                                           "not used)")
+        synthetic = sum((d / SYNTHETIC_MARK).is_dir() for d in drives)
+        source = "the shipped KITTI list"
+        if synthetic:
+            source += f", not applied to the {synthetic} synthetic drives (names only collide)"
+        return _SplitList(reader(None), source, synthetic_too=False)
+    if choice == SHIPPED:
+        return _SplitList(reader(None), "the shipped KITTI list")
+    return _SplitList(reader(choice), str(choice))
+
+
 def prepare_kitti_raw(
     root: str | Path,
     out: str | Path,
     *,
     size: tuple[int, int] = (128, 416),
     cameras: Sequence[int] = (2, 3),
-    static_frames: str | Path | None = SHIPPED,
-    test_scenes: str | Path | None = SHIPPED,
+    static_frames: str | Path | None = AUTO,
+    test_scenes: str | Path | None = AUTO,
     val_fraction: float = 0.1,
     val_sequences: Sequence[str] = (),
     seed: int = VAL_SEED,
@@ -392,7 +534,9 @@ def prepare_kitti_raw(
     resized to size = (H, W) with P_rect_0X's intrinsics scaled to match. Drives in
     `test_scenes` are not prepared; frames in `static_frames` are kept (as neighbours) but
     never listed as targets. Each list is a file path, SHIPPED (the lists in
-    egodepth/splits) or None (no exclusion).
+    egodepth/splits), None (no exclusion) or AUTO: `<root>/test_scenes_eigen.txt` /
+    `<root>/static_frames.txt` when the root carries them (a synthetic world does), else
+    the shipped list for the real drives only. Which list was used is in `notes`.
 
     Poses (T_world_from_cam of that camera, world = the camera at frame 0): from
     `egodepth_gt/poses_0X.txt` when a synthetic world provides it (exact), else from oxts
@@ -405,66 +549,78 @@ def prepare_kitti_raw(
     for c in cameras:
         if c not in (2, 3):
             raise ValueError(f"cameras: expected 2 and/or 3, got {cameras!r}")
+    root = Path(root)
     drives = raw.list_drives(root)
     if not drives:
         raise InputError(
             f"{root}: no KITTI raw drives found (expected <date>/<date>_drive_NNNN_sync)"
         )
-    scenes = (
-        read_test_scenes(test_scenes if test_scenes != SHIPPED else None) if test_scenes else set()
-    )
-    static = (
-        read_static_frames(static_frames if static_frames != SHIPPED else None)
-        if static_frames
-        else set()
-    )
+    scenes = _split_list(root, test_scenes, "test_scenes", read_test_scenes, drives)
+    static = _split_list(root, static_frames, "static_frames", read_static_frames, drives)
+    notes = [f"test scenes: {scenes.source}", f"static frames: {static.source}"]
     calibs = {d.parent: raw.read_raw_calib(d.parent) for d in drives}
 
     jobs_list: list[_Job] = []
     excluded: list[dict[str, str]] = []
     warnings: list[str] = []
-    results_skipped: list[tuple[_Job, SequenceResult]] = []
+    skipped: list[tuple[_Job, SequenceResult]] = []
     for drive in drives:
-        stem = drive.name.removesuffix("_sync")
-        if stem in scenes:
+        if drive.name.removesuffix("_sync") in scenes.entries and scenes.applies(drive):
             excluded.append({"name": drive.name, "reason": "test scene"})
             continue
-        calib = calibs[drive.parent]
+        drive_static = static.entries if static.applies(drive) else set()
         found = False
         for cam in cameras:
-            images = raw.image_paths(drive, cam)
-            if not images:
+            job = _raw_job(drive, cam, calibs[drive.parent], out, size, drive_static)
+            if job is None:
                 continue
             found = True
-            name = f"{drive.name}_{cam:02d}"
-            job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size)
-            ids = _frame_ids(images)
-            reason = _gap(images) or (
-                f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
-                if len(images) < MIN_FRAMES
-                else ""
-            )
+            reason = _too_short(job.images)
             if reason:
-                results_skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
-                continue
-            first = ids[0] if ids else 0
-            job.static = {fid - first for (d, fid) in static if d == drive.name}
-            gt_dir = drive / "egodepth_gt"
-            if (gt_dir / f"poses_{cam:02d}.txt").exists():
-                job.poses = _poses_from_file(gt_dir / f"poses_{cam:02d}.txt", len(images), job)
+                skipped.append((job, SequenceResult(job.name, "skipped", reason=reason)))
             else:
-                job.poses = _oxts_poses(drive, ids, calib, cam, job)
-            _ground_truth(job, gt_dir, f"depth_{cam:02d}", f"motion_{cam:02d}", ids, "%010d")
-            jobs_list.append(job)
+                jobs_list.append(job)
         if not found:
             warnings.append(f"{drive}: no image_02/ image_03 frames; drive skipped")
+    all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs],
+                         [e["name"] for e in excluded])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-raw")
-    all_jobs = jobs_list + [j for j, _ in results_skipped]
-    all_results = results + [r for _, r in results_skipped]
     return _finish(
-        "kitti-raw", out, size, all_jobs, all_results, excluded, warnings,
-        val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        "kitti-raw", root, out, size, all_jobs, results + [r for _, r in skipped], excluded,
+        warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        notes=notes,
     )
+
+
+def _too_short(images: list[Path]) -> str:
+    """Why a sequence cannot be prepared ('' if it can): a numbering gap or < 5 frames."""
+    if len(images) < MIN_FRAMES:
+        return f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
+    return _gap(images)
+
+
+def _raw_job(drive: Path, cam: int, calib: raw.RawCalib, out: Path, size: tuple[int, int],
+             static: set[tuple[str, int]]) -> _Job | None:
+    """The job for camera `cam` of a raw drive, with its ground truth; None if no frames."""
+    images = raw.image_paths(drive, cam)
+    if not images:
+        return None
+    name = f"{drive.name}_{cam:02d}"
+    job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size)
+    if _too_short(images):
+        return job
+    ids = _frame_ids(images)
+    first = ids[0] if ids else 0
+    job.static = {fid - first for (d, fid) in static if d == drive.name}
+    gt_dir = drive / SYNTHETIC_MARK
+    if (gt_dir / f"poses_{cam:02d}.txt").exists():
+        job.poses = _poses_from_file(gt_dir / f"poses_{cam:02d}.txt", len(images), job)
+    else:
+        job.poses = _oxts_poses(drive, ids, calib, cam, job)
+    _ground_truth(job, gt_dir, f"depth_{cam:02d}", f"motion_{cam:02d}", ids, "%010d")
+    return job
 
 
 def _oxts_poses(
@@ -498,6 +654,7 @@ def prepare_kitti_odometry(
     val_sequences: Sequence[str] = (),
     seed: int = VAL_SEED,
     jobs: int = 1,
+    test_sequences: str | Path | None = AUTO,
 ) -> PrepareSummary:
     """Prepare KITTI odometry sequences (`<root>/sequences/NN/image_2`, calib.txt).
 
@@ -506,7 +663,10 @@ def prepare_kitti_odometry(
     synthetic world provides it (exact, preferred), else KITTI's `poses/NN.txt` (camera 0)
     moved to camera 2 through P2's offset: T_world_from_cam2 = T_world_from_cam0 @
     inv(T_cam2_from_cam0); the world stays KITTI's (camera 0 at frame 0). Depth / motion
-    from `egodepth_gt/depth_2`, `motion_2` when present.
+    from `egodepth_gt/depth_2`, `motion_2` when present. Sequences listed in
+    `test_sequences` (a file, None, or AUTO: `<root>/test_sequences.txt` when the root
+    carries one, as a synthetic world does) are left out even when `sequences` names them;
+    real KITTI has no such file: there `sequences` (00-08) keeps 09 and 10 out.
     """
     out, size = _check_common(out, size, val_fraction, jobs)
     if isinstance(sequences, str):
@@ -516,14 +676,17 @@ def prepare_kitti_odometry(
             raise ValueError(f"cameras: expected 2 and/or 3, got {cameras!r}")
     root = Path(root)
     available = set(odo.list_sequences(root))
+    held_out, source = _odometry_test_sequences(root, test_sequences)
     warnings: list[str] = []
-    present = []
+    present, excluded = [], []
     for s in sequences:
-        if s in available:
-            present.append(s)
-        else:
+        if s not in available:
             warnings.append(f"{root / 'sequences' / s}: sequence not found; skipped")
-    if not present:
+        elif s in held_out:
+            excluded.append({"name": s, "reason": "test sequence"})
+        else:
+            present.append(s)
+    if not present and not excluded:
         raise InputError(
             f"{root / 'sequences'}: none of the sequences {', '.join(sequences)} found"
         )
@@ -540,15 +703,11 @@ def prepare_kitti_odometry(
             if not images:
                 warnings.append(f"{seq_dir / f'image_{cam}'}: no frames; skipped")
                 continue
-            reason = _gap(images) or (
-                f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
-                if len(images) < MIN_FRAMES
-                else ""
-            )
+            reason = _too_short(images)
             if reason:
                 skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
                 continue
-            gt_dir = seq_dir / "egodepth_gt"
+            gt_dir = seq_dir / SYNTHETIC_MARK
             if (gt_dir / f"poses_{cam}.txt").exists():
                 job.poses = _poses_from_file(gt_dir / f"poses_{cam}.txt", len(images), job)
             elif (root / "poses" / f"{s}.txt").exists():
@@ -557,14 +716,33 @@ def prepare_kitti_odometry(
                     job.poses = cam0 @ np.linalg.inv(odo.T_cam_from_cam0(P))
             _ground_truth(job, gt_dir, f"depth_{cam}", f"motion_{cam}", _frame_ids(images), "%06d")
             jobs_list.append(job)
-    if not jobs_list and not skipped:
+    if not jobs_list and not skipped and not excluded:
         raise InputError(f"{root / 'sequences'}: no image_{cameras[0]} frames found")
+    all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs],
+                         [e["name"] for e in excluded])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
-        "kitti-odometry", out, size,
-        jobs_list + [j for j, _ in skipped], results + [r for _, r in skipped], [], warnings,
-        val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped],
+        excluded, warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
+        notes=[f"test sequences: {source}"],
     )
+
+
+def _odometry_test_sequences(root: Path, choice) -> tuple[set[str], str]:
+    """(held-out sequence ids, where they came from) for prepare_kitti_odometry."""
+    if choice == AUTO:
+        own = root / ROOT_LISTS["test_sequences"]
+        if not own.is_file():
+            return set(), "none (the root carries no test_sequences.txt; --sequences chooses)"
+        choice, source = own, f"{own} (the root's own list)"
+    elif choice is None:
+        return set(), "none"
+    else:
+        source = str(choice)
+    text = read_text(choice, "a list of odometry sequence ids, one a line")
+    return {line.split()[0] for line in text.splitlines() if line.strip()}, source
 
 
 def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) -> np.ndarray:
@@ -580,19 +758,18 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
             fx, fy, cx, cy = (float(v) for v in spec.split(","))
         except ValueError:
             raise InputError(f"--intrinsics {spec!r}: expected fx,fy,cx,cy (4 numbers)") from None
-        if fx <= 0 or fy <= 0:
-            raise InputError(f"--intrinsics {spec!r}: focal lengths must be positive")
-        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+        return raw.check_projection(K, f"--intrinsics {spec!r}", "fx,fy,cx,cy")
     path = Path(calib)
     if not path.is_file():
         raise InputError(f"{path}: calibration file not found")
-    text = path.read_text()
+    text = read_text(path, "a 3x3 K, a 3x4 P or a KITTI calibration file")
     if ":" in text:
         values = raw.read_calib_file(path)
         for key in ("P_rect_02", "P2", "K", "P"):
             v = values.get(key)
             if isinstance(v, np.ndarray) and v.size in (9, 12):
-                return v.reshape(3, -1)[:, :3].copy()
+                return raw.check_projection(v.reshape(3, -1)[:, :3].copy(), path, key)
         raise InputError(f"{path}: expected a key P_rect_02, P2 or K with 9 or 12 numbers")
     try:
         v = np.array([float(x) for x in text.split()])
@@ -600,7 +777,7 @@ def read_intrinsics(spec: str | None = None, calib: str | Path | None = None) ->
         v = np.array([])
     if v.size not in (9, 12):
         raise InputError(f"{path}: expected 9 numbers (3x3 K) or 12 numbers (3x4 P)")
-    return v.reshape(3, -1)[:, :3].copy()
+    return raw.check_projection(v.reshape(3, -1)[:, :3].copy(), path, "K")
 
 
 def prepare_images(
@@ -624,6 +801,8 @@ def prepare_images(
     K = np.asarray(intrinsics, dtype=np.float64)
     if K.shape != (3, 3):
         raise ValueError(f"intrinsics: expected [3,3], got {list(K.shape)}")
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"intrinsics: expected finite values and fx, fy > 0, got {K.tolist()}")
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: image folder not found")
@@ -645,9 +824,11 @@ def prepare_images(
             skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
         else:
             jobs_list.append(job)
+    all_jobs = jobs_list + [j for j, _ in skipped]
+    _check_val_sequences(val_sequences, [j.name for j in all_jobs])
+    _check_orientation(size, all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare images")
     return _finish(
-        "images", out, size,
-        jobs_list + [j for j, _ in skipped], results + [r for _, r in skipped], [], [],
+        "images", folder, out, size, all_jobs, results + [r for _, r in skipped], [], [],
         val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
     )

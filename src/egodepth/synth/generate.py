@@ -17,6 +17,10 @@ from egodepth.synth.calib import kitti_rig
 from egodepth.synth.world import build_world
 
 LAYOUTS = ("raw", "odometry", "both")
+# SfMLearner never uses a frame where the car stands as a training target (the warp is the
+# identity, whatever the depth). The world lists its own: camera 2 moving under 5 cm to and
+# from its neighbours, i.e. below 0.5 m/s at 10 Hz, which marks the trajectory's stops.
+STATIC_STEP_M = 0.05
 
 
 @dataclass
@@ -34,11 +38,14 @@ class SynthSummary:
     test_drives: list[str] = field(default_factory=list)  # `2011_09_26_drive_NNNN`
     test_sequences: list[str] = field(default_factory=list)
     test_files: Path | None = None  # raw: Eigen-style test_files_eigen.txt
-    test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (for prepare --test-scenes)
+    test_scenes: Path | None = None  # raw: test_scenes_eigen.txt (prepare reads it from the root)
+    static_frames: Path | None = None  # raw: static_frames.txt, frames where the car is still
+    static_count: int = 0
+    test_sequence_list: Path | None = None  # odometry: test_sequences.txt (prepare reads it)
     frames: int = 0
     size: tuple[int, int] = (416, 128)
     seed: int = 0
-    stereo: bool = False
+    stereo: bool = True
     velodyne: bool = True
     preview: Path | None = None
 
@@ -76,7 +83,7 @@ def synthesize(
     size: tuple[int, int] = (416, 128),
     seed: int = 0,
     trajectory: Path | None = None,
-    stereo: bool = False,
+    stereo: bool = True,
     force: bool = False,
     progress: bool = False,
     velodyne: bool = True,
@@ -91,12 +98,14 @@ def synthesize(
     layout "raw" writes the KITTI raw layout in `out`, "odometry" the odometry layout in
     `out`, "both" writes `out/raw` and `out/odometry` from the same renderings.
     trajectory: a KITTI odometry poses file to drive along (drive i starts at pose
-    i * frames); default procedural. velo_azimuth_step: degrees between velodyne firings
+    i * frames); default procedural. stereo: render cameras 2 and 3 (KITTI raw has both;
+    False renders camera 2 only). velo_azimuth_step: degrees between velodyne firings
     (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
     10x when another job holds a core, so one is the default.
-    Raises InputError when `out` is a non-empty folder and not `force`.
+    Raises InputError when `out` is a non-empty folder and not `force`, or the trajectory
+    file is unreadable or too short; in both cases before anything is written or removed.
     """
     import torch
 
@@ -119,9 +128,15 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
     size = (int(size[0]), int(size[1]))
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise InputError(f"{out}: folder is not empty (use --force to overwrite)")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"{out}: folder is not empty (use --force to overwrite)")
+    # Read the trajectory before --force clears anything: a bad file must cost nothing.
+    file_poses = None
+    if trajectory is not None:
+        file_poses = tr.read_kitti_poses(trajectory)
+        if len(file_poses) < frames:
+            raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
+    if force and out.is_dir():
         _clear_own(out)
     out.mkdir(parents=True, exist_ok=True)
     if layout == "both":
@@ -131,7 +146,6 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         odo_root = out if layout == "odometry" else None
 
     rig = kitti_rig(size)
-    file_poses = tr.read_kitti_poses(trajectory) if trajectory is not None else None
     cams = (2, 3) if stereo else (2,)
     n_test = 0 if drives < 2 else max(1, drives // 4)
     summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
@@ -143,14 +157,13 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
 
         bar = tqdm(total=drives * frames, desc="synth", unit="frame")
     preview_frames = []
+    static_lines: list[str] = []
     for d in range(drives):
         rng = np.random.default_rng([seed, d])
         if file_poses is None:
             T_imu = tr.procedural_trajectory(frames, rng)
         else:
             n_avail = len(file_poses) - frames + 1
-            if n_avail < 1:
-                raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
             start = (d * frames) % n_avail
             T_imu = tr.trajectory_from_kitti_poses(file_poses, rig.T_cam_from_imu(0), start,
                                                    frames)
@@ -161,6 +174,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         seq = f"{d:02d}"
         summary.drives.append(drive)
         summary.sequences.append(seq)
+        static_lines += [f"{wr.DATE} {drive} {f:010d}\n" for f in static_frame_ids(T_cam[2])]
         if d >= drives - n_test:
             summary.test_drives.append(drive[:-5])
             summary.test_sequences.append(seq)
@@ -217,6 +231,10 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
             wr.write_text(odo_root / "poses" / f"{seq}.txt", wr.poses_text(rel0))
     if bar is not None:
         bar.close()
+    if odo_root is not None:
+        summary.test_sequence_list = (odo_root / "test_sequences.txt").resolve()
+        wr.write_text(summary.test_sequence_list,
+                      "".join(q + "\n" for q in summary.test_sequences))
     if raw_root is not None:
         date_dir = raw_root / wr.DATE
         wr.write_text(date_dir / "calib_cam_to_cam.txt", wr.calib_cam_to_cam_text(rig))
@@ -228,6 +246,9 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         summary.test_scenes = (raw_root / "test_scenes_eigen.txt").resolve()
         wr.write_text(summary.test_files, "".join(lines))
         wr.write_text(summary.test_scenes, "".join(t + "\n" for t in summary.test_drives))
+        summary.static_frames = (raw_root / "static_frames.txt").resolve()
+        summary.static_count = len(static_lines)
+        wr.write_text(summary.static_frames, "".join(static_lines))
     if preview_frames:
         from egodepth.synth.preview import contact_sheet
 
@@ -235,6 +256,17 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         wr.write_png(summary.preview, contact_sheet(preview_frames))
     wr.write_text(out / "synth_summary.json", json.dumps(summary.to_json(), indent=2) + "\n")
     return summary
+
+
+def static_frame_ids(T_world_from_cam: np.ndarray) -> list[int]:
+    """Frames [F] of a drive where the camera moved under STATIC_STEP_M from the previous
+    frame and to the next one (only the one neighbour at either end)."""
+    step = np.linalg.norm(np.diff(T_world_from_cam[:, :3, 3], axis=0), axis=1)
+    if step.size == 0:
+        return []
+    before = np.concatenate([step[:1], step])  # frame 0 has no predecessor: use its successor
+    after = np.concatenate([step, step[-1:]])
+    return np.flatnonzero(np.maximum(before, after) < STATIC_STEP_M).tolist()
 
 
 def _abs(p: Path | None) -> Path | None:
@@ -261,7 +293,8 @@ def _clear_own(out: Path) -> None:
     for name in (wr.DATE, "sequences", "poses"):
         if (out / name).is_dir():
             shutil.rmtree(out / name)
-    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "synth_summary.json",
+    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "static_frames.txt",
+                 "test_sequences.txt", "synth_summary.json",
                  "synth_preview.png"):
         if (out / name).exists():
             (out / name).unlink()
