@@ -1,0 +1,71 @@
+"""Learning curves of a preset on a synthetic world: does it collapse, does its pose beat the
+trivial motions, and when (issue #11: the paper presets at 128x416 over their first 3000 steps).
+
+  .venv/bin/python benchmarks/learning_curve.py --preset baseline --steps 3000 --every 500 \
+      [--world-seed 0] [--drives 4] [--frames 150] [--out runs/curve] [key=value ...]
+
+Trains in chunks of --every steps (resume is exact, so the chunks are one run), and after
+each chunk scores the checkpoint on the world's held-out drive with eval-depth / eval-pose.
+Prints one JSON object per chunk: steps, AbsRel, the fraction of disparities at the cap
+(collapse), snippet ATE beside zero motion and constant velocity, yaw gain/correlation and
+the heading change. A step budget, not wall time, so the curve is the same on any machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from egodepth import pipeline
+from egodepth.config import load_config
+from egodepth.demo import _preset
+from egodepth.training.trainer import train
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="baseline")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--every", type=int, default=500)
+    ap.add_argument("--world-seed", type=int, default=0)
+    ap.add_argument("--drives", type=int, default=4)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/curve")
+    ap.add_argument("overrides", nargs="*", metavar="key=value")
+    a = ap.parse_args()
+
+    out = Path(a.out)
+    world = pipeline.make_world(out / "world", drives=a.drives, frames=a.frames,
+                                size=(416, 128), seed=a.world_seed, velo_azimuth_step=0.16)
+    base = pipeline.evaluate_trivial_baselines(world, out / "baselines")
+    cfg0 = load_config(_preset(a.preset), a.overrides)
+    prepared = pipeline.prepare_world(world, out / f"prepared_{cfg0.data.height}x{cfg0.data.width}",
+                                      height=cfg0.data.height, width=cfg0.data.width)
+    run = out / f"{a.preset}_seed{a.seed}"
+    for steps in range(a.every, a.steps + 1, a.every):
+        cfg = load_config(_preset(a.preset), [*a.overrides, f"train.max_steps={steps}",
+                                              f"train.seed={a.seed}"])
+        cfg.data.root = str(prepared)
+        train(cfg, run, resume=(run / "last.pt").is_file(), progress=False)
+        ev = run / f"eval_{steps}"
+        shutil.rmtree(ev, ignore_errors=True)
+        m = pipeline.evaluate_checkpoint(run / "last.pt", world, ev, name=a.preset)
+        motion = next(iter(m["pose"]["sequences"].values()))["motion"]
+        print(json.dumps({
+            "preset": a.preset, "steps": steps, "abs_rel": m["depth"]["mean"]["abs_rel"],
+            "disparity_at_cap": m["depth"].get("disparity_at_cap"),
+            "constant_depth_abs_rel": base["constant depth"]["depth"]["mean"]["abs_rel"],
+            "snippet_ate": pipeline.mean_ate(m),
+            "zero_motion_ate": pipeline.mean_ate(base["zero motion"]),
+            "constant_velocity_ate": pipeline.mean_ate(base["constant velocity"]),
+            "yaw_gain": motion["axes"]["yaw"]["gain"],
+            "yaw_correlation": motion["axes"]["yaw"]["correlation"],
+            "heading_deg": motion["heading_deg"],
+        }), flush=True)
+
+
+if __name__ == "__main__":
+    main()
