@@ -5,7 +5,15 @@ variant: baseline
 model:
   width: 1.0
   rotation: euler
+  # Not the paper's choices but details it leaves open (SfMLearner: 0.01 and 0.01, raw depth):
+  # with raw depth the disparities run into DispNet's sigmoid cap in the first few hundred
+  # steps and the depth collapses to a constant; see loss.normalize_depth and README
+  # "What the learning study found". SfMLearner's exact recipe: loss.normalize_depth=false
+  # model.pose_translation_scale=0.01 model.pose_rotation_scale=0.01.
+  pose_translation_scale: 0.1
+  pose_rotation_scale: 0.2
 loss:
+  normalize_depth: true
   smooth_weight: 0.1
   mask_reg_weight: 0.1
   bf_weight: 0.1

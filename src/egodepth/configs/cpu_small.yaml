@@ -1,22 +1,24 @@
-# cpu_small: the full model (bf_attention) sized for a 2-core CPU: half-width networks,
-# 64x208 inputs (half the paper's 128x416), a short schedule. Same losses as the paper;
-# override the variant with variant=baseline etc. Three changes make a schedule of ~1/100
-# of the paper's learn pose at all (measured on the `make demo` world after 1000 steps, as
-# snippet ATE on its held-out drive; straight ahead at constant velocity scores 0.042):
-# - PoseNet rotation output scale 0.2 instead of SfMLearner's 0.01 (translation keeps 0.01).
-#   Monocular depth takes the scale of the translations; with equal scales the network
-#   fakes yaw with sideways motion (predicted yaw 37x too small, lateral translation 20x
-#   too large). Scale 0.1 alone: ATE 0.124 (SfMLearner's scales with SSIM 0.85 instead:
-#   0.193); with the two below, 0.2 gives 0.050 and 0.036 (seeds 0, 1). Scale 1.0 (ATE
-#   0.054), or translation scale 0.05 with rotation 1.0, let the disparity run into the
-#   sigmoid's cap everywhere: the depth collapses to a constant.
+# cpu_small: the full model (bf_attention) sized for a 2-core CPU and the recommended preset:
+# half-width networks, 64x208 inputs (half the paper's 128x416), a short schedule. Same
+# losses as the paper; override the variant with variant=baseline etc. Measured on the
+# `make demo` world after 1000 steps (snippet ATE on its held-out drive; straight ahead at
+# constant velocity scores 0.042), README "What the learning study found":
+# - loss.normalize_depth (Wang et al. 2018), translation output scale 0.1: with SfMLearner's
+#   raw depth every disparity runs into the sigmoid's cap in the first few hundred steps
+#   (explainability variants: 100 % of pixels, AbsRel = constant depth). Warping with
+#   depth / its mean leaves nothing that rewards shrinking depth: baseline AbsRel 0.459 ->
+#   0.317 / 0.344, ATE 0.102 -> 0.031 / 0.028 (seeds 0 / 1). Translations are then in units
+#   of the mean scene depth (~0.1 a frame), hence scale 0.1.
+# - PoseNet rotation output scale 0.2 instead of 0.01: with equal scales the network fakes
+#   yaw with sideways motion, which moves pixels far more per unit of output.
 # - 5-frame snippets (SfMLearner's pose setting): the four poses of an evaluation snippet
-#   come from one PoseNet pass and share one scale (0.096 -> 0.058 at rotation scale 0.1).
-# - Adam lr 5e-4 instead of 2e-4 (0.124 -> 0.096 at rotation scale 0.1; 1e-3: 0.117).
+#   come from one PoseNet pass and share one scale.
+# - Adam lr 5e-4 instead of 2e-4 (the earlier study: 0.124 -> 0.096; 1e-3: 0.117).
 variant: bf_attention
 model:
   width: 0.5
   rotation: euler
+  pose_translation_scale: 0.1
   pose_rotation_scale: 0.2
 loss:
   smooth_weight: 0.1
@@ -24,6 +26,7 @@ loss:
   bf_weight: 0.1
   ssim_weight: 0.0
   num_scales: 4
+  normalize_depth: true
 data:
   height: 64
   width: 208
