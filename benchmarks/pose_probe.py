@@ -1,0 +1,107 @@
+"""PoseNet alone, trained through the TRUE depth: how fast can it learn each motion axis?
+
+  .venv/bin/python benchmarks/pose_probe.py PREPARED [--steps 1500] [--every 100] [key=value ...]
+
+PREPARED is a prepared synthetic world (it carries dense depth and poses). The photometric
+loss of the paper (4 scales, L1 over valid pixels, summed over sources) is computed with the
+true depth divided by 20 (sky at 1000 m), so depth cannot be what limits the pose; only
+PoseNet and its optimizer train. Every --every steps prints the least-squares gain and
+correlation of predicted on true motion (tx, tz, yaw) over the validation snippets, as JSON.
+This is how docs/learning.md found that yaw, unlike forward speed, takes PoseNet ~1400 steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+
+from egodepth.config import load_config
+from egodepth.data.batch import collate
+from egodepth.data.dataset import build_dataset
+from egodepth.demo import _preset
+from egodepth.evaluation.motion import axis_gains, motion_vectors
+from egodepth.geometry import inverse_warp, scale_intrinsics
+from egodepth.losses import photometric_error, reduce_photometric
+from egodepth.models import build_pose_net
+
+DEPTH_SCALE = 20.0  # true metres / DEPTH_SCALE: translations of ~0.05 a frame
+SKY_DEPTH = 1000.0  # metres, where the ground truth has none
+
+
+def photometric_with_true_depth(net, batch, rotation: str) -> torch.Tensor:
+    b, s = batch.srcs.shape[:2]
+    H, W = batch.tgt.shape[-2:]
+    T = net(batch.tgt, batch.srcs, with_masks=False).T_src_from_tgt(rotation).reshape(b * s, 4, 4)
+    depth = torch.where(batch.gt_depth > 0, batch.gt_depth, torch.full_like(batch.gt_depth,
+                                                                           SKY_DEPTH))
+    depth = depth / DEPTH_SCALE
+    loss = batch.tgt.new_zeros(())
+    for k in range(4):
+        h, w = H >> k, W >> k
+        tgt = F.interpolate(batch.tgt, (h, w), mode="area")
+        srcs = F.interpolate(batch.srcs.reshape(b * s, 3, H, W), (h, w), mode="area")
+        d = F.interpolate(depth, (h, w), mode="nearest").repeat_interleave(s, 0)
+        K = scale_intrinsics(batch.K, w / W, h / H).repeat_interleave(s, 0)
+        warped, valid = inverse_warp(srcs, d, T, K)
+        err = photometric_error(tgt, warped.reshape(b, s, 3, h, w))
+        loss = loss + reduce_photometric(err, valid.reshape(b, s, 1, h, w))
+    return loss
+
+
+@torch.no_grad()
+def gains(net, val, rotation: str, batches: int = 10) -> dict:
+    net.eval()
+    pred, true = [], []
+    for i, batch in enumerate(DataLoader(val, batch_size=8, collate_fn=collate)):
+        if i >= batches:
+            break
+        T = net(batch.tgt, batch.srcs, with_masks=False).T_src_from_tgt(rotation)
+        pred.append(motion_vectors(T.double().flatten(0, 1).numpy()))
+        true.append(motion_vectors(batch.gt_T_src_from_tgt.double().flatten(0, 1).numpy()))
+    net.train()
+    g, _ = axis_gains(np.concatenate(pred), np.concatenate(true))
+    return {a: [round(v["gain"], 3), round(v["correlation"], 3)]
+            for a, v in g["axes"].items() if a in ("tx", "tz", "yaw")}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("prepared")
+    ap.add_argument("--preset", default="cpu_small")
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--every", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("overrides", nargs="*", metavar="key=value")
+    a = ap.parse_args()
+    cfg = load_config(_preset(a.preset), ["data.num_workers=0", "model.pose_translation_scale=0.05",
+                                          *a.overrides])
+    cfg.data.root = a.prepared
+    torch.manual_seed(a.seed)
+    train, val = build_dataset(cfg, "train"), build_dataset(cfg, "val")
+    net = build_pose_net(cfg)
+    opt = torch.optim.Adam(net.parameters(), cfg.optim.lr, betas=(cfg.optim.beta1,
+                                                                   cfg.optim.beta2))
+    loader = DataLoader(train, batch_size=cfg.optim.batch_size, shuffle=True, collate_fn=collate,
+                        generator=torch.Generator().manual_seed(a.seed))
+    step = 0
+    while step < a.steps:
+        for batch in loader:
+            loss = photometric_with_true_depth(net, batch, cfg.model.rotation)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            step += 1
+            if step % a.every == 0:
+                print(json.dumps({"step": step, "loss": round(loss.item(), 4),
+                                  "gain_corr": gains(net, val, cfg.model.rotation)}), flush=True)
+            if step >= a.steps:
+                break
+
+
+if __name__ == "__main__":
+    main()
