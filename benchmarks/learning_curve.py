@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/curve")
     ap.add_argument("overrides", nargs="*", metavar="key=value")
-    a = ap.parse_args()
+    a = ap.parse_intermixed_args()
 
     out = Path(a.out)
     world = pipeline.make_world(out / "world", drives=a.drives, frames=a.frames,

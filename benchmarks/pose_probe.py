@@ -77,7 +77,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("overrides", nargs="*", metavar="key=value")
-    a = ap.parse_args()
+    a = ap.parse_intermixed_args()
     cfg = load_config(_preset(a.preset), ["data.num_workers=0", "model.pose_translation_scale=0.05",
                                           *a.overrides])
     cfg.data.root = a.prepared
