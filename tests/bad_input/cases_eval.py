@@ -109,6 +109,14 @@ def depth_truncated_npy(tmp_path: Path) -> Call:
                 keep=[pred, out])
 
 
+def depth_files_not_utf8(tmp_path: Path) -> Call:
+    out = _earlier_output(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out)
+    files = Path(argv[argv.index("--files") + 1])
+    files.write_bytes(b"\xff\xfe" + files.read_bytes())
+    return Call(argv, names=str(files), keep=[files, out])
+
+
 def _depth_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -276,6 +284,7 @@ CASES: list[Case] = [
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
     Case("eval-depth --predictions truncated .npy", depth_truncated_npy),
+    Case("eval-depth --files not UTF-8", depth_files_not_utf8),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
     Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),

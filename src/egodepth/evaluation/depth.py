@@ -280,7 +280,10 @@ def load_file_list(path: str | Path | None = None) -> list[EigenFrame]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: file list not found")
-    return parse_file_list(path.read_text().splitlines(), str(path))
+    from egodepth.textfile import read_text
+
+    text = read_text(path, "an Eigen-format file list (date/drive_sync frame l|r per line)")
+    return parse_file_list(text.splitlines(), str(path))
 
 
 def image_size(path: Path) -> tuple[int, int]:
