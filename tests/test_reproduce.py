@@ -39,3 +39,24 @@ def test_single_seed_has_no_std_and_html_has_the_tables():
     assert "| bf | 0.0042 |" in doc.markdown()
     html = doc.html()
     assert "<td>bf</td><td>0.123</td>" in html and "<th>Variant</th>" in html
+
+
+def test_trivial_baselines_and_collapse_and_turning_rows():
+    def motion(yaw_gain, heading):
+        axes = {a: {"gain": 1.0, "correlation": 1.0} for a in ("tx", "ty", "tz", "pitch", "roll")}
+        axes["yaw"] = {"gain": yaw_gain, "correlation": 0.9}
+        return {"axes": axes, "heading_deg": {"predicted": heading, "true": 50.0}}
+
+    runs = [run("baseline", s, 0.3, 0.02, 10, 5.0, 10) for s in (0, 1)]
+    for r, cap, yaw, head in zip(runs, (0.01, 0.03), (0.4, 0.6), (20.0, 30.0), strict=True):
+        r.disparity_at_cap, r.motion = cap, motion(yaw, head)
+    depth = {k: 0.45 for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
+    pose = {"pose": {"sequences": {"05": {"snippet": {"ate_mean": 0.04, "ate_std": 0.01}}}}}
+    baselines = {"constant depth": {"depth": {"mean": depth}}, "zero motion": pose,
+                 "constant velocity": pose}
+    md = report(runs, WORLD, baselines).markdown()
+    assert "| constant depth (median-scaled) | 0.450 |" in md
+    assert "| constant velocity | 0.0400 |" in md
+    row = "| baseline | 2.0 ± 1.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | 25.0 ± 5.0° |"
+    assert row in md
+    assert "true 50.0°" in md

@@ -49,6 +49,8 @@ class VariantRun:
     train_s: float
     steps: int
     attention: dict | None = None
+    disparity_at_cap: float | None = None  # collapse detector (eval-depth)
+    motion: dict | None = None  # first test sequence's eval-pose motion diagnostics
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
@@ -71,7 +73,8 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
             cfg.data.root = str(prepared)
             runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
-    doc = report(runs, world)
+    baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
+    doc = report(runs, world, baselines)
     return doc.write(out)
 
 
@@ -96,15 +99,22 @@ def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
         ate={k: m for k, (m, _) in pipeline.snippet_ate(metrics).items()},
         parameters=params, train_s=info["train_s"], steps=info["steps"],
         attention=metrics["depth"].get("attention_motion"),
+        disparity_at_cap=metrics["depth"].get("disparity_at_cap"),
+        motion=next(iter(metrics["pose"]["sequences"].values())).get("motion"),
     )
+
+
+def _true_heading(runs: list[VariantRun]) -> float:
+    return next((r.motion["heading_deg"]["true"] for r in runs if r.motion), float("nan"))
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
     return float(np.mean(values)), float(np.std(values))
 
 
-def report(runs: list[VariantRun], world):
-    """Table 1 and Table 2 layouts (mean ± std over seeds), size/time, attention numbers."""
+def report(runs: list[VariantRun], world, baselines: dict | None = None):
+    """Table 1 and Table 2 layouts (mean ± std over seeds) beside the trivial baselines,
+    collapse and turning diagnostics, size/time, attention numbers."""
     from egodepth.evaluation.report import DEPTH_COLUMNS, Document
 
     variants = list(dict.fromkeys(r.variant for r in runs))
@@ -126,6 +136,10 @@ def report(runs: list[VariantRun], world):
     for v in variants:
         lines.append(f"| {v} | " + " | ".join(cell([r.depth[k] for r in by[v]])
                                               for k in DEPTH_KEYS) + " |")
+    if baselines:
+        m = baselines["constant depth"]["depth"]["mean"]
+        lines.append("| constant depth (median-scaled) | "
+                     + " | ".join(f"{m[k]:.3f}" for k in DEPTH_KEYS) + " |")
     doc.table("\n".join(lines))
 
     doc.heading("Table 2 layout: snippet ATE (SfMLearner protocol), metres")
@@ -135,6 +149,25 @@ def report(runs: list[VariantRun], world):
     for v in variants:
         lines.append(f"| {v} | " + " | ".join(cell([r.ate[q] for r in by[v]], "{:.4f}")
                                               for q in seqs) + " |")
+    for name in ("zero motion", "constant velocity") if baselines else ():
+        ate = pipeline.snippet_ate(baselines[name])
+        lines.append(f"| {name} | " + " | ".join(f"{ate[q][0]:.4f}" for q in seqs) + " |")
+    doc.table("\n".join(lines))
+
+    doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
+    lines = ["| Variant | disparities at the cap | yaw gain | yaw correlation | tx gain | "
+             f"heading, predicted (true {_true_heading(runs):.1f}°) |", "|---|" + "---|" * 5]
+    for v in variants:
+        rs = [r for r in by[v] if r.motion and r.disparity_at_cap is not None]
+        if not rs:
+            continue
+        ax = [r.motion["axes"] for r in rs]
+        lines.append(
+            f"| {v} | {cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} % | "
+            f"{cell([a['yaw']['gain'] for a in ax], '{:.2f}')} | "
+            f"{cell([a['yaw']['correlation'] for a in ax], '{:.2f}')} | "
+            f"{cell([a['tx']['gain'] for a in ax], '{:.2f}')} | "
+            f"{cell([r.motion['heading_deg']['predicted'] for r in rs], '{:.1f}')}° |")
     doc.table("\n".join(lines))
 
     doc.heading("Model size and training speed (paper Section IV-C)")
