@@ -15,7 +15,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     result = run_demo(s, progress=False)
     md = result.report_md.read_text()
     for expected in ("## Depth", "## Pose", "constant depth", "zero motion",
-                     "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving"):
+                     "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving",
+                     "heading change", "collapse detector"):
         assert expected in md
     assert "<table>" in result.report_html.read_text()
     # the numbers in the report are the eval commands' own metrics.json

@@ -150,6 +150,17 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
     rows.update({name: pipeline.snippet_ate(baselines[name])
                  for name in ("zero motion", "constant velocity")})
     doc.table(pose_table(rows))
+    for seq, r in model["pose"]["sequences"].items():
+        m = r.get("motion")
+        if m:
+            yaw, h = m["axes"]["yaw"], m["heading_deg"]
+            doc.text(f"Sequence {seq}: yaw gain {yaw['gain']:.2f} (correlation "
+                     f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; heading "
+                     f"change {h['predicted']:.1f}° predicted, {h['true']:.1f}° true.")
+    cap = model["depth"].get("disparity_at_cap")
+    if cap is not None:
+        doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "
+                 "pixels.")
 
     figures = [
         *sorted((out / "eval" / "model" / "depth" / "figures").glob("disp_*.png"))[:2],
