@@ -53,6 +53,9 @@ class LossConfig:
     # warp with depth / its per-image mean (Wang et al., CVPR 2018): the translations then
     # come in units of the mean scene depth, so nothing rewards shrinking every depth
     normalize_depth: bool = False
+    # weight of (log mean disparity - log of the sigmoid's middle)^2: with normalize_depth the
+    # disparity's level is free and can drift into the cap; this holds it in the middle
+    disparity_anchor: float = 0.0
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -163,6 +166,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.num_scales", _within(1, 4), "1, 2, 3 or 4 (DispNet's output scales)"),
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),
     ("loss.smooth_scale_decay", _above(0), "a number > 0"),
+    ("loss.disparity_anchor", _at_least(0), "a number >= 0"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("optim.lr", _above(0), "a number > 0"),

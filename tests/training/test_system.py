@@ -261,3 +261,20 @@ def test_normalized_depth_reconstructs_with_translations_in_mean_depth_units():
     good = ref(batch).terms["photometric"]
     for out in outs:
         assert out.terms["photometric"] == pytest.approx(float(good), rel=1e-4)
+
+
+def test_disparity_anchor_is_zero_in_the_sigmoids_middle_and_grows_towards_the_cap():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    cfg.loss.disparity_anchor = 1.0
+    pose = FixedPose(TRUE_POSES)
+    middle = FixedDisp(1 / 5.01)  # disparity 5.01 = 0.01 + 10 / 2
+    middle.alpha, middle.beta = 10.0, 0.01
+    near_cap = FixedDisp(1 / 9.9)
+    near_cap.alpha, near_cap.beta = 10.0, 0.01
+    at_mid = DepthPoseSystem(middle, pose, cfg)(batch)
+    at_cap = DepthPoseSystem(near_cap, pose, cfg)(batch)
+    assert float(at_mid.terms["disparity_anchor"]) == pytest.approx(0.0, abs=1e-10)
+    assert float(at_cap.terms["disparity_anchor"]) == pytest.approx(4 * math.log(9.9 / 5.01) ** 2)
+    plain = DepthPoseSystem(middle, pose, Config(variant="baseline"))(batch)
+    assert "disparity_anchor" not in plain.terms

@@ -26,6 +26,7 @@ losses run with autocast disabled (DESIGN: warping and losses in float32).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -123,6 +124,14 @@ class DepthPoseSystem(nn.Module):
         idx = torch.arange(s, device=srcs.device)
         return T_all[:, idx, idx]
 
+    def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
+        """(log mean disparity - log of the sigmoid's middle)^2, averaged over images and
+        summed over scales. With loss.normalize_depth every other term ignores the disparity's
+        overall level, so this moves only that level, away from the cap where DispNet's
+        sigmoid has no gradient left."""
+        mid = self.disp_net.beta + self.disp_net.alpha / 2
+        return sum(((d.mean((1, 2, 3)).log() - math.log(mid)) ** 2).mean() for d in disps)
+
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
         if lw.smooth_normalize:
@@ -213,6 +222,9 @@ class DepthPoseSystem(nn.Module):
 
             terms = {"photometric": photo, "smoothness": smooth}
             total = photo + lw.smooth_weight * smooth
+            if lw.disparity_anchor > 0:
+                terms["disparity_anchor"] = self._disparity_anchor(disps)
+                total = total + lw.disparity_anchor * terms["disparity_anchor"]
             if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
