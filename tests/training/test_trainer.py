@@ -189,10 +189,11 @@ def test_interrupt_saves_and_resumes(fake_data, tmp_path, monkeypatch):
 
     monkeypatch.setattr(DepthPoseSystem, "forward", ctrl_c_at_step_2)
     cfg = tiny_config("attention", "train.max_steps=3")
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when run in the background (nohup)
     result = train(cfg, tmp_path, progress=False)
     assert result.stopped_by == "interrupt" and result.steps == 2
     assert load_checkpoint(tmp_path / "last.pt")["step"] == 2
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the trainer restores the handler
     monkeypatch.setattr(DepthPoseSystem, "forward", forward)
     assert train(cfg, tmp_path, resume=True, progress=False).steps == 3
 
