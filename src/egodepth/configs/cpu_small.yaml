@@ -7,7 +7,7 @@
 #   raw depth every disparity runs into the sigmoid's cap in the first few hundred steps
 #   (explainability variants: 100 % of pixels, AbsRel = constant depth). Warping with
 #   depth / its mean leaves nothing that rewards shrinking depth: baseline AbsRel 0.459 ->
-#   0.317 / 0.344, ATE 0.102 -> 0.031 / 0.028 (seeds 0 / 1). Translations are then in units
+#   0.317 / 0.344, ATE 0.049-0.136 -> 0.031 / 0.028 (seeds 0 / 1). Translations are then in units
 #   of the mean scene depth (~0.1 a frame), hence scale 0.1.
 # - PoseNet rotation output scale 0.2 instead of 0.01: with equal scales the network fakes
 #   yaw with sideways motion, which moves pixels far more per unit of output.
