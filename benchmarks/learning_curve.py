@@ -19,8 +19,7 @@ import shutil
 from pathlib import Path
 
 from egodepth import pipeline
-from egodepth.config import load_config
-from egodepth.demo import _preset
+from egodepth.config import load_config, preset_path
 from egodepth.training.trainer import train
 
 
@@ -41,12 +40,12 @@ def main() -> None:
     world = pipeline.make_world(out / "world", drives=a.drives, frames=a.frames,
                                 size=(416, 128), seed=a.world_seed, velo_azimuth_step=0.16)
     base = pipeline.evaluate_trivial_baselines(world, out / "baselines")
-    cfg0 = load_config(_preset(a.preset), a.overrides)
+    cfg0 = load_config(preset_path(a.preset), a.overrides)
     prepared = pipeline.prepare_world(world, out / f"prepared_{cfg0.data.height}x{cfg0.data.width}",
                                       height=cfg0.data.height, width=cfg0.data.width)
     run = out / f"{a.preset}_seed{a.seed}"
     for steps in range(a.every, a.steps + 1, a.every):
-        cfg = load_config(_preset(a.preset), [*a.overrides, f"train.max_steps={steps}",
+        cfg = load_config(preset_path(a.preset), [*a.overrides, f"train.max_steps={steps}",
                                               f"train.seed={a.seed}"])
         cfg.data.root = str(prepared)
         train(cfg, run, resume=(run / "last.pt").is_file(), progress=False)

@@ -20,10 +20,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
-from egodepth.config import load_config
+from egodepth.config import load_config, preset_path
 from egodepth.data.batch import collate
 from egodepth.data.dataset import build_dataset
-from egodepth.demo import _preset
 from egodepth.evaluation.motion import axis_gains, motion_vectors
 from egodepth.geometry import inverse_warp, scale_intrinsics
 from egodepth.losses import photometric_error, reduce_photometric
@@ -78,8 +77,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("overrides", nargs="*", metavar="key=value")
     a = ap.parse_intermixed_args()
-    cfg = load_config(_preset(a.preset), ["data.num_workers=0", "model.pose_translation_scale=0.05",
-                                          *a.overrides])
+    defaults = ["data.num_workers=0", "model.pose_translation_scale=0.05"]
+    cfg = load_config(preset_path(a.preset), [*defaults, *a.overrides])
     cfg.data.root = a.prepared
     torch.manual_seed(a.seed)
     train, val = build_dataset(cfg, "train"), build_dataset(cfg, "val")

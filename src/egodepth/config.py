@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from importlib import resources
 from pathlib import Path
 
 from egodepth.errors import InputError
@@ -17,6 +18,7 @@ from egodepth.errors import InputError
 VARIANTS = ("baseline", "bf", "attention", "bf_attention")
 ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 SMOOTHNESS = ("edge_aware", "second_order")
+PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
 @dataclass
@@ -304,6 +306,21 @@ def _to_config(merged, prefix: str, origin: Callable[[str], str | None]) -> Conf
         if by is None:
             raise _schema_error(exc, prefix) from None
         raise InputError(f"{by}: {_first_line(exc)}") from None
+
+
+def preset_path(name_or_path: str) -> Path:
+    """A YAML path as given, or the packaged preset `name` (with or without .yaml)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    stem = p.name[:-5] if p.name.endswith(".yaml") else p.name
+    packaged = Path(str(resources.files("egodepth") / "configs" / f"{stem}.yaml"))
+    if p.parent == Path(".") and packaged.is_file():
+        return packaged
+    raise InputError(
+        f"{name_or_path}: config file not found (expected a YAML path or one of "
+        f"{', '.join(PRESETS)})"
+    )
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:

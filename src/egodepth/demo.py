@@ -48,7 +48,7 @@ def _relpath(path: Path, start: Path) -> str:
 
 
 def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
-    from egodepth.config import load_config
+    from egodepth.config import load_config, preset_path
     from egodepth.training.trainer import train
 
     out = Path(s.out)
@@ -62,7 +62,7 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
                                 progress=progress)
     timings["render"] = time.perf_counter() - t0
 
-    cfg = load_config(_preset(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+    cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
                                           f"train.minutes={s.minutes}", f"train.seed={s.seed}"])
     t0 = time.perf_counter()
     prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
@@ -90,14 +90,6 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     doc = _report(out, cfg, world, model, baselines, verdict, timings, run_dir)
     md, html = doc.write(out)
     return DemoResult(md, html, ok, verdict)
-
-
-def _preset(name: str) -> Path:
-    """A preset name (cpu_small) or a path to a YAML file."""
-    p = Path(name)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    return Path(__file__).parent / "configs" / f"{name}.yaml"
 
 
 def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:

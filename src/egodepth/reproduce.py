@@ -54,8 +54,7 @@ class VariantRun:
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
-    from egodepth.config import load_config
-    from egodepth.demo import _preset
+    from egodepth.config import load_config, preset_path
 
     out = Path(s.out)
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
@@ -64,7 +63,7 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
     runs = []
     for seed in s.seeds:
         for variant in s.variants:
-            cfg = load_config(_preset(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+            cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
                                                   f"variant={variant}",
                                                   f"train.minutes={s.minutes}",
                                                   f"train.seed={seed}"])

@@ -18,27 +18,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from importlib import resources
 from pathlib import Path
 
+from egodepth.config import PRESETS, preset_path  # noqa: F401 (re-exported)
 from egodepth.errors import InputError
-
-PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
-
-
-def preset_path(name_or_path: str) -> Path:
-    """A YAML path as given, or the packaged preset `name` (with or without .yaml)."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    stem = p.name[:-5] if p.name.endswith(".yaml") else p.name
-    packaged = Path(str(resources.files("egodepth") / "configs" / f"{stem}.yaml"))
-    if p.parent == Path(".") and packaged.is_file():
-        return packaged
-    raise InputError(
-        f"{name_or_path}: config file not found (expected a YAML path or one of "
-        f"{', '.join(PRESETS)})"
-    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
