@@ -8,13 +8,18 @@ from egodepth.losses.photometric import (
     photometric_loss,
     reduce_photometric,
 )
-from egodepth.losses.smoothness import edge_aware_smoothness, second_order_smoothness
+from egodepth.losses.smoothness import (
+    edge_aware_smoothness,
+    normalize_disparity,
+    second_order_smoothness,
+)
 
 __all__ = [
     "backward_forward_loss",
     "edge_aware_smoothness",
     "mask_regularizer",
     "min_reprojection",
+    "normalize_disparity",
     "photometric_error",
     "photometric_loss",
     "reduce_photometric",

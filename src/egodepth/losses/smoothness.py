@@ -11,6 +11,12 @@ from __future__ import annotations
 from torch import Tensor
 
 
+def normalize_disparity(disp: Tensor) -> Tensor:
+    """disp [B,1,h,w] divided by its per-image mean (monodepth2), so a smoothness term cannot
+    be lowered by shrinking every disparity."""
+    return disp / (disp.mean((2, 3), keepdim=True) + 1e-7)
+
+
 def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True) -> Tensor:
     """disp: [B,1,h,w], img: [B,C,h,w] at the same scale -> scalar.
 
@@ -24,7 +30,7 @@ def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True) 
             f"got {list(img.shape)}"
         )
     if normalize:
-        disp = disp / (disp.mean((2, 3), keepdim=True) + 1e-7)
+        disp = normalize_disparity(disp)
     loss = disp.new_zeros(())
     if disp.shape[-1] > 1:
         dx = (disp[..., :, 1:] - disp[..., :, :-1]).abs()

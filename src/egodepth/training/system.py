@@ -41,6 +41,7 @@ from egodepth.losses import (
     edge_aware_smoothness,
     mask_regularizer,
     min_reprojection,
+    normalize_disparity,
     photometric_error,
     reduce_photometric,
     second_order_smoothness,
@@ -135,7 +136,7 @@ class DepthPoseSystem(nn.Module):
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
         if lw.smooth_normalize:
-            disp = disp / (disp.mean((2, 3), keepdim=True) + 1e-7)
+            disp = normalize_disparity(disp)
         if lw.smoothness == "second_order":
             return second_order_smoothness(disp)
         return edge_aware_smoothness(disp, img, normalize=False)
