@@ -40,6 +40,8 @@ class LossConfig:
     smooth_weight: float = 0.1  # lambda_smo, paper eq. (full)
     mask_reg_weight: float = 0.1  # lambda_reg: cross-entropy of the mask against 1
     bf_weight: float = 0.1  # lambda_bf: backward-forward consistency, paper eq. (BF)
+    # weight of the translation column inside L_bf (1 = the paper's plain entrywise sum)
+    bf_translation_weight: float = 1.0
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
     # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);
@@ -164,6 +166,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),
     ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_weight", _at_least(0), "a number >= 0"),
+    ("loss.bf_translation_weight", _at_least(0), "a number >= 0"),
     ("loss.ssim_weight", _within(0, 1), "a number in [0, 1]"),
     ("loss.num_scales", _within(1, 4), "1, 2, 3 or 4 (DispNet's output scales)"),
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),

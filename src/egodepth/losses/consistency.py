@@ -5,6 +5,11 @@ T_src_from_tgt, and T_{s->t} is T_tgt_from_src, so the product is T_tgt_from_tgt
 two are exact inverses. |.| is the entrywise L1 norm of the 4x4 difference (its bottom row is
 always 0), summed over sources as in the paper and averaged over the batch, so the term does not
 grow with the batch size but does keep the paper's sum over pairs.
+
+translation_weight scales the translation column of the difference. The paper's sum weighs
+a unit of translation like a unit of rotation matrix; under loss.normalize_depth translations
+come in units of the mean scene depth (~0.1 a frame instead of SfMLearner's ~0.01), so the
+same sum weighs them about ten times more than in the paper's setting.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ import torch
 from torch import Tensor
 
 
-def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor) -> Tensor:
+def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor, *,
+                          translation_weight: float = 1.0) -> Tensor:
     """T_src_from_tgt: [B,S,4,4] (forward), T_tgt_from_src: [B,S,4,4] (backward) -> scalar."""
     if T_src_from_tgt.dim() != 4 or T_src_from_tgt.shape[-2:] != (4, 4):
         raise ValueError(f"T_src_from_tgt: expected [B,S,4,4], got {list(T_src_from_tgt.shape)}")
@@ -23,5 +29,7 @@ def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor) -> Ten
             f"got {list(T_tgt_from_src.shape)}"
         )
     eye = torch.eye(4, dtype=T_src_from_tgt.dtype, device=T_src_from_tgt.device)
-    diff = T_tgt_from_src @ T_src_from_tgt - eye
-    return diff.abs().sum((1, 2, 3)).mean()
+    diff = (T_tgt_from_src @ T_src_from_tgt - eye).abs()
+    rotation_part = diff[..., :3].sum((1, 2, 3))
+    translation_part = diff[..., 3].sum((1, 2))
+    return (rotation_part + translation_weight * translation_part).mean()

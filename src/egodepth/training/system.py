@@ -231,7 +231,9 @@ class DepthPoseSystem(nn.Module):
                 total = total + lw.mask_reg_weight * reg
             if T_bwd is not None:
                 T_bwd = T_bwd.float()
-                terms["bf"] = backward_forward_loss(T_fwd, T_bwd)
+                terms["bf"] = backward_forward_loss(
+                    T_fwd, T_bwd, translation_weight=lw.bf_translation_weight
+                )
                 total = total + lw.bf_weight * terms["bf"]
 
         warped0, error0, valid0, mask0 = finest
