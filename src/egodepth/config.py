@@ -72,6 +72,15 @@ class AugmentConfig:
     scale_crop: bool = True  # random zoom in [1, 1.15] and crop back, intrinsics updated
     flip: bool = True  # horizontal flip with cx updated
     color_jitter: bool = True  # brightness/contrast/saturation, same for every frame
+    # Temporal draws. On a few short drives PoseNet can recognise the place and recall its
+    # motion instead of measuring it; the same target with another frame gap (the motion
+    # scales) or played backwards (it inverts) makes recalling useless.
+    max_stride: int = 1  # frame gap drawn in 1..max_stride for each snippet (1 = always 1)
+    reverse: bool = False  # half the snippets with their sources in reverse time order
+    # An extra turn: each source re-rendered as if the camera had turned at a rate drawn in
+    # [-yaw_rate_deg, yaw_rate_deg] degrees a frame (a homography, exact for any depth), so
+    # the same place comes with many yaw rates and only comparing the frames gives the turn.
+    yaw_rate_deg: float = 0.0
 
 
 @dataclass
@@ -174,6 +183,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.disparity_anchor", _at_least(0), "a number >= 0"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
+    ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),
+    ("data.augment.yaw_rate_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("optim.lr", _above(0), "a number > 0"),
     ("optim.beta1", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),
     ("optim.beta2", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),

@@ -148,11 +148,16 @@ def test_build_dataset_from_config(tmp_path):
     assert train[0]["srcs"].shape[0] == 4
 
 
-def _warp_error(sample, flip_pose=True):
-    """Mean |tgt - warp(src)| over valid pixels, with the sample's own K, depth and pose."""
+def _warp_error(sample, flip_pose=True, columns=slice(None)):
+    """Mean |tgt - warp(src)| over valid pixels, with the sample's own K, depth and pose;
+    `columns` of the source image count as inside it (the rest as outside)."""
     tgt, src = sample["tgt"][None], sample["srcs"][1][None]
     T = sample["gt_T_src_from_tgt"][1][None]
-    warped, valid = inverse_warp(src, sample["gt_depth"][None], T, sample["K"][None])
+    inside = torch.zeros(1, 1, H, W)
+    inside[..., columns] = 1
+    warped, valid = inverse_warp(torch.cat([src, inside], 1), sample["gt_depth"][None], T,
+                                 sample["K"][None])
+    warped, valid = warped[:, :3], valid * (warped[:, 3:] > 0.999)
     assert valid.mean() > 0.5
     return float(((warped - tgt).abs() * valid).sum() / (3 * valid.sum()))
 
@@ -217,6 +222,76 @@ def test_augmented_dataset_samples_align(tmp_path):
         assert _warp_error(s) < 0.015
         flipped += int(s["K"][0, 2] > W / 2)  # cx = 50 moves to the right half
     assert 0 < flipped < 6
+
+
+def test_temporal_augmentation_gaps_and_order_keep_the_warp_aligned(tmp_path):
+    """max_stride / reverse pick other source frames; the poses must follow them."""
+    ds = SnippetDataset(make_prepared(tmp_path), height=H, width=W,
+                        augment=AugmentConfig(scale_crop=False, flip=False, color_jitter=False,
+                                              max_stride=2, reverse=True))
+    plain = SnippetDataset(ds.root, height=H, width=W)
+    torch.manual_seed(0)
+    seen = set()
+    for _ in range(16):
+        s = ds[1]  # target frame 3: gaps 1 and 2 both fit in the 7 frames
+        assert _warp_error(s) < 0.01
+        # the sources are the frames at the drawn offsets, in the drawn order
+        tz = s["gt_T_src_from_tgt"][:, 2, 3]  # 0.4 m a frame forward, so -0.4 x offset
+        offsets = [round(-float(z) / 0.4) for z in tz]
+        seen.add(tuple(offsets))
+        for o, src in zip(offsets, s["srcs"], strict=True):
+            assert torch.equal(src, load_image(ds.root / "seq" / f"{3 + o:06d}.png"))
+    assert seen == {(-1, 1), (1, -1), (-2, 2), (2, -2)}
+    assert plain[1]["srcs"].shape == s["srcs"].shape
+    # around target frame 2 a gap of 3 would need frame -1: only gaps 1 and 2 are drawn
+    edge = SnippetDataset(ds.root, height=H, width=W, augment=AugmentConfig(max_stride=3))
+    gaps = {round(abs(float(edge[0]["gt_T_src_from_tgt"][0, 2, 3])) / 0.4) for _ in range(12)}
+    assert gaps == {1, 2}
+
+
+@pytest.mark.parametrize("angle", [0.03, -0.05])
+def test_extra_yaw_is_exact_with_its_pose(tmp_path, angle):
+    """A source turned by rotate_sources still warps onto the target with the new pose, and
+    does not with the old one."""
+    s = _sample(tmp_path)
+    images = torch.cat([s["tgt"][None], s["srcs"]])
+    turned, poses = transforms.rotate_sources(images, s["K"], [0.0, angle],
+                                              poses=s["gt_T_src_from_tgt"])
+    assert torch.equal(turned[:2], images[:2])  # the target and an angle of 0 stay
+    strip = int(np.ceil(abs(angle) * K_NP[0, 0])) + 2  # the columns with nothing to show
+    keep = slice(strip, W - strip)
+    out = dict(s, srcs=turned[1:], gt_T_src_from_tgt=poses)
+    assert _warp_error(out, columns=keep) < 0.01
+    assert _warp_error(dict(out, gt_T_src_from_tgt=s["gt_T_src_from_tgt"]), columns=keep) > 0.03
+
+
+def test_extra_yaw_in_the_dataset_varies_and_aligns(tmp_path):
+    ds = SnippetDataset(make_prepared(tmp_path), height=H, width=W,
+                        augment=AugmentConfig(scale_crop=False, flip=False, color_jitter=False,
+                                              yaw_rate_deg=2.0))
+    plain = SnippetDataset(ds.root, height=H, width=W)[1]["gt_T_src_from_tgt"]
+    torch.manual_seed(0)
+    extra = []
+    for _ in range(6):
+        s = ds[1]
+        R = s["gt_T_src_from_tgt"][:, :3, :3] @ plain[:, :3, :3].transpose(1, 2)
+        yaw = torch.rad2deg(torch.atan2(R[:, 0, 2], R[:, 2, 2]))  # per source, offsets -1, 1
+        assert float(yaw[0]) == pytest.approx(-float(yaw[1]), abs=1e-4)
+        assert float(yaw.abs().max()) <= 2.0 + 1e-4
+        extra.append(float(yaw[1]))
+        assert _warp_error(s, columns=slice(6, W - 6)) < 0.01
+    assert len({round(e, 3) for e in extra}) == 6 and min(extra) < 0 < max(extra)
+
+
+def test_temporal_augmentation_off_leaves_the_spatial_draws_alone(tmp_path):
+    root = make_prepared(tmp_path)
+    a = SnippetDataset(root, height=H, width=W, augment=AugmentConfig())
+    b = SnippetDataset(root, height=H, width=W, augment=AugmentConfig(max_stride=1))
+    torch.manual_seed(3)
+    ka = [a[i]["K"] for i in range(3)]
+    torch.manual_seed(3)
+    kb = [b[i]["K"] for i in range(3)]
+    assert all(torch.equal(x, y) for x, y in zip(ka, kb, strict=True))
 
 
 def test_color_jitter_identical_across_frames():

@@ -14,6 +14,13 @@
 # - 5-frame snippets (SfMLearner's pose setting): the four poses of an evaluation snippet
 #   come from one PoseNet pass and share one scale.
 # - Adam lr 5e-4 instead of 2e-4 (the earlier study: 0.124 -> 0.096; 1e-3: 0.117).
+# - Augmentation: an extra turn of up to 1.5 deg a frame instead of flip and scale-crop.
+#   On a few short drives PoseNet learns which place turns how much: yaw gain ~1 on the
+#   training drives, 0.1-0.25 on the held-out one. Re-rendering the sources as if the camera
+#   had turned more or less (a homography, exact for any depth) leaves comparing the frames
+#   as the only way to the turn: held-out yaw gain 0.25 / 0.09 -> 0.37 / 0.71, snippet ATE
+#   0.032 / 0.040 -> 0.030 / 0.024 (baseline, seeds 0 / 1). Flip and scale-crop off: AbsRel
+#   0.299 +- 0.034 (3 seeds) -> 0.257 / 0.249. docs/learning.md, section 6.
 variant: bf_attention
 model:
   width: 0.5
@@ -32,6 +39,10 @@ data:
   width: 208
   snippet_length: 5
   num_workers: 1
+  augment:
+    flip: false
+    scale_crop: false
+    yaw_rate_deg: 1.5
 optim:
   lr: 5.0e-4
   beta1: 0.9

@@ -105,7 +105,9 @@ class SnippetDataset(Dataset):
 
     Sample i is a dict keyed by egodepth.data.batch.Batch field names:
       tgt [3,H,W], srcs [S,3,H,W] (t-1, t+1 or t-2, t-1, t+1, t+2: time order without t,
-      S = snippet_length - 1), K [3,3], and where the prepared data have them:
+      S = snippet_length - 1; with augment.max_stride / augment.reverse the gap between
+      frames and the order of the sources are drawn too), K [3,3], and where the prepared
+      data have them:
       gt_depth [1,H,W] (metres, 0 = none), gt_T_src_from_tgt [S,4,4] =
       inv(T_world_from_src) @ T_world_from_tgt, moving_mask [1,H,W] (0/1).
     Images are float32 in [0,1]. Frames of another size than (height, width) are resized
@@ -164,10 +166,32 @@ class SnippetDataset(Dataset):
         """Source offsets in time order without 0: [-1, 1] or [-2, -1, 1, 2]."""
         return [o for o in range(-self.radius, self.radius + 1) if o != 0]
 
+    def _temporal_offsets(self, index: int, offsets: list[int], draw: int) -> list[int]:
+        """The source offsets after augment.max_stride / augment.reverse: a frame gap drawn
+        among those that fit inside the sequence, and half the time the reverse order. A
+        stream of its own (the 1 in the seed), so the spatial draws stay what they were."""
+        aug = self.augment
+        if aug.max_stride <= 1 and not aug.reverse:
+            return offsets
+        name, t = self.samples[index]
+        frames = self.sequences[name].frames
+        rng = np.random.default_rng([self.seed, index, draw, 1])
+        fits = [k for k in range(1, aug.max_stride + 1)
+                if t - self.radius * k >= 0 and t + self.radius * k < frames]
+        stride = int(rng.choice(fits))
+        offsets = [o * stride for o in offsets]
+        if aug.reverse and rng.random() < 0.5:
+            offsets = offsets[::-1]
+        return offsets
+
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         name, t = self.samples[index]
         seq = self.sequences[name]
         offsets = self.offsets()
+        draw = None
+        if self.augment is not None:
+            draw = int(torch.randint(0, 2**31 - 1, ()).item())
+            offsets = self._temporal_offsets(index, offsets, draw)
         frame_ids = [t] + [t + o for o in offsets]
         images = torch.stack([load_image(seq.folder / f"{i:06d}.png") for i in frame_ids])
         K = torch.from_numpy(seq.K).float()
@@ -184,10 +208,12 @@ class SnippetDataset(Dataset):
         images, K, (depth, motion) = transforms.resize(
             images, K, (self.height, self.width), nearest=(depth, motion)
         )
+        if self.augment is not None and self.augment.yaw_rate_deg > 0:
+            rate = np.random.default_rng([self.seed, index, draw, 2]).uniform(-1.0, 1.0)
+            angles = [float(np.radians(rate * self.augment.yaw_rate_deg)) * o for o in offsets]
+            images, poses = transforms.rotate_sources(images, K, angles, poses=poses)
         if self.augment is not None:
-            rng = np.random.default_rng(
-                [self.seed, index, int(torch.randint(0, 2**31 - 1, ()).item())]
-            )
+            rng = np.random.default_rng([self.seed, index, draw])
             params = transforms.sample_params(
                 self.height,
                 self.width,

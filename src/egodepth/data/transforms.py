@@ -9,6 +9,10 @@ the pose, so any geometric change to the images must change those consistently:
   so every camera-frame pose becomes F T F with F = diag(-1, 1, 1, 1).
 - colour jitter: brightness, contrast, saturation, identical for all frames so the
   photometric loss still compares like with like.
+- extra yaw (`rotate_sources`): each source re-rendered as if its camera had turned by an
+  angle about its own centre. A pure rotation is a homography K R K^-1 whatever the depth,
+  so the new view is exact except for a strip of delta * fx pixels at one side, which has
+  no pixels to come from and repeats the border column; its pose becomes R T.
 
 All functions take and return torch tensors; images are float32 in [0, 1].
 """
@@ -22,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from egodepth.geometry import crop_intrinsics, scale_intrinsics
+from egodepth.geometry import crop_intrinsics, inverse_warp, scale_intrinsics
 
 MAX_SCALE = 1.15  # SfMLearner's random zoom range [1, 1.15]
 JITTER = 0.2  # factors drawn in [1 - JITTER, 1 + JITTER]
@@ -146,6 +150,37 @@ def hflip(
         Fm = _FLIP.to(poses)
         poses = Fm @ poses @ Fm
     return flip(images), K, flip(depth), flip(motion), poses
+
+
+def yaw_matrix(angle: float) -> Tensor:
+    """[4,4] camera turning by `angle` radians about its y axis (down in KITTI's frame)."""
+    c, s = float(np.cos(angle)), float(np.sin(angle))
+    return torch.tensor([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0],
+                         [0.0, 0.0, 0.0, 1.0]])
+
+
+def rotate_sources(
+    images: Tensor, K: Tensor, angles: list[float], *, poses: Tensor | None = None
+) -> tuple[Tensor, Tensor | None]:
+    """Turn the camera of source s (images[1 + s]) by angles[s] radians of yaw.
+
+    images [1+S,3,H,W] (target first, left as it is), K [3,3], poses [S,4,4] T_src_from_tgt.
+    Returns (images, poses) with poses[s] <- T_new_from_old poses[s].
+    """
+    images = images.clone()
+    poses = None if poses is None else poses.clone()
+    h, w = images.shape[-2:]
+    ones = images.new_ones(1, 1, h, w)
+    for s, angle in enumerate(angles):
+        if angle == 0.0:
+            continue
+        R = yaw_matrix(angle).to(images)
+        # I_new(p) = I_old(K R^-1 K^-1 p): warp the old view with T_old_from_new = R^-1
+        images[1 + s], _ = inverse_warp(images[1 + s][None], ones, R.T[None], K[None].to(images),
+                                        padding_mode="border")
+        if poses is not None:
+            poses[s] = R.to(poses) @ poses[s]
+    return images, poses
 
 
 def color_jitter(images: Tensor, brightness: float, contrast: float, saturation: float) -> Tensor:
