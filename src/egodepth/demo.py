@@ -1,7 +1,7 @@
 """`egodepth demo`: the whole chain on a small synthetic world, on a CPU, in minutes.
 
-Renders a world in both KITTI layouts, prepares its training drives, trains bf_attention
-(the paper's full model) for a step budget, evaluates depth (Eigen protocol) and pose
+Renders a world in both KITTI layouts, prepares its training drives, trains the `cpu_small`
+preset (the attention variant) for a step budget, evaluates depth (Eigen protocol) and pose
 (snippet ATE) on the held-out drive, and writes report.md / report.html beside two trivial
 baselines, so a reader sees whether anything was learned.
 """

@@ -1,6 +1,9 @@
-# cpu_small: the full model (bf_attention) sized for a 2-core CPU and the recommended preset:
-# half-width networks, 64x208 inputs (half the paper's 128x416), a short schedule. Same
-# losses as the paper; override the variant with variant=baseline etc. Measured on the
+# cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant (the best
+# of the four here; `egodepth reproduce --seeds 0 1 2`, 1500 steps: AbsRel 0.232 +- 0.012,
+# snippet ATE 0.027 +- 0.003, where bf_attention gets 0.432 / 0.135: the backward-forward
+# loss loses the translation at this budget), half-width networks, 64x208 inputs (half the
+# paper's 128x416), a short schedule. Same losses as the paper; override the variant with
+# variant=bf_attention etc. Measured on the
 # `make demo` world after 1000 steps (snippet ATE on its held-out drive; straight ahead at
 # constant velocity scores 0.042), README "What the learning study found":
 # - loss.normalize_depth (Wang et al. 2018), translation output scale 0.1: with SfMLearner's
@@ -21,7 +24,7 @@
 #   as the only way to the turn: held-out yaw gain 0.25 / 0.09 -> 0.37 / 0.71, snippet ATE
 #   0.032 / 0.040 -> 0.030 / 0.024 (baseline, seeds 0 / 1). Flip and scale-crop off: AbsRel
 #   0.299 +- 0.034 (3 seeds) -> 0.257 / 0.249. docs/learning.md, section 6.
-variant: bf_attention
+variant: attention
 model:
   width: 0.5
   rotation: euler
