@@ -1,6 +1,7 @@
 """Run the whole chain on a small synthetic world: render, prepare, train cpu_small (the
-attention variant) for --steps optimizer steps, evaluate depth and pose by the paper's protocols, and write report.md and
-report.html beside two trivial baselines (constant depth; zero / constant-velocity motion).
+attention variant) for --steps optimizer steps, evaluate depth and pose by the paper's
+protocols, and write report.md and report.html beside two trivial baselines (constant depth;
+zero / constant-velocity motion).
 Rerunning with the same --out resumes where it stopped; --fresh starts over."""
 
 from __future__ import annotations
