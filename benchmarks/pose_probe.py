@@ -10,7 +10,8 @@ PoseNet and its optimizer train. --depth constant (every depth 1) or --depth CHE
 trained DispNet, frozen) ask how much worse depth slows the pose down. Every --every steps
 prints the least-squares gain and correlation of predicted on true motion (tx, tz, yaw) over
 80 validation snippets and 80 training snippets (unaugmented), as JSON.
-This is how docs/learning.md found that yaw, unlike forward speed, takes PoseNet ~1400 steps.
+Both sets come from the training drives (docs/learning.md, sections 2 and 6): the probe
+measures how fast PoseNet fits them, not how well it measures a turn on a new drive.
 """
 
 from __future__ import annotations
