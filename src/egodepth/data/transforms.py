@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from egodepth.geometry import crop_intrinsics, inverse_warp, pose_vec_to_mat, scale_intrinsics
+from egodepth.geometry import crop_intrinsics, inverse_warp, scale_intrinsics
 
 MAX_SCALE = 1.15  # SfMLearner's random zoom range [1, 1.15]
 JITTER = 0.2  # factors drawn in [1 - JITTER, 1 + JITTER]
@@ -152,31 +152,34 @@ def hflip(
     return flip(images), K, flip(depth), flip(motion), poses
 
 
+def yaw_matrix(angle: float) -> Tensor:
+    """[4,4] camera turning by `angle` radians about its y axis (down in KITTI's frame)."""
+    c, s = float(np.cos(angle)), float(np.sin(angle))
+    return torch.tensor([[c, 0.0, s, 0.0], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, 0.0],
+                         [0.0, 0.0, 0.0, 1.0]])
+
+
 def rotate_sources(
     images: Tensor, K: Tensor, angles: list[float], *, poses: Tensor | None = None
 ) -> tuple[Tensor, Tensor | None]:
-    """Turn the camera of source s (images[1 + s]) by angles[s] radians of yaw (about its y
-    axis, down in KITTI's frame).
+    """Turn the camera of source s (images[1 + s]) by angles[s] radians of yaw.
 
     images [1+S,3,H,W] (target first, left as it is), K [3,3], poses [S,4,4] T_src_from_tgt.
     Returns (images, poses) with poses[s] <- T_new_from_old poses[s].
     """
     images = images.clone()
     poses = None if poses is None else poses.clone()
-    turned = [s for s, angle in enumerate(angles) if angle != 0.0]
-    if not turned:
-        return images, poses
-    vec = torch.zeros(len(turned), 6)
-    vec[:, 4] = torch.tensor([angles[s] for s in turned])
-    R = pose_vec_to_mat(vec, "axis_angle").to(images)  # T_new_from_old, [n,4,4]
     h, w = images.shape[-2:]
-    idx = torch.tensor(turned) + 1
-    # I_new(p) = I_old(K R^-1 K^-1 p): warp the old views with T_old_from_new = R^-1 = R^T
-    images[idx], _ = inverse_warp(images[idx], images.new_ones(len(turned), 1, h, w),
-                                  R.transpose(1, 2), K.to(images).expand(len(turned), 3, 3),
-                                  padding_mode="border")
-    if poses is not None:
-        poses[idx - 1] = R.to(poses) @ poses[idx - 1]
+    ones = images.new_ones(1, 1, h, w)
+    for s, angle in enumerate(angles):
+        if angle == 0.0:
+            continue
+        R = yaw_matrix(angle).to(images)
+        # I_new(p) = I_old(K R^-1 K^-1 p): warp the old view with T_old_from_new = R^-1
+        images[1 + s], _ = inverse_warp(images[1 + s][None], ones, R.T[None], K[None].to(images),
+                                        padding_mode="border")
+        if poses is not None:
+            poses[s] = R.to(poses) @ poses[s]
     return images, poses
 
 
