@@ -18,6 +18,7 @@ from egodepth.errors import InputError
 VARIANTS = ("baseline", "bf", "attention", "bf_attention")
 ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 SMOOTHNESS = ("edge_aware", "second_order")
+BF_INPUTS = ("swap", "mirror")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -42,6 +43,11 @@ class LossConfig:
     bf_weight: float = 0.1  # lambda_bf: backward-forward consistency, paper eq. (BF)
     # weight of the translation column inside L_bf (1 = the paper's plain entrywise sum)
     bf_translation_weight: float = 1.0
+    # the backward pass's PoseNet input (DepthPoseSystem.backward_poses): swap = the target
+    # and source s trade places; mirror = the same, then the source slots in reverse order,
+    # so I_t sits in the slot of the opposite time offset, the kind of motion that slot
+    # always answers
+    bf_input: str = "swap"
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
     # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);
@@ -176,6 +182,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_translation_weight", _at_least(0), "a number >= 0"),
+    ("loss.bf_input", lambda v: v in BF_INPUTS, f"one of {', '.join(BF_INPUTS)}"),
     ("loss.ssim_weight", _within(0, 1), "a number in [0, 1]"),
     ("loss.num_scales", _within(1, 4), "1, 2, 3 or 4 (DispNet's output scales)"),
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),

@@ -171,6 +171,22 @@ def test_backward_poses_swap_target_and_source():
     assert torch.allclose(out.T_tgt_from_src[:, 1], T1, atol=1e-6)
 
 
+def test_backward_poses_mirror_puts_the_target_at_the_opposite_offset():
+    system = tiny_system("bf")
+    system.cfg.loss.bf_input = "mirror"
+    batch = plane_scene(1, scale=2)
+    out = system(batch)
+    t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
+    net = system.pose_net
+    # source 0 (t-1): target slot <- I_{t-1}; I_t goes to slot 1 (offset +1), read there
+    T0 = net(s0, torch.stack([s1, t], 1)).T_src_from_tgt()[:, 1]
+    T1 = net(s1, torch.stack([t, s0], 1)).T_src_from_tgt()[:, 0]
+    assert torch.allclose(out.T_tgt_from_src[:, 0], T0, atol=1e-6)
+    assert torch.allclose(out.T_tgt_from_src[:, 1], T1, atol=1e-6)
+    system.cfg.loss.bf_input = "swap"
+    assert not torch.allclose(system(batch).T_tgt_from_src, out.T_tgt_from_src, atol=1e-6)
+
+
 @pytest.mark.parametrize("variant", ["baseline", "bf_attention"])
 def test_gradients_reach_both_networks(variant):
     system = tiny_system(variant)

@@ -106,24 +106,36 @@ class DepthPoseSystem(nn.Module):
         concatenation").
 
         For each source s the PoseNet input is the forward one with the target and source s
-        swapped: target slot <- I_s, source slot s <- I_t, the other slots unchanged. The
-        layout (target first, S source slots) stays PoseNet's, and output slot s is then
-        T_{I_t from I_s} = T_tgt_from_src for that source; the other slots are discarded.
-        The S swapped inputs run as one PoseNet call of batch B*S, without ExpNet.
+        swapped: target slot <- I_s, source slot s <- I_t, the other slots unchanged; output
+        slot s is then T_{I_t from I_s} = T_tgt_from_src for that source, the other slots
+        are discarded. The layout (target first, S source slots) stays PoseNet's.
+        With loss.bf_input=mirror the source slots are then put in reverse order and the
+        answer read from slot S-1-s. Sources come symmetric about the target (offsets
+        -h..-1, 1..h), so I_t then sits in the slot of offset -o_s, its true offset from
+        I_s. Why: slot s always holds a frame at offset o_s, and a PoseNet trained forwards
+        answers a swapped input with slot s's usual motion, not its inverse (measured on
+        trained checkpoints, docs/learning.md section 9); L_bf then has to teach it the
+        reverse and pulls the forward translations with it. Mirrored, a forward-trained
+        PoseNet already answers with nearly the inverse translation.
+        The S backward inputs run as one PoseNet call of batch B*S, without ExpNet.
         tgt: [B,3,H,W], srcs: [B,S,3,H,W].
         """
         b, s = srcs.shape[:2]
         swap = torch.eye(s, dtype=torch.bool, device=srcs.device).view(1, s, s, 1, 1, 1)
         # sw_srcs[b, k, j] = tgt if j == k else srcs[b, j]: [B,S(swap),S(slot),3,H,W]
         sw_srcs = torch.where(swap, tgt[:, None, None], srcs[:, None])
+        idx = torch.arange(s, device=srcs.device)
+        read = idx
+        if self.cfg.loss.bf_input == "mirror":
+            sw_srcs = sw_srcs.flip(2)
+            read = s - 1 - idx
         out = self.pose_net(
             srcs.reshape(b * s, *srcs.shape[2:]),
             sw_srcs.reshape(b * s, s, *srcs.shape[2:]),
             with_masks=False,
         )
         T_all = out.T_src_from_tgt(self.rotation).reshape(b, s, s, 4, 4)
-        idx = torch.arange(s, device=srcs.device)
-        return T_all[:, idx, idx]
+        return T_all[:, idx, read]
 
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
         """(log mean disparity - log of the sigmoid's middle)^2, averaged over images and
