@@ -63,9 +63,13 @@ class LossConfig:
     # warp with depth / its per-image mean (Wang et al., CVPR 2018): the translations then
     # come in units of the mean scene depth, so nothing rewards shrinking every depth
     normalize_depth: bool = False
-    # weight of (log mean disparity - log of the sigmoid's middle)^2: with normalize_depth the
-    # disparity's level is free and can drift into the cap; this holds it in the middle
+    # weight of (log mean disparity - log of the anchor level)^2: with normalize_depth the
+    # disparity's level is free and can drift into the cap; this holds it at
+    # beta + disparity_anchor_level * alpha (DispNet's disp = alpha sigmoid + beta). The
+    # nearest pixels of a scene have 2-3x the mean disparity (2.8x on the synthetic worlds),
+    # so a level of 1/4 leaves them room below the cap and 1/2 does not
     disparity_anchor: float = 0.0
+    disparity_anchor_level: float = 0.5
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -188,6 +192,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),
     ("loss.smooth_scale_decay", _above(0), "a number > 0"),
     ("loss.disparity_anchor", _at_least(0), "a number >= 0"),
+    ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),

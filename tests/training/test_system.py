@@ -294,3 +294,10 @@ def test_disparity_anchor_is_zero_in_the_sigmoids_middle_and_grows_towards_the_c
     assert float(at_cap.terms["disparity_anchor"]) == pytest.approx(4 * math.log(9.9 / 5.01) ** 2)
     plain = DepthPoseSystem(middle, pose, Config(variant="baseline"))(batch)
     assert "disparity_anchor" not in plain.terms
+    cfg.loss.disparity_anchor_level = 0.25  # zero at 0.01 + 10 / 4 instead
+    quarter = FixedDisp(1 / 2.51)
+    quarter.alpha, quarter.beta = 10.0, 0.01
+    at_quarter = DepthPoseSystem(quarter, pose, cfg)(batch)
+    assert float(at_quarter.terms["disparity_anchor"]) == pytest.approx(0.0, abs=1e-10)
+    at_mid = DepthPoseSystem(middle, pose, cfg)(batch)
+    assert float(at_mid.terms["disparity_anchor"]) == pytest.approx(4 * math.log(5.01 / 2.51) ** 2)

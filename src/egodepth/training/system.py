@@ -138,12 +138,12 @@ class DepthPoseSystem(nn.Module):
         return T_all[:, idx, read]
 
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
-        """(log mean disparity - log of the sigmoid's middle)^2, averaged over images and
+        """(log mean disparity - log of the anchor level)^2, averaged over images and
         summed over scales. With loss.normalize_depth every other term ignores the disparity's
         overall level, so this moves only that level, away from the cap where DispNet's
         sigmoid has no gradient left."""
-        mid = self.disp_net.beta + self.disp_net.alpha / 2
-        return sum(((d.mean((1, 2, 3)).log() - math.log(mid)) ** 2).mean() for d in disps)
+        level = self.disp_net.beta + self.disp_net.alpha * self.cfg.loss.disparity_anchor_level
+        return sum(((d.mean((1, 2, 3)).log() - math.log(level)) ** 2).mean() for d in disps)
 
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
