@@ -45,9 +45,10 @@ class LossConfig:
     bf_translation_weight: float = 1.0
     # the backward pass's PoseNet input (DepthPoseSystem.backward_poses): swap = the target
     # and source s trade places; mirror = the same, then the source slots in reverse order,
-    # so I_t sits in the slot of the opposite time offset, the kind of motion that slot
-    # always answers
-    bf_input: str = "swap"
+    # so I_t sits in the slot of its true time offset from I_s. Both are the paper's
+    # "changing the order of the concatenation"; with swap the BF variants lost their
+    # translation and collapsed (docs/learning.md section 9)
+    bf_input: str = "mirror"
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
     # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);

@@ -160,6 +160,7 @@ def test_terms_and_total_follow_eq_full(variant, terms):
 
 def test_backward_poses_swap_target_and_source():
     system = tiny_system("bf")
+    system.cfg.loss.bf_input = "swap"
     batch = plane_scene(1, scale=2)
     out = system(batch)
     t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
@@ -172,8 +173,7 @@ def test_backward_poses_swap_target_and_source():
 
 
 def test_backward_poses_mirror_puts_the_target_at_the_opposite_offset():
-    system = tiny_system("bf")
-    system.cfg.loss.bf_input = "mirror"
+    system = tiny_system("bf")  # mirror is the default
     batch = plane_scene(1, scale=2)
     out = system(batch)
     t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
