@@ -37,6 +37,13 @@ loss:
   ssim_weight: 0.0
   num_scales: 4
   normalize_depth: true
+  # Hold the mean disparity at a quarter of the sigmoid's range. Under normalize_depth its
+  # level is free and drifts; the nearest road rows (2.8x the mean disparity) then reach the
+  # cap, where the sigmoid has no gradient (baseline: 8-12 % of pixels there after 1500
+  # steps). Baseline seeds 0 / 1: cap 11.5 / 12.0 % -> 0 / 0 %, AbsRel 0.293 / 0.289 ->
+  # 0.278 / 0.276, snippet ATE 0.032 / 0.028 -> 0.035 / 0.026 (docs/learning.md section 10).
+  disparity_anchor: 0.1
+  disparity_anchor_level: 0.25
 data:
   height: 64
   width: 208
