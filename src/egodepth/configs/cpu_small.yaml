@@ -1,7 +1,7 @@
-# cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant (the best
-# of the four here; `egodepth reproduce --seeds 0 1 2`, 1500 steps: AbsRel 0.232 +- 0.012,
-# snippet ATE 0.027 +- 0.003, where bf_attention gets 0.432 / 0.135: the backward-forward
-# loss loses the translation at this budget), half-width networks, 64x208 inputs (half the
+# cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant (with
+# bf_attention the best of the four here; `egodepth reproduce --seeds 0 1 2`, 1500 steps:
+# AbsRel 0.229 +- 0.007, snippet ATE 0.027 +- 0.003 for both, and attention skips the second
+# PoseNet pass of the backward-forward loss), half-width networks, 64x208 inputs (half the
 # paper's 128x416), a short schedule. Same losses as the paper; override the variant with
 # variant=bf_attention etc. Measured on the
 # `make demo` world after 1000 steps (snippet ATE on its held-out drive; straight ahead at
