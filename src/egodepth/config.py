@@ -67,7 +67,7 @@ class LossConfig:
     # weight of (log mean disparity - log of the anchor level)^2: with normalize_depth the
     # disparity's level is free and can drift into the cap; this holds it at
     # beta + disparity_anchor_level * alpha (DispNet's disp = alpha sigmoid + beta). The
-    # nearest pixels of a scene have 2-3x the mean disparity (2.8x on the synthetic worlds),
+    # nearest pixels of a scene have 2-3x the mean disparity (2.8x on the demo's world),
     # so a level of 1/4 leaves them room below the cap and 1/2 does not
     disparity_anchor: float = 0.0
     disparity_anchor_level: float = 0.5
