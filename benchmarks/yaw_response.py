@@ -21,13 +21,15 @@ import torch
 from egodepth.checkpoint import load_models
 from egodepth.data import transforms
 from egodepth.data.dataset import SnippetDataset
+from egodepth.evaluation.motion import motion_vectors
 
 RATES_DEG = (-1.5, -0.75, 0.75, 1.5)
 
 
 def yaw_deg(T: torch.Tensor) -> torch.Tensor:
-    """Yaw (about the camera's y axis) of T [...,4,4] in degrees."""
-    return torch.rad2deg(torch.atan2(T[..., 0, 2], T[..., 2, 2]))
+    """Yaw of T [B,S,4,4] in degrees, as eval-pose's motion table measures it."""
+    yaw = motion_vectors(T.flatten(0, 1).double().numpy())[:, 3]
+    return torch.from_numpy(np.degrees(yaw)).view(T.shape[:2])
 
 
 def main() -> None:
