@@ -158,33 +158,32 @@ def test_terms_and_total_follow_eq_full(variant, terms):
         assert torch.equal(out.masks[:, 0], out.masks[:, 1])
 
 
-def test_backward_poses_swap_target_and_source():
+@pytest.mark.parametrize(
+    "mode, layouts",
+    [
+        # swap: target slot <- I_s, slot s <- I_t, the others in place; read slot s
+        ("swap", lambda t, s0, s1: [(s0, [t, s1], 0), (s1, [s0, t], 1)]),
+        # mirror: then the slots reversed, so I_t sits at offset -o_s; read slot S-1-s
+        ("mirror", lambda t, s0, s1: [(s0, [s1, t], 1), (s1, [t, s0], 0)]),
+    ],
+)
+def test_backward_poses_input_layout(mode, layouts):
+    system = tiny_system("bf", bf_input=mode)
+    batch = plane_scene(1, scale=2)
+    out = system(batch)
+    t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
+    for k, (target, sources, slot) in enumerate(layouts(t, s0, s1)):
+        T = system.pose_net(target, torch.stack(sources, 1)).T_src_from_tgt()[:, slot]
+        assert torch.allclose(out.T_tgt_from_src[:, k], T, atol=1e-6)
+
+
+def test_backward_poses_default_to_mirror_and_differ_from_swap():
     system = tiny_system("bf")
-    system.cfg.loss.bf_input = "swap"
+    assert system.cfg.loss.bf_input == "mirror"
     batch = plane_scene(1, scale=2)
-    out = system(batch)
-    t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
-    net = system.pose_net
-    # source 0: target slot <- I_{t-1}, slot 0 <- I_t; output slot 0 is T_tgt_from_src0
-    T0 = net(s0, torch.stack([t, s1], 1)).T_src_from_tgt()[:, 0]
-    T1 = net(s1, torch.stack([s0, t], 1)).T_src_from_tgt()[:, 1]
-    assert torch.allclose(out.T_tgt_from_src[:, 0], T0, atol=1e-6)
-    assert torch.allclose(out.T_tgt_from_src[:, 1], T1, atol=1e-6)
-
-
-def test_backward_poses_mirror_puts_the_target_at_the_opposite_offset():
-    system = tiny_system("bf")  # mirror is the default
-    batch = plane_scene(1, scale=2)
-    out = system(batch)
-    t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
-    net = system.pose_net
-    # source 0 (t-1): target slot <- I_{t-1}; I_t goes to slot 1 (offset +1), read there
-    T0 = net(s0, torch.stack([s1, t], 1)).T_src_from_tgt()[:, 1]
-    T1 = net(s1, torch.stack([t, s0], 1)).T_src_from_tgt()[:, 0]
-    assert torch.allclose(out.T_tgt_from_src[:, 0], T0, atol=1e-6)
-    assert torch.allclose(out.T_tgt_from_src[:, 1], T1, atol=1e-6)
+    mirrored = system(batch).T_tgt_from_src
     system.cfg.loss.bf_input = "swap"
-    assert not torch.allclose(system(batch).T_tgt_from_src, out.T_tgt_from_src, atol=1e-6)
+    assert not torch.allclose(system(batch).T_tgt_from_src, mirrored, atol=1e-6)
 
 
 @pytest.mark.parametrize("variant", ["baseline", "bf_attention"])
