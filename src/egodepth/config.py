@@ -19,6 +19,7 @@ VARIANTS = ("baseline", "bf", "attention", "bf_attention")
 ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 SMOOTHNESS = ("edge_aware", "second_order")
 BF_INPUTS = ("swap", "mirror")
+MULTISCALES = ("downsample", "upsample")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -51,6 +52,10 @@ class LossConfig:
     bf_input: str = "mirror"
     ssim_weight: float = 0.0  # 0 = pure L1 as in the paper; 0.85 = monodepth2's mix
     num_scales: int = 4  # disparity scales in the photometric and smoothness losses
+    # where L_p of a coarse scale is computed: downsample = the images and K brought down to
+    # the disparity's size (SfMLearner, the paper); upsample = the disparity (and mask)
+    # brought up to the input size and warped there (monodepth2, "full-res multi-scale")
+    multiscale: str = "downsample"
     # edge_aware: first-order, edge-aware, on disparity / its mean (monodepth2);
     # second_order: SfmLearner-Pytorch's unnormalised second-order term on the disparity
     smoothness: str = "edge_aware"
@@ -190,6 +195,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.bf_input", lambda v: v in BF_INPUTS, f"one of {', '.join(BF_INPUTS)}"),
     ("loss.ssim_weight", _within(0, 1), "a number in [0, 1]"),
     ("loss.num_scales", _within(1, 4), "1, 2, 3 or 4 (DispNet's output scales)"),
+    ("loss.multiscale", lambda v: v in MULTISCALES, f"one of {', '.join(MULTISCALES)}"),
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),
     ("loss.smooth_scale_decay", _above(0), "a number > 0"),
     ("loss.disparity_anchor", _at_least(0), "a number >= 0"),

@@ -197,6 +197,37 @@ def test_gradients_reach_both_networks(variant):
         assert any("gates" in n for n, _ in system.named_parameters())
 
 
+def test_upsampled_scales_compare_at_the_input_size():
+    """loss.multiscale=upsample: every scale's disparity is warped at the input size, so a
+    constant disparity gives each of the 4 scales the finest scale's L_p exactly, where
+    downsampled scales see the coarser images' larger interpolation residual."""
+    batch = plane_scene()
+
+    def photometric(multiscale, num_scales=4, pose=TRUE_POSES):
+        cfg = Config(variant="baseline")
+        cfg.loss.multiscale, cfg.loss.num_scales = multiscale, num_scales
+        out = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(pose), cfg)(batch)
+        return float(out.terms["photometric"])
+
+    finest = photometric("upsample", num_scales=1)
+    assert finest == pytest.approx(photometric("downsample", num_scales=1), rel=1e-6)
+    assert photometric("upsample") == pytest.approx(4 * finest, rel=1e-5)
+    assert photometric("downsample") > 2 * photometric("upsample")
+    wrong_pose = TRUE_POSES.clone()
+    wrong_pose[:, 0] += 0.2
+    assert photometric("upsample", pose=wrong_pose) > 20 * photometric("upsample")
+
+
+@pytest.mark.parametrize("variant", ["baseline", "attention"])
+def test_upsampled_scales_train_every_scale_and_mask(variant):
+    system = tiny_system(variant, multiscale="upsample")
+    out = system(plane_scene(1, scale=2))
+    out.total.backward()
+    assert out.warped.shape[-2:] == (H // 2, W // 2)
+    for name, p in system.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
 @pytest.mark.parametrize("variant", ["baseline", "bf", "attention", "bf_attention"])
 def test_adam_steps_lower_the_loss(variant):
     system = tiny_system(variant)

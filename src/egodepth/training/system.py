@@ -198,13 +198,21 @@ class DepthPoseSystem(nn.Module):
             smooth = tgt32.new_zeros(())
             reg = tgt32.new_zeros(())
             finest = None
+            upsample = lw.multiscale == "upsample"
             for k in range(lw.num_scales):
                 disp = disps[k]
                 h, w = disp.shape[-2:]
-                tgt_k = _resize(tgt32, (h, w))
+                tgt_k = tgt_p = _resize(tgt32, (h, w))  # tgt_p: the target L_p compares with
+                disp_warp = disp
+                if upsample and k > 0:  # warp at the input size: a coarse scale's L_p
+                    # then sees the same pixels as the finest (monodepth2, section 3.3)
+                    disp_warp = F.interpolate(disp, size=(H, W), mode="bilinear",
+                                              align_corners=False)
+                    h, w = H, W
+                    tgt_p = tgt32
                 srcs_k = _resize(srcs32.reshape(b * s, 3, H, W), (h, w))
                 K_k = scale_intrinsics(K32, w / W, h / H)
-                depth = 1.0 / disp
+                depth = 1.0 / disp_warp
                 if lw.normalize_depth:
                     depth = depth / depth.mean((2, 3), keepdim=True)
                 depth = depth.repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
@@ -213,18 +221,20 @@ class DepthPoseSystem(nn.Module):
                 )
                 warped = warped.reshape(b, s, 3, h, w)
                 valid = valid.reshape(b, s, 1, h, w)
-                error = photometric_error(tgt_k, warped, ssim_weight=lw.ssim_weight)
+                error = photometric_error(tgt_p, warped, ssim_weight=lw.ssim_weight)
                 mask = None
                 if scale_masks is not None:
                     mask = scale_masks[k]
-                    if mask.shape[-2:] != (h, w):
-                        raise ValueError(
-                            f"mask at scale {k}: expected {h}x{w}, got {list(mask.shape)}"
-                        )
+                    if mask.shape[-2:] != disp.shape[-2:]:
+                        raise ValueError(f"mask at scale {k}: expected "
+                                         f"{list(disp.shape[-2:])}, got {list(mask.shape)}")
                     reg = reg + mask_regularizer(mask)
+                    if mask.shape[-2:] != (h, w):
+                        mask = F.interpolate(mask.flatten(0, 1), size=(h, w), mode="bilinear",
+                                             align_corners=False).reshape(*mask.shape[:3], h, w)
                 if lw.min_reprojection:
                     photo = photo + self._min_reprojection_loss(
-                        error, valid, mask, tgt_k, srcs_k.reshape(b, s, 3, h, w)
+                        error, valid, mask, tgt_p, srcs_k.reshape(b, s, 3, h, w)
                     )
                 else:
                     photo = photo + reduce_photometric(error, valid, mask,
