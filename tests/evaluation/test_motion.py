@@ -2,7 +2,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from egodepth.evaluation.motion import cap_fraction, motion_diagnostics, per_frame_motion
+from egodepth.evaluation.motion import (
+    cap_fraction,
+    diagnostics_table,
+    motion_diagnostics,
+    per_frame_motion,
+)
 
 
 def _drive(n=60, seed=0, yaw_gain=1.0, lateral=0.0, scale=1.0):
@@ -40,6 +45,26 @@ def test_a_known_yaw_gain_comes_out_at_any_translation_scale():
     h = d["heading_deg"]
     assert h["true"] == pytest.approx(np.degrees(yaw.sum()), rel=1e-9)
     assert h["ratio"] == pytest.approx(0.2, rel=1e-9)
+
+
+def test_a_yaw_offset_and_noise_come_apart():
+    """pred yaw = true + offset + zero-mean noise: the heading error is offset x frames."""
+    gt, yaw = _drive()
+    rng = np.random.default_rng(1)
+    noise = rng.standard_normal(len(yaw))
+    noise = 0.003 * (noise - noise.mean()) / noise.std()
+    pred = [np.eye(4)]
+    for i, g in enumerate(np.linalg.inv(gt[:-1]) @ gt[1:]):
+        rel = g.copy()
+        rel[:3, :3] = Rotation.from_rotvec([0.0, yaw[i] + 0.004 + noise[i], 0.0]).as_matrix()
+        pred.append(pred[-1] @ rel)
+    h = motion_diagnostics(np.stack(pred), gt)["heading_deg"]
+    assert h["offset_per_frame"] == pytest.approx(np.degrees(0.004), rel=1e-9)
+    assert h["noise_per_frame"] == pytest.approx(np.degrees(0.003), rel=1e-9)
+    assert h["predicted"] - h["true"] == pytest.approx(
+        h["offset_per_frame"] * len(yaw), rel=1e-9)
+    table = diagnostics_table({"03": motion_diagnostics(np.stack(pred), gt)})
+    assert "+0.229 ± 0.172" in table
 
 
 def test_faked_turning_shows_as_sideways_gain():
