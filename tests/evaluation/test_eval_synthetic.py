@@ -24,11 +24,17 @@ def test_velodyne_gt_matches_dense_depth_and_cli_dense_metrics(tmp_path):
     frames = D.parse_file_list(lines)
     dense, moving = D.read_dense_gt(root, frames[0])
     gt = D.gt_depth_for_frame(root, frames[0], "proj-z")
-    hit = (gt > 0) & (dense > 0)
+    # The protocol stores a point projecting to (u, v) at (round(u) - 1, round(v) - 1): the
+    # MATLAB devkit's 1-based index, kept by monodepth2's generate_depth_map and by us. The
+    # renderer's pixel centres are 0-based, so GT pixel (r, c) sees dense pixel (r+1, c+1).
+    g, d = gt[:-1, :-1], dense[1:, 1:]
+    hit = (g > 0) & (d > 0)
     assert hit.sum() > 50
-    # the scan's points land within half a pixel of the pixel centre (round(u) - 1)
-    rel = np.abs(gt[hit] - dense[hit]) / dense[hit]
-    assert np.median(rel) < 0.02
+    rel = np.abs(g[hit] - d[hit]) / d[hit]
+    assert np.median(rel) < 0.01
+    same = (gt > 0) & (dense > 0)
+    unshifted = np.abs(gt[same] - dense[same]) / dense[same]
+    assert np.median(unshifted) > 2 * np.median(rel)  # the one-pixel shift is real
     pred = np.stack([D.read_dense_gt(root, f)[0] for f in frames])
     pred = np.where(pred > 0, pred, 1.0).astype(np.float32)
     np.save(tmp_path / "pred.npy", pred)
