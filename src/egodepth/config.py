@@ -76,6 +76,10 @@ class LossConfig:
     # so a level of 1/4 leaves them room below the cap and 1/2 does not
     disparity_anchor: float = 0.0
     disparity_anchor_level: float = 0.5
+    # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
+    # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
+    # exactly as a turn does, and a PoseNet can take one for the other)
+    lateral_weight: float = 0.0
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -199,6 +203,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.smoothness", lambda v: v in SMOOTHNESS, f"one of {', '.join(SMOOTHNESS)}"),
     ("loss.smooth_scale_decay", _above(0), "a number > 0"),
     ("loss.disparity_anchor", _at_least(0), "a number >= 0"),
+    ("loss.lateral_weight", _at_least(0), "a number >= 0"),
     ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),

@@ -120,6 +120,7 @@ CASES: list[Case] = [
     Case("train-override-bf-input-unknown", _with_override("loss.bf_input=reverse")),
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),
     Case("train-override-multiscale-unknown", _with_override("loss.multiscale=full")),
+    Case("train-override-lateral-negative", _with_override("loss.lateral_weight=-1")),
     Case("train-resume-after-data-changed", _resume_after_data_changed),
     Case("train-resume-architecture-override", _resume_with_architecture_override),
     Case("train-resume-no-disp-net", _resume_from(lambda p: p.pop("disp_net"))),

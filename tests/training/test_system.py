@@ -197,6 +197,21 @@ def test_gradients_reach_both_networks(variant):
         assert any("gates" in n for n, _ in system.named_parameters())
 
 
+def test_lateral_term_is_the_sideways_share_and_pulls_only_sideways():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    cfg.loss.lateral_weight = 2.0
+    pose = TRUE_POSES.clone().requires_grad_(True)
+    out = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(pose), cfg)(batch)
+    t = pose_vec_to_mat(TRUE_POSES.double())[:, :3, 3]
+    expected = (t[:, 0] ** 2 / (t[:, 2] ** 2 + 1e-4)).mean()
+    assert out.terms["lateral"].item() == pytest.approx(float(expected), rel=1e-5)
+    out.terms["lateral"].backward()
+    assert pose.grad[:, 0].abs().min() > 0 and pose.grad[:, 2].abs().max() < 1e-6
+    plain = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), Config(variant="baseline"))
+    assert "lateral" not in plain(batch).terms
+
+
 def test_upsampled_scales_compare_at_the_input_size():
     """loss.multiscale=upsample: every scale's disparity is warped at the input size, so a
     constant disparity gives each of the 4 scales the finest scale's L_p exactly, where

@@ -71,6 +71,14 @@ class StepOutput:
     T_tgt_from_src: Tensor | None = None
 
 
+def _lateral_ratio(T: Tensor) -> Tensor:
+    """Mean of (tx / tz)^2 over T [B,S,4,4]: sideways motion for the forward motion. The
+    forward part is detached, so the term shrinks the sideways motion, never the forward."""
+    t = T[..., :3, 3]
+    tz = t[..., 2].detach()
+    return (t[..., 0] ** 2 / (tz**2 + 1e-4)).mean()
+
+
 def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
     """[N,C,H,W] -> [N,C,h,w] by area averaging (SfmLearner-Pytorch's downscaling)."""
     if tuple(x.shape[-2:]) == tuple(size):
@@ -248,6 +256,9 @@ class DepthPoseSystem(nn.Module):
             if lw.disparity_anchor > 0:
                 terms["disparity_anchor"] = self._disparity_anchor(disps)
                 total = total + lw.disparity_anchor * terms["disparity_anchor"]
+            if lw.lateral_weight > 0:
+                terms["lateral"] = _lateral_ratio(T_fwd)
+                total = total + lw.lateral_weight * terms["lateral"]
             if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
