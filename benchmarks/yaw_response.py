@@ -8,7 +8,9 @@ augmentation's homography), for r in +-0.75 and +-1.5. Prints, per source slot, 
 the change of PoseNet's yaw on the added angle r x offset (1 = it follows the extra turn
 fully), and the mean yaw PoseNet gives the unaltered snippets against the truth. A gain near 1
 with a held-out yaw that is still off (eval-pose) says PoseNet measures changes of turn but
-adds a place-dependent offset of its own (docs/learning.md, section 11).
+adds a place-dependent offset of its own (docs/learning.md, section 11). For a held-out
+drive, prepare it as the validation split (`egodepth prepare kitti-raw ... --test-scenes none
+--val-fraction 0 --val-sequences DRIVE`) and pass --split val (docs/learning.md, section 13).
 """
 
 from __future__ import annotations
