@@ -6,7 +6,7 @@ SfMLearner does:
   that scale (area resampling; K via `scale_intrinsics`), the sources are inverse-warped with
   depth = 1/disp_k, and the L1 error is weighted by the mask of that scale and averaged over
   valid pixels; summed over sources and scales. (SfMLearner's choice; monodepth2 instead
-  upsamples every disparity to full resolution.)
+  upsamples every disparity, and mask, to full resolution: loss.multiscale=upsample.)
   With loss.min_reprojection (off by default; monodepth2, not the paper) the sum over sources
   becomes the per-pixel minimum, and loss.automask also drops pixels that an unwarped source
   matches at least as well (`losses.min_reprojection`).
@@ -19,6 +19,8 @@ SfMLearner does:
   it alpha = 0 is a trivial minimum of the masked loss).
 - L_bf (eq. BF, bf variants): PoseNet run a second time with the roles swapped, see
   `DepthPoseSystem.backward_poses`.
+- Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
+  loss.normalize_depth) and loss.lateral_weight ((tx/tz)^2, a prior against sideways motion).
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
