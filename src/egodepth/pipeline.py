@@ -31,8 +31,10 @@ class World:
 
 
 def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], seed: int,
-               velo_azimuth_step: float = 0.08, progress: bool = True) -> World:
-    """Render (or reuse) a world in both KITTI layouts under `out`."""
+               velo_azimuth_step: float = 0.08, progress: bool = True,
+               test_drives: list[int] | None = None) -> World:
+    """Render (or reuse) a world in both KITTI layouts under `out` (test_drives: synthesize's
+    held-out drive indices, default the last quarter)."""
     from egodepth.synth import synthesize
 
     summary_path = out / "synth_summary.json"
@@ -41,7 +43,7 @@ def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], se
         # would double the render time and change the training set their reports describe.
         synthesize(out, layout="both", drives=drives, frames=frames, size=size, seed=seed,
                    velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress,
-                   stereo=False)
+                   stereo=False, test_drives=test_drives)
     s = json.loads(summary_path.read_text())
     if not s["test_sequences"]:
         raise InputError(f"{summary_path}: the world has no held-out test drive (drives >= 2)")

@@ -29,7 +29,8 @@ class ReproduceSettings:
     minutes: float = 0.0  # optional wall-time cap per run (0 = none; machine-dependent)
     seeds: list[int] = field(default_factory=lambda: [0])
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
-    drives: int = 6  # rendered drives; the last quarter is held out
+    drives: int = 6  # rendered drives; the last quarter is held out unless test_drives
+    test_drives: list[int] | None = None  # held-out drive indices (synthesize's test_drives)
     frames: int = 150
     render_size: tuple[int, int] = (416, 128)
     world_seed: int = 0  # one world for every variant and training seed
@@ -59,7 +60,7 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
     out = Path(s.out)
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
                                 size=s.render_size, seed=s.world_seed, velo_azimuth_step=0.16,
-                                progress=progress)
+                                progress=progress, test_drives=s.test_drives)
     runs = []
     for seed in s.seeds:
         for variant in s.variants:

@@ -584,3 +584,26 @@ def test_size_is_width_by_height_and_the_other_order_is_named(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "expected WIDTHxHEIGHT" in err and "Did you mean 416x128?" in err
     assert not (tmp_path / "p").exists()
+
+
+def test_chosen_test_drives_keep_each_drive_as_it_is(tmp_path):
+    """--test-drives picks the held-out drives; drive d renders the same in a larger world,
+    so a world of more drives can test on a smaller world's test drive."""
+    kw = dict(layout="both", frames=2, size=(32, 8), seed=5, velodyne=False, stereo=False)
+    small = synthesize(tmp_path / "s", drives=2, **kw)
+    big = synthesize(tmp_path / "b", drives=4, test_drives=[1], **kw)
+    assert small.test_sequences == ["01"] and big.test_sequences == ["01"]
+    assert big.test_drives == ["2011_09_26_drive_0002"]
+    scenes = (big.raw_root / "test_scenes_eigen.txt").read_text().split()
+    assert scenes == ["2011_09_26_drive_0002"]
+    img = "odometry/sequences/01/image_2/000001.png"
+    assert (tmp_path / "s" / img).read_bytes() == (tmp_path / "b" / img).read_bytes()
+    for bad in ([4], [0, 1, 2, 3], []):
+        with pytest.raises(InputError, match="test drives"):
+            synthesize(tmp_path / f"x{len(bad)}", drives=4, test_drives=bad, **kw)
+        assert not (tmp_path / f"x{len(bad)}").exists()
+    assert build_parser().parse_args(["synth", "--out", "x", "--test-drives", "3,5"]
+                                     ).test_drives == [3, 5]
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--out", str(tmp_path / "y"), "--test-drives", "a"])
+    assert exc.value.code == 2

@@ -12,6 +12,8 @@ from egodepth.demo import DEFAULT_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from egodepth.commands.synth import drive_indices
+
     parser.add_argument("--out", default="runs/reproduce", help="output folder")
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
                         help=f"training steps per variant and seed (default {DEFAULT_STEPS}, "
@@ -24,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drives", type=int, default=6)
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--world-seed", type=int, default=0, help="seed of the rendered world")
+    parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
+                        help="held-out drives, 0-based (default: the last quarter), e.g. "
+                        "--drives 8 --test-drives 3: the 4-drive world's test drive, 7 to "
+                        "train on")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
@@ -42,7 +48,7 @@ def run(args) -> int:
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
-        world_seed=args.world_seed, config=args.config,
+        world_seed=args.world_seed, test_drives=args.test_drives, config=args.config,
         overrides=list(args.overrides)))
     print(f"report: {md}  {html}")
     return 0

@@ -9,6 +9,7 @@ velodyne scans (measured at 416x128), half without.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from egodepth import sizes
@@ -23,6 +24,15 @@ def _size(text: str) -> tuple[int, int]:
     # it 10x horizontally, so it can only be a WIDTHxHEIGHT typed the other way round.
     sizes.check_orientation(w, h, *KITTI_SIZE, "the KITTI camera synth renders")
     return w, h
+
+
+def drive_indices(text: str) -> list[int]:
+    """'3' or '3,5' -> [3] / [3, 5] (argparse type: a bad value is a one-line error)."""
+    try:
+        return [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated drive indices like 3 or 3,5, got {text!r}") from None
 
 
 def add_arguments(parser) -> None:
@@ -53,6 +63,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads while rendering (default 1; 2 is faster only on "
                              "an otherwise idle 2-core machine)")
+    parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
+                        help="0-based drives (= sequence numbers) held out as the test split "
+                        "(default: the last quarter); drive I is the same in any world of "
+                        "the same --seed, whatever --drives")
     parser.add_argument("--force", action="store_true", help="write into a non-empty folder")
     parser.add_argument("--preview", action="store_true",
                         help="write OUT/synth_preview.png: frames, depth, motion masks")
@@ -72,7 +86,7 @@ def run(args) -> int:
         seed=args.seed, trajectory=args.trajectory, stereo=args.stereo, force=args.force,
         progress=True, velodyne=not args.no_velodyne, velo_azimuth_step=args.velo_azimuth_step,
         depth_png=args.depth_png, supersample=args.supersample, preview=args.preview,
-        threads=args.threads,
+        threads=args.threads, test_drives=args.test_drives,
     )
     for label, root in (("raw", s.raw_root), ("odometry", s.odometry_root)):
         if root is not None:

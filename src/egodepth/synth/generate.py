@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -59,6 +60,18 @@ class SynthSummary:
         return d
 
 
+def _test_drives(drives: int, test_drives: Sequence[int] | None) -> set[int]:
+    """The held-out drive indices: the last quarter by default, else `test_drives` checked."""
+    if test_drives is None:
+        n_test = 0 if drives < 2 else max(1, drives // 4)
+        return set(range(drives - n_test, drives))
+    held = {int(d) for d in test_drives}
+    if not held or not held <= set(range(drives)) or len(held) == drives:
+        raise InputError(f"test drives {sorted(held)}: expected indices in 0..{drives - 1} "
+                         "leaving at least one drive to train on")
+    return held
+
+
 def _check(layout, drives, frames, size, supersample, velo_azimuth_step):
     if layout not in LAYOUTS:
         raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
@@ -92,6 +105,7 @@ def synthesize(
     supersample: int = 1,
     preview: bool = False,
     threads: int = 1,
+    test_drives: Sequence[int] | None = None,
 ) -> SynthSummary:
     """Render `drives` drives of `frames` frames at `size` = (W, H) and write them.
 
@@ -101,6 +115,10 @@ def synthesize(
     i * frames); default procedural. stereo: render cameras 2 and 3 (KITTI raw has both;
     False renders camera 2 only). velo_azimuth_step: degrees between velodyne firings
     (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
+    test_drives: 0-based drive indices (= odometry sequence numbers) held out as the test
+    split; default the last quarter (at least one when drives >= 2). Each drive is drawn from
+    its own generator, so drive d is the same whatever the number of drives: an 8-drive
+    world holding out drive 3 tests on the 4-drive world's test drive with 7 to train on.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
     10x when another job holds a core, so one is the default.
@@ -116,15 +134,17 @@ def synthesize(
                            seed=seed, trajectory=trajectory, stereo=stereo, force=force,
                            progress=progress, velodyne=velodyne,
                            velo_azimuth_step=velo_azimuth_step, depth_png=depth_png,
-                           supersample=supersample, preview=preview)
+                           supersample=supersample, preview=preview, test_drives=test_drives)
     finally:
         torch.set_num_threads(previous)
 
 
 def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, force,
-                progress, velodyne, velo_azimuth_step, depth_png, supersample, preview):
+                progress, velodyne, velo_azimuth_step, depth_png, supersample, preview,
+                test_drives):
     out = Path(out)
     _check(layout, drives, frames, tuple(size), supersample, velo_azimuth_step)
+    held_out = _test_drives(drives, test_drives)
     size = (int(size[0]), int(size[1]))
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
@@ -147,7 +167,6 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
 
     rig = kitti_rig(size)
     cams = (2, 3) if stereo else (2,)
-    n_test = 0 if drives < 2 else max(1, drives // 4)
     summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
                            odometry_root=_abs(odo_root), frames=frames, size=size, seed=seed,
                            stereo=stereo, velodyne=velodyne)
@@ -175,7 +194,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         summary.drives.append(drive)
         summary.sequences.append(seq)
         static_lines += [f"{wr.DATE} {drive} {f:010d}\n" for f in static_frame_ids(T_cam[2])]
-        if d >= drives - n_test:
+        if d in held_out:
             summary.test_drives.append(drive[:-5])
             summary.test_sequences.append(seq)
         raw_dir = raw_root / wr.DATE / drive if raw_root is not None else None
