@@ -20,6 +20,7 @@ ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 SMOOTHNESS = ("edge_aware", "second_order")
 BF_INPUTS = ("swap", "mirror")
 MULTISCALES = ("downsample", "upsample")
+ZERO_REFERENCES = ("none", "rotation", "all")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -35,6 +36,10 @@ class ModelConfig:
     pose_rotation_scale: float = 0.01
     pose_zero_init: bool = False  # PoseNet's pose head starts at zero: every pose the identity
     pose_batch_norm: bool = False  # BatchNorm in PoseNet's encoder (SfMLearner has none)
+    # subtract PoseNet's answer to the snippet with every source replaced by the target (the
+    # identity's input): none (SfMLearner) | rotation | all. On a new drive PoseNet adds a
+    # place-dependent yaw offset of its own (docs/learning.md section 14).
+    pose_zero_reference: str = "none"
 
 
 @dataclass
@@ -192,6 +197,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.width", _above(0), "a number > 0"),
     ("model.pose_translation_scale", _above(0), "a number > 0"),
     ("model.pose_rotation_scale", _above(0), "a number > 0"),
+    ("model.pose_zero_reference", lambda v: v in ZERO_REFERENCES,
+     f"one of {', '.join(ZERO_REFERENCES)}"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),
     ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_weight", _at_least(0), "a number >= 0"),

@@ -121,6 +121,8 @@ CASES: list[Case] = [
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),
     Case("train-override-multiscale-unknown", _with_override("loss.multiscale=full")),
     Case("train-override-lateral-negative", _with_override("loss.lateral_weight=-1")),
+    Case("train-override-zero-reference-unknown",
+         _with_override("model.pose_zero_reference=yes")),
     Case("train-resume-after-data-changed", _resume_after_data_changed),
     Case("train-resume-architecture-override", _resume_with_architecture_override),
     Case("train-resume-no-disp-net", _resume_from(lambda p: p.pop("disp_net"))),

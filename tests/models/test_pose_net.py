@@ -110,3 +110,30 @@ def test_zero_initialised_head_predicts_the_identity_and_still_learns():
     assert torch.equal(out.pose_vec, torch.zeros_like(out.pose_vec))
     out.pose_vec.sum().backward()
     assert net.pose_pred.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("mode", ["rotation", "all"])
+def test_zero_reference_gives_the_identity_without_motion_and_keeps_the_rest(mode):
+    torch.manual_seed(0)
+    ref = PoseNet(num_sources=4, explainability=True, width=0.25)
+    net = PoseNet(num_sources=4, explainability=True, width=0.25, zero_reference=mode)
+    net.load_state_dict(ref.state_dict())
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 4, 3, 32, 96)
+    still = net(tgt, tgt.unsqueeze(1).repeat(1, 4, 1, 1, 1)).pose_vec
+    plain_still = ref(tgt, tgt.unsqueeze(1).repeat(1, 4, 1, 1, 1)).pose_vec
+    assert plain_still[..., 3:].abs().min() > 0  # without it, the place alone answers
+    assert torch.allclose(still[..., 3:], torch.zeros_like(still[..., 3:]), atol=1e-7)
+    a, b = ref(tgt, srcs), net(tgt, srcs)
+    kept = 3 if mode == "rotation" else 0
+    assert torch.allclose(b.pose_vec[..., :kept], a.pose_vec[..., :kept], atol=1e-6)
+    assert torch.allclose(b.pose_vec, a.pose_vec - torch.cat(
+        [torch.zeros_like(plain_still[..., :kept]), plain_still[..., kept:]], -1), atol=1e-6)
+    for m, n in zip(a.exp_masks, b.exp_masks, strict=True):  # masks see the real input only
+        assert torch.allclose(m, n, atol=1e-6)
+    b.pose_vec.sum().backward()
+    assert net.encoder[0][0].weight.grad.abs().sum() > 0
+    cfg = Config()
+    cfg.model.pose_zero_reference = mode
+    assert build_pose_net(cfg).zero_reference == mode
+    with pytest.raises(ValueError, match="zero_reference"):
+        PoseNet(zero_reference="yes")

@@ -31,6 +31,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         rotation_scale=cfg.model.pose_rotation_scale,
         zero_init_head=cfg.model.pose_zero_init,
         batch_norm=cfg.model.pose_batch_norm,
+        zero_reference=cfg.model.pose_zero_reference,
     )
 
 

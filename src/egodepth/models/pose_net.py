@@ -8,6 +8,12 @@ S * POSE_DIMS[rotation] channels, averaged over space and scaled by 0.01 (SfMLea
 translation and rotation scales can be set apart, see ModelConfig), so a fresh network
 predicts near-identity motion.
 
+zero_reference (off in SfMLearner and the paper): PoseNet also answers the same target with
+every source replaced by the target itself, whose true motion is the identity, and that
+answer is subtracted (from the rotations, or from all six numbers). Whatever the network says
+about the place alone then cancels, and a snippet without motion gives exactly the identity.
+Both inputs go through the encoder as one batch of 2B.
+
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
 1/8, 1/4, 1/2, 1/1 sizes as DispNet's disparities. Each mask is sigmoid of one logit per
@@ -22,6 +28,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from egodepth.config import ZERO_REFERENCES
 from egodepth.geometry.pose import POSE_DIMS, pose_vec_to_mat
 from egodepth.models.blocks import (
     check_image,
@@ -59,7 +66,8 @@ class PoseNet(nn.Module):
     def __init__(self, *, num_sources: int = 2, explainability: bool = False,
                  width: float = 1.0, rotation: str = "euler",
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
-                 zero_init_head: bool = False, batch_norm: bool = False):
+                 zero_init_head: bool = False, batch_norm: bool = False,
+                 zero_reference: str = "none"):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -72,6 +80,11 @@ class PoseNet(nn.Module):
                 f"translation_scale, rotation_scale: expected > 0, got {translation_scale}, "
                 f"{rotation_scale}"
             )
+        if zero_reference not in ZERO_REFERENCES:
+            raise ValueError(
+                f"zero_reference: expected one of {ZERO_REFERENCES}, got {zero_reference!r}"
+            )
+        self.zero_reference = zero_reference
         self.num_sources = num_sources
         self.translation_scale = translation_scale
         self.rotation_scale = rotation_scale
@@ -114,12 +127,19 @@ class PoseNet(nn.Module):
             raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
         x = normalize_image(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
         inp = x
+        if self.zero_reference != "none":
+            x = torch.cat([x, normalize_image(tgt.repeat(1, 1 + s, 1, 1))])
         feats = []
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
         pose = self.pose_pred(feats[6]).mean((2, 3))
-        pose = pose.reshape(b, s, self.pose_dims)
+        pose = pose.reshape(-1, s, self.pose_dims)
+        if self.zero_reference != "none":
+            pose, still = pose[:b], pose[b:]
+            first = 0 if self.zero_reference == "all" else 3
+            pose = torch.cat([pose[..., :first], pose[..., first:] - still[..., first:]], -1)
+            feats = [f[:b] for f in feats]
         pose_vec = torch.cat(
             [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
         )
