@@ -6,6 +6,8 @@ trivial motions, and when (issue #11: the paper presets at 128x416 over their fi
 
 Trains in chunks of --every steps (resume is exact, so the chunks are one run), and after
 each chunk scores the checkpoint on the world's held-out drive with eval-depth / eval-pose.
+Rerunning the same command continues: a chunk already scored prints its saved line
+(eval_STEPS/curve.json); a chunk cut short (Ctrl-C, SIGTERM) stops the script unscored.
 Prints one JSON object per chunk: steps, AbsRel, the fraction of disparities at the cap
 (collapse), snippet ATE beside zero motion and constant velocity, yaw gain/correlation and
 the heading change. A step budget, not wall time, so the curve is the same on any machine.
@@ -45,15 +47,21 @@ def main() -> None:
                                       height=cfg0.data.height, width=cfg0.data.width)
     run = out / f"{a.preset}_seed{a.seed}"
     for steps in range(a.every, a.steps + 1, a.every):
+        ev = run / f"eval_{steps}"
+        if (ev / "curve.json").is_file():
+            print((ev / "curve.json").read_text().strip(), flush=True)
+            continue
         cfg = load_config(preset_path(a.preset), [*a.overrides, f"train.max_steps={steps}",
                                               f"train.seed={a.seed}"])
         cfg.data.root = str(prepared)
-        train(cfg, run, resume=(run / "last.pt").is_file(), progress=False)
-        ev = run / f"eval_{steps}"
+        result = train(cfg, run, resume=(run / "last.pt").is_file(), progress=False)
+        if result.stopped_by != "steps" or result.steps != steps:
+            raise SystemExit(f"{run}: training stopped at step {result.steps} "
+                             f"({result.stopped_by}), not {steps}; rerun to continue")
         shutil.rmtree(ev, ignore_errors=True)
         m = pipeline.evaluate_checkpoint(run / "last.pt", world, ev, name=a.preset)
         motion = next(iter(m["pose"]["sequences"].values()))["motion"]
-        print(json.dumps({
+        line = json.dumps({
             "preset": a.preset, "steps": steps, "abs_rel": m["depth"]["mean"]["abs_rel"],
             "disparity_at_cap": m["depth"].get("disparity_at_cap"),
             "constant_depth_abs_rel": base["constant depth"]["depth"]["mean"]["abs_rel"],
@@ -63,7 +71,9 @@ def main() -> None:
             "yaw_gain": motion["axes"]["yaw"]["gain"],
             "yaw_correlation": motion["axes"]["yaw"]["correlation"],
             "heading_deg": motion["heading_deg"],
-        }), flush=True)
+        })
+        (ev / "curve.json").write_text(line + "\n")
+        print(line, flush=True)
 
 
 if __name__ == "__main__":
