@@ -53,3 +53,22 @@ def test_demo_budget_is_steps_and_the_same_seed_gives_the_same_numbers(tmp_path,
     for seq, r in a[2].items():
         assert b[2][seq]["snippet"]["ate_mean"] == pytest.approx(r["snippet"]["ate_mean"],
                                                                  rel=1e-6)
+
+
+def test_an_interrupted_demo_resumes_instead_of_scoring_the_cut_short_run(
+        tmp_path, monkeypatch, one_thread):
+    from egodepth.training import trainer
+
+    def interrupted(cfg, out_dir, **kw):
+        return trainer.TrainResult(steps=2, best_checkpoint=None, last_checkpoint=None,
+                                   stopped_by="interrupt")
+
+    monkeypatch.setattr(trainer, "train", interrupted)
+    s = DemoSettings(out=tmp_path / "demo", steps=4, drives=2, frames=12,
+                     render_size=(104, 32), velo_azimuth_step=1.0,
+                     overrides=["data.height=32", "data.width=104", "model.width=0.25",
+                                "data.num_workers=0"])
+    with pytest.raises(KeyboardInterrupt):
+        run_demo(s, progress=False)
+    assert not (s.out / "run" / "done.json").exists()
+    assert not (s.out / "eval" / "model").exists()

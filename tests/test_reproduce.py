@@ -1,5 +1,7 @@
 from pathlib import Path
 
+import pytest
+
 from egodepth.pipeline import World
 from egodepth.reproduce import VariantRun, report
 
@@ -60,3 +62,21 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     row = "| baseline | 2.0 ± 1.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | 25.0 ± 5.0° |"
     assert row in md
     assert "true 50.0°" in md
+
+
+def test_an_interrupted_run_is_neither_scored_nor_marked_done(tmp_path, monkeypatch):
+    from egodepth import pipeline, reproduce
+    from egodepth.config import Config
+    from egodepth.training import trainer
+
+    def interrupted(cfg, out_dir, **kw):
+        return trainer.TrainResult(steps=7, best_checkpoint=None, last_checkpoint=None,
+                                   stopped_by="interrupt")
+
+    scored = []
+    monkeypatch.setattr(trainer, "train", interrupted)
+    monkeypatch.setattr(pipeline, "evaluate_checkpoint", lambda *a, **k: scored.append(a))
+    with pytest.raises(KeyboardInterrupt):
+        reproduce._train_and_score(Config(), None, tmp_path / "attention_seed0", False)
+    assert not (tmp_path / "attention_seed0" / "train.json").exists()  # a rerun resumes
+    assert scored == []

@@ -74,6 +74,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     run_dir = out / "run"
     if not (run_dir / "done.json").is_file():
         result = train(cfg, run_dir, resume=(run_dir / "last.pt").is_file(), progress=progress)
+        if result.stopped_by == "interrupt":  # not done: a rerun resumes from last.pt
+            raise KeyboardInterrupt
         (run_dir / "done.json").write_text(
             f'{{"steps": {result.steps}, "stopped_by": "{result.stopped_by}"}}\n'
         )

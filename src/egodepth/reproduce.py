@@ -87,6 +87,10 @@ def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
         t0 = time.perf_counter()
         result = train(cfg, folder / "run", resume=(folder / "run" / "last.pt").is_file(),
                        progress=progress)
+        if result.stopped_by == "interrupt":
+            # Not done: scoring it, or marking it done, would report a cut-short run as the
+            # full budget; a rerun resumes from last.pt.
+            raise KeyboardInterrupt
         done.write_text(json.dumps({"steps": result.steps,
                                     "train_s": time.perf_counter() - t0}) + "\n")
     info = json.loads(done.read_text())
