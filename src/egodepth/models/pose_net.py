@@ -12,7 +12,8 @@ zero_reference (off in SfMLearner and the paper): PoseNet also answers the same 
 every source replaced by the target itself, whose true motion is the identity, and that
 answer is subtracted (from the rotations, or from all six numbers). Whatever the network says
 about the place alone then cancels, and a snippet without motion gives exactly the identity.
-Both inputs go through the encoder as one batch of 2B.
+Both inputs go through the encoder as one batch of 2B (with batch_norm they share its
+statistics).
 
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
