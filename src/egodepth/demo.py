@@ -49,7 +49,6 @@ def _relpath(path: Path, start: Path) -> str:
 
 def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     from egodepth.config import load_config, preset_path
-    from egodepth.training.trainer import train
 
     out = Path(s.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -73,9 +72,7 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     t0 = time.perf_counter()
     run_dir = out / "run"
     if not (run_dir / "done.json").is_file():
-        result = train(cfg, run_dir, resume=(run_dir / "last.pt").is_file(), progress=progress)
-        if result.stopped_by == "interrupt":  # not done: a rerun resumes from last.pt
-            raise KeyboardInterrupt
+        result = pipeline.train_run(cfg, run_dir, progress=progress)
         (run_dir / "done.json").write_text(
             f'{{"steps": {result.steps}, "stopped_by": "{result.stopped_by}"}}\n'
         )

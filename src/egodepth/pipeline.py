@@ -63,6 +63,21 @@ def prepare_world(world: World, out: Path, *, height: int, width: int) -> Path:
     return out
 
 
+def train_run(cfg, run_dir: Path, *, progress: bool = True):
+    """Train `cfg` into `run_dir`, resuming from its last.pt if there is one.
+
+    A run stopped by Ctrl-C or SIGTERM raises KeyboardInterrupt instead of returning: the
+    caller would otherwise score it, or mark it done, as if it had trained its full budget,
+    and a rerun would never resume it.
+    """
+    from egodepth.training.trainer import train
+
+    result = train(cfg, run_dir, resume=(run_dir / "last.pt").is_file(), progress=progress)
+    if result.stopped_by == "interrupt":
+        raise KeyboardInterrupt
+    return result
+
+
 def _cli(*argv: str) -> None:
     from egodepth.cli import main
 

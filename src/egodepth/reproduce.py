@@ -80,17 +80,11 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
 
 def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
     from egodepth.models import build_disp_net, build_pose_net
-    from egodepth.training.trainer import train
 
     done = folder / "train.json"
     if not done.is_file():
         t0 = time.perf_counter()
-        result = train(cfg, folder / "run", resume=(folder / "run" / "last.pt").is_file(),
-                       progress=progress)
-        if result.stopped_by == "interrupt":
-            # Not done: scoring it, or marking it done, would report a cut-short run as the
-            # full budget; a rerun resumes from last.pt.
-            raise KeyboardInterrupt
+        result = pipeline.train_run(cfg, folder / "run", progress=progress)
         done.write_text(json.dumps({"steps": result.steps,
                                     "train_s": time.perf_counter() - t0}) + "\n")
     info = json.loads(done.read_text())
