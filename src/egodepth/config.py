@@ -101,7 +101,11 @@ class AugmentConfig:
     # motion instead of measuring it; the same target with another frame gap (the motion
     # scales) or played backwards (it inverts) makes recalling useless.
     max_stride: int = 1  # frame gap drawn in 1..max_stride for each snippet (1 = always 1)
-    reverse: bool = False  # half the snippets with their sources in reverse time order
+    reverse: bool = False  # some snippets with their sources in reverse time order
+    # How often `reverse` plays a snippet backwards. At 0.5 the place says nothing about the
+    # sign of its motion, but the direction of travel must then be read from the images too,
+    # and in a sharp turn it can be read wrong (docs/learning.md, section 16).
+    reverse_probability: float = 0.5
     # An extra turn: each source re-rendered as if the camera had turned at a rate drawn in
     # [-yaw_rate_deg, yaw_rate_deg] degrees a frame (a homography, exact for any depth), so
     # the same place comes with many yaw rates and only comparing the frames gives the turn.
@@ -215,6 +219,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),
+    ("data.augment.reverse_probability", _within(0, 1), "a probability in [0, 1]"),
     ("data.augment.yaw_rate_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("optim.lr", _above(0), "a number > 0"),
     ("optim.beta1", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),

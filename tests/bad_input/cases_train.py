@@ -116,6 +116,8 @@ CASES: list[Case] = [
     Case("train-override-width-0", _with_override("model.width=0")),
     Case("train-override-max-steps-negative", _with_override("train.max_steps=-5")),
     Case("train-override-yaw-rate-negative", _with_override("data.augment.yaw_rate_deg=-1")),
+    Case("train-override-reverse-probability",
+         _with_override("data.augment.reverse_probability=1.5")),
     Case("train-override-stride-0", _with_override("data.augment.max_stride=0")),
     Case("train-override-bf-input-unknown", _with_override("loss.bf_input=reverse")),
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),

@@ -249,6 +249,18 @@ def test_temporal_augmentation_gaps_and_order_keep_the_warp_aligned(tmp_path):
     assert gaps == {1, 2}
 
 
+@pytest.mark.parametrize("probability", [0.0, 0.25, 1.0])
+def test_reverse_probability_sets_how_often_a_snippet_plays_backwards(tmp_path, probability):
+    ds = SnippetDataset(make_prepared(tmp_path), height=H, width=W,
+                        augment=AugmentConfig(scale_crop=False, flip=False, color_jitter=False,
+                                              reverse=True, reverse_probability=probability))
+    torch.manual_seed(0)
+    draws = 200
+    backwards = sum(int(ds[1]["gt_T_src_from_tgt"][0, 2, 3] < 0) for _ in range(draws))
+    # slot 0 is frame t-1 forwards (tz = +0.4) and t+1 backwards (tz = -0.4)
+    assert abs(backwards / draws - probability) < 0.08
+
+
 @pytest.mark.parametrize("angle", [0.03, -0.05])
 def test_extra_yaw_is_exact_with_its_pose(tmp_path, angle):
     """A source turned by rotate_sources still warps onto the target with the new pose, and

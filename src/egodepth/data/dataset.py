@@ -168,8 +168,9 @@ class SnippetDataset(Dataset):
 
     def _temporal_offsets(self, index: int, offsets: list[int], draw: int) -> list[int]:
         """The source offsets after augment.max_stride / augment.reverse: a frame gap drawn
-        among those that fit inside the sequence, and half the time the reverse order. A
-        stream of its own (the 1 in the seed), so the spatial draws stay what they were."""
+        among those that fit inside the sequence, and with augment.reverse_probability the
+        reverse order. A stream of its own (the 1 in the seed), so the spatial draws stay
+        what they were."""
         aug = self.augment
         if aug.max_stride <= 1 and not aug.reverse:
             return offsets
@@ -180,7 +181,7 @@ class SnippetDataset(Dataset):
                 if t - self.radius * k >= 0 and t + self.radius * k < frames]
         stride = int(rng.choice(fits))
         offsets = [o * stride for o in offsets]
-        if aug.reverse and rng.random() < 0.5:
+        if aug.reverse and rng.random() < aug.reverse_probability:
             offsets = offsets[::-1]
         return offsets
 
