@@ -40,6 +40,12 @@ class ModelConfig:
     # identity's input): none (SfMLearner) | rotation | all. On a new drive PoseNet adds a
     # place-dependent yaw offset of its own (docs/learning.md section 14).
     pose_zero_reference: str = "none"
+    # average PoseNet's rotations with its reading of the same snippet played backwards (the
+    # sources in reverse order; translations stay the forward reading's). A place cannot tell
+    # a rotation's sign in both orders, so only comparing the frames can; the reverse
+    # augmentation does the same for translations too and loses them in sharp turns
+    # (docs/learning.md section 16).
+    pose_reversed_rotation: bool = False
 
 
 @dataclass

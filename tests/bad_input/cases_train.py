@@ -125,6 +125,8 @@ CASES: list[Case] = [
     Case("train-override-lateral-negative", _with_override("loss.lateral_weight=-1")),
     Case("train-override-zero-reference-unknown",
          _with_override("model.pose_zero_reference=yes")),
+    Case("train-override-reversed-rotation-not-bool",
+         _with_override("model.pose_reversed_rotation=maybe")),
     Case("train-resume-after-data-changed", _resume_after_data_changed),
     Case("train-resume-architecture-override", _resume_with_architecture_override),
     Case("train-resume-no-disp-net", _resume_from(lambda p: p.pop("disp_net"))),

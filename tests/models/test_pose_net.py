@@ -137,3 +137,30 @@ def test_zero_reference_gives_the_identity_without_motion_and_keeps_the_rest(mod
     assert build_pose_net(cfg).zero_reference == mode
     with pytest.raises(ValueError, match="zero_reference"):
         PoseNet(zero_reference="yes")
+
+
+@pytest.mark.parametrize("zero_reference", ["none", "rotation"])
+def test_reversed_rotation_reads_both_orders_the_same_and_keeps_the_translation(zero_reference):
+    torch.manual_seed(0)
+    kw = dict(num_sources=4, explainability=True, width=0.25, zero_reference=zero_reference,
+              translation_scale=1.0, rotation_scale=1.0)  # outputs of order 1e-3, not 1e-5
+    ref, net = PoseNet(**kw), PoseNet(**kw, reversed_rotation=True)
+    net.load_state_dict(ref.state_dict())
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 4, 3, 32, 96)
+    a, b, back = ref(tgt, srcs), net(tgt, srcs), net(tgt, srcs.flip(1))
+    # the same frames in either order get the same rotations, slot by slot
+    assert torch.allclose(back.pose_vec[..., 3:].flip(1), b.pose_vec[..., 3:], atol=1e-7)
+    assert (a.pose_vec[..., 3:] - b.pose_vec[..., 3:]).abs().max() > 1e-4
+    # they are the mean of the forward and the backward reading
+    plain_back = ref(tgt, srcs.flip(1)).pose_vec[..., 3:].flip(1)
+    mean = (a.pose_vec[..., 3:] + plain_back) / 2
+    # (with zero_reference both readings carry the same reference, so it is taken once)
+    assert torch.allclose(b.pose_vec[..., 3:], mean, atol=1e-7)
+    assert torch.allclose(b.pose_vec[..., :3], a.pose_vec[..., :3], atol=1e-7)
+    for m, n in zip(a.exp_masks, b.exp_masks, strict=True):  # masks see the forward input only
+        assert torch.allclose(m, n, atol=1e-7)
+    b.pose_vec[..., 3:].sum().backward()
+    assert net.encoder[0][0].weight.grad.abs().sum() > 0
+    cfg = Config()
+    cfg.model.pose_reversed_rotation = True
+    assert build_pose_net(cfg).reversed_rotation

@@ -32,6 +32,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         zero_init_head=cfg.model.pose_zero_init,
         batch_norm=cfg.model.pose_batch_norm,
         zero_reference=cfg.model.pose_zero_reference,
+        reversed_rotation=cfg.model.pose_reversed_rotation,
     )
 
 

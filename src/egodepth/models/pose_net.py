@@ -15,6 +15,13 @@ about the place alone then cancels, and a snippet without motion gives exactly t
 Both inputs go through the encoder as one batch of 2B (with batch_norm they share its
 statistics).
 
+reversed_rotation (off in SfMLearner and the paper): PoseNet also reads the snippet with its
+sources in reverse order, whose slot s then holds the frame of forward slot S-1-s, and the
+rotations are the mean of both readings (translations: the forward one). A network that
+recalls a place's turn instead of measuring it gives the two readings opposite signs there.
+It joins the same encoder batch; with zero_reference, each reading is taken less the
+reference's answer for the slots it was read from.
+
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
 1/8, 1/4, 1/2, 1/1 sizes as DispNet's disparities. Each mask is sigmoid of one logit per
@@ -68,7 +75,7 @@ class PoseNet(nn.Module):
                  width: float = 1.0, rotation: str = "euler",
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
                  zero_init_head: bool = False, batch_norm: bool = False,
-                 zero_reference: str = "none"):
+                 zero_reference: str = "none", reversed_rotation: bool = False):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -86,6 +93,7 @@ class PoseNet(nn.Module):
                 f"zero_reference: expected one of {ZERO_REFERENCES}, got {zero_reference!r}"
             )
         self.zero_reference = zero_reference
+        self.reversed_rotation = reversed_rotation
         self.num_sources = num_sources
         self.translation_scale = translation_scale
         self.rotation_scale = rotation_scale
@@ -128,19 +136,30 @@ class PoseNet(nn.Module):
             raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
         x = normalize_image(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
         inp = x
+        extra = []  # inputs that join the encoder batch, in this order
+        if self.reversed_rotation:
+            backwards_in = torch.cat([tgt, srcs.flip(1).reshape(b, s * 3, h, w)], 1)
+            extra.append(normalize_image(backwards_in))
         if self.zero_reference != "none":
-            x = torch.cat([x, normalize_image(tgt.repeat(1, 1 + s, 1, 1))])
+            extra.append(normalize_image(tgt.repeat(1, 1 + s, 1, 1)))
+        x = torch.cat([x, *extra]) if extra else x
         feats = []
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
-        pose = self.pose_pred(feats[6]).mean((2, 3))
-        pose = pose.reshape(-1, s, self.pose_dims)
+        feats = [f[:b] for f in feats]
+        answers = list(self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims).split(b))
+        pose = answers.pop(0)
+        if self.reversed_rotation:
+            backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
+            pose = torch.cat([pose[..., :3], (pose[..., 3:] + backwards[..., 3:]) / 2], -1)
         if self.zero_reference != "none":
-            pose, still = pose[:b], pose[b:]
+            still = answers.pop(0)
+            if self.reversed_rotation:  # each reading less the reference of its own slots
+                still = torch.cat([still[..., :3], (still[..., 3:] + still[..., 3:].flip(1)) / 2],
+                                  -1)
             first = 0 if self.zero_reference == "all" else 3
             pose = torch.cat([pose[..., :first], pose[..., first:] - still[..., first:]], -1)
-            feats = [f[:b] for f in feats]
         pose_vec = torch.cat(
             [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
         )
