@@ -147,9 +147,11 @@ class PoseNet(nn.Module):
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
-        feats = [f[:b] for f in feats]
-        answers = list(self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims).split(b))
-        pose = answers.pop(0)
+        pose = self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims)
+        answers = []
+        if extra:  # (kept off the plain path, so an exported graph keeps a free batch size)
+            feats = [f[:b] for f in feats]
+            pose, *answers = pose.split(b)
         if self.reversed_rotation:
             backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
             pose = torch.cat([pose[..., :3], (pose[..., 3:] + backwards[..., 3:]) / 2], -1)
