@@ -154,7 +154,7 @@ def test_reversed_rotation_reads_both_orders_the_same_and_keeps_the_translation(
     # they are the mean of the forward and the backward reading
     plain_back = ref(tgt, srcs.flip(1)).pose_vec[..., 3:].flip(1)
     mean = (a.pose_vec[..., 3:] + plain_back) / 2
-    # (with zero_reference both readings carry the same reference, so it is taken once)
+    # (with zero_reference, ref's two readings each carry the reference of their own slots)
     assert torch.allclose(b.pose_vec[..., 3:], mean, atol=1e-7)
     assert torch.allclose(b.pose_vec[..., :3], a.pose_vec[..., :3], atol=1e-7)
     for m, n in zip(a.exp_masks, b.exp_masks, strict=True):  # masks see the forward input only
