@@ -68,6 +68,11 @@ class PoseOutput:
         return pose_vec_to_mat(self.pose_vec.float(), rotation or self.rotation)
 
 
+def _mean_rotations(pose: Tensor, other: Tensor) -> Tensor:
+    """[..., D] pose vectors [t, r]: pose's translations, the mean of both rotations."""
+    return torch.cat([pose[..., :3], (pose[..., 3:] + other[..., 3:]) / 2], -1)
+
+
 class PoseNet(nn.Module):
     """(tgt [B,3,H,W], srcs [B,S,3,H,W]) in [0,1] -> PoseOutput with S = num_sources."""
 
@@ -154,12 +159,11 @@ class PoseNet(nn.Module):
             pose, *answers = pose.split(b)
         if self.reversed_rotation:
             backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
-            pose = torch.cat([pose[..., :3], (pose[..., 3:] + backwards[..., 3:]) / 2], -1)
+            pose = _mean_rotations(pose, backwards)
         if self.zero_reference != "none":
             still = answers.pop(0)
             if self.reversed_rotation:  # each reading less the reference of its own slots
-                still = torch.cat([still[..., :3], (still[..., 3:] + still[..., 3:].flip(1)) / 2],
-                                  -1)
+                still = _mean_rotations(still, still.flip(1))
             first = 0 if self.zero_reference == "all" else 3
             pose = torch.cat([pose[..., :first], pose[..., first:] - still[..., first:]], -1)
         pose_vec = torch.cat(
