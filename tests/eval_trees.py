@@ -65,8 +65,8 @@ def build_kitti_raw(tmp_path: Path):
 
 
 def build_kitti_odometry(tmp_path: Path):
-    """tmp_path/odom with sequence 09 of 30 frames (images 64x128); returns (root, poses
-    [30,4,4])."""
+    """tmp_path/odom with sequence 09 of 30 frames (images 64x128) and its calib.txt;
+    returns (root, poses [30,4,4])."""
     from egodepth.data.kitti_odometry import write_poses
 
     root = tmp_path / "odom"
@@ -84,6 +84,8 @@ def build_kitti_odometry(tmp_path: Path):
     G[:, 0, 3] = np.cumsum(np.sin(yaw)) * 0.8
     write_poses(root / "poses" / "09.txt", G)
     (seq / "times.txt").write_text("".join(f"{0.1 * i:e}\n" for i in range(n)))
+    P = "100 0 63.5 {} 0 100 31.5 0 0 0 1 0"
+    (seq / "calib.txt").write_text("".join(f"P{c}: {P.format(-5.0 * c)}\n" for c in range(4)))
     for i in range(n):
         img = (rng.random((64, 128, 3)) * 255).astype(np.uint8)
         Image.fromarray(img).save(seq / "image_2" / f"{i:06d}.png")

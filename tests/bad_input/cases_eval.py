@@ -178,6 +178,13 @@ def pose_out_is_a_file(tmp_path: Path) -> Call:
                 keep=[out])
 
 
+def pose_refine_without_checkpoint(tmp_path: Path) -> Call:
+    """Refinement needs a DispNet's depth; snippet files have none."""
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out) + ["--refine-steps", "5"],
+                names="--refine-steps", keep=[pred, out])
+
+
 def pose_gt_with_nan(tmp_path: Path) -> Call:
     (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
     poses = root / "poses" / "09.txt"
@@ -300,6 +307,7 @@ CASES: list[Case] = [
     Case("eval-pose snippet with 7 numbers a line", _bad_snippet(
         lambda lines: [" ".join(line.split()[:7]) for line in lines])),
     Case("eval-pose snippet not text", pose_snippet_not_text),
+    Case("eval-pose --refine-steps without a checkpoint", pose_refine_without_checkpoint),
     Case("eval-pose GT pose with NaN", pose_gt_with_nan),
     Case("eval-pose times.txt with NaN", pose_time_nan),
     Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),

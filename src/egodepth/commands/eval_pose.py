@@ -38,6 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--name", default="egodepth", help="method name in the table")
+    parser.add_argument(
+        "--refine-steps", type=int, default=0,
+        help="test-time refinement: Adam steps on each snippet's photometric loss with the "
+        "checkpoint's depth (default 0: PoseNet's raw output, the paper's protocol)")
+    parser.add_argument("--refine-lr", type=float, default=1e-3,
+                        help="Adam's rate for --refine-steps (pose-vector units)")
+    parser.add_argument("--refine-what", choices=("rotation", "pose"), default="rotation",
+                        help="what refinement moves: the rotations (PoseNet's translations "
+                        "kept) or the whole pose")
 
 
 def run(args) -> int:
@@ -52,6 +61,11 @@ def run(args) -> int:
         raise InputError(f"{root}: KITTI odometry folder not found")
     if args.batch_size < 1:
         raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
+    if args.refine_steps < 0 or not args.refine_lr > 0:
+        raise InputError(f"--refine-steps {args.refine_steps} --refine-lr {args.refine_lr}: "
+                         "expected steps >= 0 and a rate > 0")
+    if args.refine_steps and not args.checkpoint:
+        raise InputError("--refine-steps: needs --checkpoint (the depth comes from its DispNet)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
     out = output_dir(args.out)
 
@@ -60,8 +74,8 @@ def run(args) -> int:
         from egodepth.inference import load_networks, resolve_device
 
         device = resolve_device(args.device)
-        _, pose_net, cfg = load_networks(args.checkpoint, device)
-        nets = (pose_net, cfg, device)
+        disp_net, pose_net, cfg = load_networks(args.checkpoint, device)
+        nets = (pose_net, cfg, device, disp_net)
 
     # Every sequence is read and scored before anything is written, so a bad file in the
     # last sequence leaves an earlier run's results in --out as they were.
@@ -74,6 +88,7 @@ def run(args) -> int:
         "trajectory": "chained relative poses, Sim(3) Umeyama alignment (evo), "
         "KITTI t_err/r_err over 100..800 m (devkit calcSequenceErrors)",
         "chaining": P.CHAINING,
+        "refinement": _refinement(args),
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
     rmse_rows: dict = {}
@@ -102,7 +117,7 @@ def run(args) -> int:
     )
     t3 = trajectory_table(traj_rows)
     t4 = diagnostics_table({seq: summary["sequences"][seq]["motion"] for seq in sequences})
-    chaining = f"Trajectory chaining: {P.CHAINING}."
+    chaining = f"Trajectory chaining: {P.CHAINING}. Poses: {_refinement(args)}."
     (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n\n" + chaining + "\n\n" + t4 + "\n")
     print("KITTI odometry, snippet ATE (SfMLearner protocol), metres, mean ± std")
     print(t2)
@@ -162,16 +177,54 @@ def _predicted_snippets(root: Path, seq: str, n: int, args, nets) -> dict:
     from egodepth.data.kitti_odometry import image_paths
     from egodepth.evaluation._net import predict_middle_poses
 
-    pose_net, cfg, device = nets
+    pose_net, cfg, device, disp_net = nets
     paths = image_paths(root, seq, 2)
     if len(paths) != n:
         raise InputError(f"{paths[0].parent if paths else root / 'sequences' / seq}: "
                          f"{len(paths)} images for {n} poses")
+    refine = None
+    if args.refine_steps:
+        refine = _refiner(root, seq, paths[0], nets, args)
     middle = predict_middle_poses(
         pose_net, paths, cfg.data.height, cfg.data.width, cfg.data.snippet_length,
-        cfg.model.rotation, device, args.batch_size,
+        cfg.model.rotation, device, args.batch_size, refine=refine,
     )
     return P.snippets_from_middle_poses(middle, n)
+
+
+def _refinement(args) -> str:
+    if not args.refine_steps:
+        return "PoseNet's raw output (the paper's protocol)"
+    moved = "rotations" if args.refine_what == "rotation" else "poses"
+    return (f"{moved} refined at test time, {args.refine_steps} Adam steps (rate "
+            f"{args.refine_lr:g}) on each snippet's photometric loss with the checkpoint's "
+            "depth (not the paper's protocol)")
+
+
+def _refiner(root: Path, seq: str, first_image: Path, nets, args):
+    """(tgt, srcs, PoseOutput) -> refined pose vectors, with camera 2's intrinsics (calib.txt
+    P2) scaled from the sequence's image size to the network's."""
+    import torch
+    from PIL import Image
+
+    from egodepth.data.kitti_odometry import read_odometry_calib
+    from egodepth.evaluation.refine import refine_poses
+    from egodepth.geometry import scale_intrinsics
+    from egodepth.training.system import DepthPoseSystem
+
+    pose_net, cfg, device, disp_net = nets
+    P2 = read_odometry_calib(root / "sequences" / seq / "calib.txt")["P2"]
+    with Image.open(first_image) as im:
+        w0, h0 = im.size
+    K = torch.from_numpy(P2[:, :3]).float()
+    K = scale_intrinsics(K, cfg.data.width / w0, cfg.data.height / h0).to(device)
+    system = DepthPoseSystem(disp_net, pose_net, cfg)
+
+    def refine(tgt, srcs, pose_out):
+        return refine_poses(system, tgt, srcs, K.expand(len(tgt), 3, 3), pose_out,
+                            steps=args.refine_steps, lr=args.refine_lr, what=args.refine_what)
+
+    return refine
 
 
 def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:

@@ -36,12 +36,14 @@ def predict_depths(
 
 def predict_middle_poses(
     pose_net, paths: Sequence[Path], height: int, width: int, snippet_length: int,
-    rotation: str, device, batch_size: int = 8, progress: bool = True,
+    rotation: str, device, batch_size: int = 8, progress: bool = True, refine=None,
 ) -> dict[int, dict[int, np.ndarray]]:
     """PoseNet on every middle frame t of a sequence: t -> {offset: T_{t+o from t} [4,4]}.
 
     Sources in time order without t (the Batch convention): offsets -h..-1, 1..h, h = L//2.
     Images are loaded through a sliding window, so memory does not grow with the sequence.
+    refine: None, or (tgt, srcs, PoseOutput) -> pose vectors [B,S,D] that replace PoseNet's
+    (`evaluation.refine.refine_poses` with the sequence's intrinsics).
     """
     import torch
     from tqdm import tqdm
@@ -63,12 +65,11 @@ def predict_middle_poses(
                 cache[k] = load_image(paths[k], height, width)
         tgt = np.stack([cache[t] for t in mids])
         srcs = np.stack([np.stack([cache[t + o] for o in offsets]) for t in mids])
-        with torch.no_grad():
-            res = pose_net(
-                torch.from_numpy(tgt).to(device), torch.from_numpy(srcs).to(device),
-                with_masks=False,
-            )
-            T = pose_vec_to_mat(res.pose_vec.double().cpu(), rotation).numpy()
+        tgt_t, srcs_t = torch.from_numpy(tgt).to(device), torch.from_numpy(srcs).to(device)
+        with torch.no_grad():  # ExpNet's masks only where refinement weights L_p with them
+            res = pose_net(tgt_t, srcs_t, with_masks=refine is not None)
+        vec = res.pose_vec if refine is None else refine(tgt_t, srcs_t, res)
+        T = pose_vec_to_mat(vec.detach().double().cpu(), rotation).numpy()
         for b, t in enumerate(mids):
             out[t] = {o: T[b, s] for s, o in enumerate(offsets)}
         bar.update(len(mids))

@@ -175,6 +175,76 @@ class DepthPoseSystem(nn.Module):
             mask = mask.gather(1, index)
         return reduce_photometric(best, keep, mask)
 
+    def scale_masks(self, disp_out, pose_out) -> list[Tensor] | None:
+        """The photometric mask of every scale, finest first, float32: the attention alpha of
+        the target [B,1,1,h,w] (shared by every source) or ExpNet's [B,S,1,h,w]; or None."""
+        if self.cfg.uses_attention:
+            return [a.float().unsqueeze(1) for a in disp_out.alpha_at_disp_scales()]
+        if pose_out.exp_masks is not None:
+            return [m.float().unsqueeze(2) for m in pose_out.exp_masks]
+        return None
+
+    def photometric(self, tgt: Tensor, srcs: Tensor, K: Tensor, disps: list[Tensor],
+                    T_src_from_tgt: Tensor, scale_masks: list[Tensor] | None,
+                    *, per_snippet: bool = False) -> tuple[Tensor, Tensor, tuple]:
+        """L_p summed over the scales, the masks' L_reg, and the finest scale's (warped,
+        error * valid, valid, mask), all float32. per_snippet: L_p as the sum of each
+        snippet's own L_p (its own valid-pixel means), so that one snippet's loss does not
+        depend on the others in the batch (test-time refinement); training averages over
+        the batch as SfMLearner does."""
+        b, s, _, H, W = srcs.shape
+        lw = self.cfg.loss
+        photo = tgt.new_zeros(())
+        reg = tgt.new_zeros(())
+        finest = None
+        upsample = lw.multiscale == "upsample"
+        for k in range(lw.num_scales):
+            disp = disps[k]
+            h, w = disp.shape[-2:]
+            tgt_p = _resize(tgt, (h, w))  # the target L_p compares with
+            disp_warp = disp
+            if upsample and k > 0:  # warp at the input size: a coarse scale's L_p
+                # then sees the same pixels as the finest (monodepth2, section 3.3)
+                disp_warp = F.interpolate(disp, size=(H, W), mode="bilinear",
+                                          align_corners=False)
+                h, w = H, W
+                tgt_p = tgt
+            srcs_k = _resize(srcs.reshape(b * s, 3, H, W), (h, w))
+            K_k = scale_intrinsics(K, w / W, h / H)
+            depth = 1.0 / disp_warp
+            if lw.normalize_depth:
+                depth = depth / depth.mean((2, 3), keepdim=True)
+            depth = depth.repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
+            warped, valid = inverse_warp(
+                srcs_k, depth, T_src_from_tgt.reshape(b * s, 4, 4), K_k.repeat_interleave(s, 0)
+            )
+            warped = warped.reshape(b, s, 3, h, w)
+            valid = valid.reshape(b, s, 1, h, w)
+            srcs_k = srcs_k.reshape(b, s, 3, h, w)
+            error = photometric_error(tgt_p, warped, ssim_weight=lw.ssim_weight)
+            mask = None
+            if scale_masks is not None:
+                mask = scale_masks[k]
+                if mask.shape[-2:] != disp.shape[-2:]:
+                    raise ValueError(f"mask at scale {k}: expected "
+                                     f"{list(disp.shape[-2:])}, got {list(mask.shape)}")
+                reg = reg + mask_regularizer(mask)
+                if mask.shape[-2:] != (h, w):
+                    mask = F.interpolate(mask.flatten(0, 1), size=(h, w), mode="bilinear",
+                                         align_corners=False).reshape(*mask.shape[:3], h, w)
+            parts = [slice(i, i + 1) for i in range(b)] if per_snippet else [slice(None)]
+            for j in parts:
+                m = None if mask is None else mask[j]
+                if lw.min_reprojection:
+                    photo = photo + self._min_reprojection_loss(
+                        error[j], valid[j], m, tgt_p[j], srcs_k[j])
+                else:
+                    photo = photo + reduce_photometric(error[j], valid[j], m,
+                                                       over_valid=lw.photometric_over_valid)
+            if k == 0:
+                finest = (warped, error * valid, valid, mask)
+        return photo, reg, finest
+
     def forward(self, batch: Batch) -> StepOutput:
         tgt, srcs, K = batch.tgt, batch.srcs, batch.K
         if tgt.dim() != 4 or tgt.shape[1] != 3:
@@ -195,63 +265,11 @@ class DepthPoseSystem(nn.Module):
             disps = [d.float() for d in disp_out.disps]
             attention = [a.float() for a in disp_out.attention]
             T_fwd = pose_out.T_src_from_tgt(self.rotation)
-            if self.cfg.uses_attention:
-                alphas = [a.float() for a in disp_out.alpha_at_disp_scales()]
-                scale_masks = [a.unsqueeze(1) for a in alphas]  # [B,1,1,h,w], every source
-            elif pose_out.exp_masks is not None:
-                scale_masks = [m.float().unsqueeze(2) for m in pose_out.exp_masks]  # [B,S,1,h,w]
-            else:
-                scale_masks = None
-
+            scale_masks = self.scale_masks(disp_out, pose_out)
+            photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd, scale_masks)
             lw = self.cfg.loss
-            photo = tgt32.new_zeros(())
-            smooth = tgt32.new_zeros(())
-            reg = tgt32.new_zeros(())
-            finest = None
-            upsample = lw.multiscale == "upsample"
-            for k in range(lw.num_scales):
-                disp = disps[k]
-                h, w = disp.shape[-2:]
-                tgt_k = tgt_p = _resize(tgt32, (h, w))  # tgt_p: the target L_p compares with
-                disp_warp = disp
-                if upsample and k > 0:  # warp at the input size: a coarse scale's L_p
-                    # then sees the same pixels as the finest (monodepth2, section 3.3)
-                    disp_warp = F.interpolate(disp, size=(H, W), mode="bilinear",
-                                              align_corners=False)
-                    h, w = H, W
-                    tgt_p = tgt32
-                srcs_k = _resize(srcs32.reshape(b * s, 3, H, W), (h, w))
-                K_k = scale_intrinsics(K32, w / W, h / H)
-                depth = 1.0 / disp_warp
-                if lw.normalize_depth:
-                    depth = depth / depth.mean((2, 3), keepdim=True)
-                depth = depth.repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
-                warped, valid = inverse_warp(
-                    srcs_k, depth, T_fwd.reshape(b * s, 4, 4), K_k.repeat_interleave(s, 0)
-                )
-                warped = warped.reshape(b, s, 3, h, w)
-                valid = valid.reshape(b, s, 1, h, w)
-                error = photometric_error(tgt_p, warped, ssim_weight=lw.ssim_weight)
-                mask = None
-                if scale_masks is not None:
-                    mask = scale_masks[k]
-                    if mask.shape[-2:] != disp.shape[-2:]:
-                        raise ValueError(f"mask at scale {k}: expected "
-                                         f"{list(disp.shape[-2:])}, got {list(mask.shape)}")
-                    reg = reg + mask_regularizer(mask)
-                    if mask.shape[-2:] != (h, w):
-                        mask = F.interpolate(mask.flatten(0, 1), size=(h, w), mode="bilinear",
-                                             align_corners=False).reshape(*mask.shape[:3], h, w)
-                if lw.min_reprojection:
-                    photo = photo + self._min_reprojection_loss(
-                        error, valid, mask, tgt_p, srcs_k.reshape(b, s, 3, h, w)
-                    )
-                else:
-                    photo = photo + reduce_photometric(error, valid, mask,
-                                                       over_valid=lw.photometric_over_valid)
-                smooth = smooth + self._smoothness(disp, tgt_k) / lw.smooth_scale_decay**k
-                if k == 0:
-                    finest = (warped, error * valid, valid, mask)
+            smooth = sum(self._smoothness(disps[k], _resize(tgt32, disps[k].shape[-2:]))
+                         / lw.smooth_scale_decay**k for k in range(lw.num_scales))
 
             terms = {"photometric": photo, "smoothness": smooth}
             total = photo + lw.smooth_weight * smooth
