@@ -16,7 +16,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     md = result.report_md.read_text()
     for expected in ("## Depth", "## Pose", "constant depth", "zero motion",
                      "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving",
-                     "heading change", "collapse detector"):
+                     "heading change", "collapse detector",
+                     "rotations refined at test time", "50 Adam steps"):
         assert expected in md
     assert "<table>" in result.report_html.read_text()
     # the numbers in the report are the eval commands' own metrics.json
@@ -24,6 +25,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     assert f"{depth['mean']['abs_rel']:.3f}" in md
     assert (s.out / "run" / "last.pt").is_file()
     assert isinstance(result.beats_baselines, bool) and result.verdict.startswith("depth:")
+    refined = json.loads((s.out / "eval" / "model" / "pose_refined" / "metrics.json").read_text())
+    assert f"{refined['sequences']['01']['snippet']['ate_mean']:.4f}" in result.verdict
 
     # a rerun reuses every stage (nothing is rendered, trained or scored again)
     stamp = (s.out / "run" / "last.pt").stat().st_mtime_ns
@@ -43,16 +46,19 @@ def test_demo_budget_is_steps_and_the_same_seed_gives_the_same_numbers(tmp_path,
         done = json.loads((out / "run" / "done.json").read_text())
         depth = json.loads((out / "eval" / "model" / "depth" / "metrics.json").read_text())
         pose = json.loads((out / "eval" / "model" / "pose" / "metrics.json").read_text())
-        return done, depth["mean"], pose["sequences"]
+        refined = json.loads((out / "eval" / "model" / "pose_refined" / "metrics.json")
+                             .read_text())
+        return done, depth["mean"], pose["sequences"], refined["sequences"]
 
     a, b = demo(tmp_path / "a"), demo(tmp_path / "b")
     assert a[0] == {"steps": 4, "stopped_by": "steps"}
     assert a[0] == b[0]
     for k, v in a[1].items():
         assert b[1][k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
-    for seq, r in a[2].items():
-        assert b[2][seq]["snippet"]["ate_mean"] == pytest.approx(r["snippet"]["ate_mean"],
-                                                                 rel=1e-6)
+    for part in (2, 3):  # PoseNet's output, and refined
+        for seq, r in a[part].items():
+            assert b[part][seq]["snippet"]["ate_mean"] == pytest.approx(
+                r["snippet"]["ate_mean"], rel=1e-6)
 
 
 def test_an_interrupted_demo_resumes_instead_of_scoring_the_cut_short_run(

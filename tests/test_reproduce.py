@@ -62,6 +62,15 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     row = "| baseline | 2.0 ± 1.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | 25.0 ± 5.0° |"
     assert row in md
     assert "true 50.0°" in md
+    assert "refined" not in md  # no refined rows unless every seed has them
+
+    for r, yaw, head in zip(runs, (0.9, 1.1), (45.0, 55.0), strict=True):
+        r.ate_refined, r.motion_refined = {"05": r.ate["05"] / 2}, motion(yaw, head)
+    md = report(runs, WORLD, baselines).markdown()
+    assert "| baseline, refined | 0.0100 ± 0.0000 |" in md
+    assert "| baseline, refined | 2.0 ± 1.0 % | 1.00 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | " \
+        "50.0 ± 5.0° |" in md
+    assert "not the paper's protocol" in md
 
 
 def test_an_interrupted_run_is_neither_scored_nor_marked_done(tmp_path, monkeypatch):

@@ -33,6 +33,7 @@ class DemoSettings:
     seed: int = 0
     config: str = "cpu_small"  # preset (or YAML path) to train with
     overrides: list[str] = field(default_factory=list)  # key=value on top of the preset
+    refine_steps: int = pipeline.REFINE_STEPS  # pose also with refined rotations (0 = not)
 
 
 @dataclass
@@ -81,7 +82,7 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     t0 = time.perf_counter()
     checkpoint = run_dir / "last.pt"
     model = pipeline.evaluate_checkpoint(checkpoint, world, out / "eval" / "model",
-                                         name=cfg.variant)
+                                         name=cfg.variant, refine_steps=s.refine_steps)
     baselines = pipeline.evaluate_trivial_baselines(world, out / "eval")
     timings["evaluate"] = time.perf_counter() - t0
 
@@ -92,7 +93,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
 
 
 def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
-    """Clearly better = at least 10 % lower AbsRel and 10 % lower mean snippet ATE."""
+    """Clearly better = at least 10 % lower AbsRel and 10 % lower mean snippet ATE, the ATE
+    of PoseNet's raw output (the paper's protocol); the refined one is said beside it."""
     abs_rel = model["depth"]["mean"]["abs_rel"]
     abs_rel_const = baselines["constant depth"]["depth"]["mean"]["abs_rel"]
     ate = pipeline.mean_ate(model)
@@ -104,7 +106,20 @@ def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
         f"pose: snippet ATE {ate:.4f} vs {ate_base:.4f} for the better trivial motion "
         f"({'better' if pose_ok else 'NOT clearly better'})"
     )
+    if "pose_refined" in model:
+        refined = pipeline.mean_ate(model, "pose_refined")
+        text += (f"; with rotations refined at test time, snippet ATE {refined:.4f} "
+                 f"({_heading(model['pose_refined'])})")
     return text, depth_ok and pose_ok
+
+
+def _heading(pose_metrics: dict) -> str:
+    """'heading 54.0° of 51.4°' for the first sequence, from eval-pose's motion diagnostics."""
+    m = next(iter(pose_metrics["sequences"].values())).get("motion")
+    if not m:
+        return "no ground-truth motion"
+    h = m["heading_deg"]
+    return f"heading {h['predicted']:.1f}° of {h['true']:.1f}°"
 
 
 def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
@@ -138,16 +153,24 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
 
     doc.heading("Pose (Table 2 layout; snippet ATE, SfMLearner protocol, metres)")
     rows = {cfg.variant: pipeline.snippet_ate(model)}
+    refined = f"{cfg.variant}, rotations refined at test time"
+    if "pose_refined" in model:
+        rows[refined] = pipeline.snippet_ate(model, "pose_refined")
     rows.update({name: pipeline.snippet_ate(baselines[name])
                  for name in ("zero motion", "constant velocity")})
     doc.table(pose_table(rows))
-    for seq, r in model["pose"]["sequences"].items():
-        m = r.get("motion")
-        if m:
-            yaw, h = m["axes"]["yaw"], m["heading_deg"]
-            doc.text(f"Sequence {seq}: yaw gain {yaw['gain']:.2f} (correlation "
-                     f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; heading "
-                     f"change {h['predicted']:.1f}° predicted, {h['true']:.1f}° true.")
+    for part, name in (("pose", "PoseNet's output"), ("pose_refined", refined)):
+        for seq, r in model.get(part, {}).get("sequences", {}).items():
+            m = r.get("motion")
+            if m:
+                yaw, h = m["axes"]["yaw"], m["heading_deg"]
+                doc.text(f"Sequence {seq}, {name}: yaw gain {yaw['gain']:.2f} (correlation "
+                         f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; "
+                         f"heading change {h['predicted']:.1f}° predicted, {h['true']:.1f}° "
+                         "true.")
+    if "pose_refined" in model:
+        doc.text(f"Refined: {model['pose_refined']['protocol']['refinement']}; the first row "
+                 "is the paper's protocol, PoseNet's raw output.")
     cap = model["depth"].get("disparity_at_cap")
     if cap is not None:
         doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "

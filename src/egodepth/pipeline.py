@@ -16,6 +16,11 @@ import numpy as np
 
 from egodepth.errors import InputError
 
+# Test-time rotation refinement of demo and reproduce (eval-pose --refine-steps): Adam steps
+# at eval-pose's rate 1e-3, by which the yaw has settled (demo world, held-out drive: yaw
+# gain 1.08 / 1.05 / 1.05 after 25 / 50 / 100 steps; docs/learning.md section 17).
+REFINE_STEPS = 50
+
 
 @dataclass
 class World:
@@ -86,15 +91,28 @@ def _cli(*argv: str) -> None:
         raise RuntimeError(f"egodepth {argv[0]} failed with exit code {code}")
 
 
-def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str) -> dict:
-    """eval-depth and eval-pose of a checkpoint on the world's test drives."""
+def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
+                        refine_steps: int = 0) -> dict:
+    """eval-depth and eval-pose of a checkpoint on the world's test drives; with
+    refine_steps also eval-pose --refine-steps into out/pose_refined (read_metrics's
+    "pose_refined")."""
     if not (out / "depth" / "metrics.json").is_file():
         _cli("eval-depth", "--checkpoint", checkpoint, "--kitti-raw", world.raw_root,
              "--files", world.test_files, "--out", out / "depth", "--name", name)
+    pose = ["eval-pose", "--checkpoint", checkpoint, "--kitti-odometry", world.odometry_root,
+            "--sequences", *world.test_sequences, "--name", name]
     if not (out / "pose" / "metrics.json").is_file():
-        _cli("eval-pose", "--checkpoint", checkpoint, "--kitti-odometry", world.odometry_root,
-             "--sequences", *world.test_sequences, "--out", out / "pose", "--name", name)
+        _cli(*pose, "--out", out / "pose")
+    if refine_steps and not _refined_with(out / "pose_refined", refine_steps):
+        _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps))
     return read_metrics(out)
+
+
+def _refined_with(folder: Path, steps: int) -> bool:
+    """Whether folder holds eval-pose results refined with this many steps."""
+    f = folder / "metrics.json"
+    return f.is_file() and f" {steps} Adam steps" in json.loads(f.read_text())["protocol"].get(
+        "refinement", "")
 
 
 def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:
@@ -140,22 +158,24 @@ def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:
 
 
 def read_metrics(folder: Path) -> dict:
-    """{"depth": eval-depth metrics.json, "pose": eval-pose metrics.json} where present."""
+    """{"depth": eval-depth metrics.json, "pose": eval-pose metrics.json, "pose_refined":
+    eval-pose --refine-steps metrics.json} where present."""
     out = {}
-    for part in ("depth", "pose"):
+    for part in ("depth", "pose", "pose_refined"):
         f = folder / part / "metrics.json"
         if f.is_file():
             out[part] = json.loads(f.read_text())
     return out
 
 
-def snippet_ate(metrics: dict) -> dict[str, tuple[float, float]]:
-    """sequence -> (mean, std) snippet ATE from an eval-pose metrics dict."""
+def snippet_ate(metrics: dict, part: str = "pose") -> dict[str, tuple[float, float]]:
+    """sequence -> (mean, std) snippet ATE from read_metrics's part "pose" (or
+    "pose_refined")."""
     return {
         seq: (r["snippet"]["ate_mean"], r["snippet"]["ate_std"])
-        for seq, r in metrics["pose"]["sequences"].items()
+        for seq, r in metrics[part]["sequences"].items()
     }
 
 
-def mean_ate(metrics: dict) -> float:
-    return float(np.mean([m for m, _ in snippet_ate(metrics).values()]))
+def mean_ate(metrics: dict, part: str = "pose") -> float:
+    return float(np.mean([m for m, _ in snippet_ate(metrics, part).values()]))

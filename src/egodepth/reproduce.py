@@ -4,7 +4,9 @@ All four variants (baseline, bf, attention, bf_attention) train with the same se
 and step budget on one rendered world; each is scored by eval-depth (Table 1 layout)
 and eval-pose (Table 2 layout) on the held-out drives, with model size and training time
 per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
-several seeds every number is reported as mean ± std over seeds.
+several seeds every number is reported as mean ± std over seeds. Pose is scored twice:
+PoseNet's raw output (the paper's protocol) and, unless refine_steps is 0, with its rotations
+refined at test time (`evaluation.refine`), each in rows of its own.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ class ReproduceSettings:
     world_seed: int = 0  # one world for every variant and training seed
     config: str = "cpu_small"
     overrides: list[str] = field(default_factory=list)
+    refine_steps: int = pipeline.REFINE_STEPS  # test-time rotation refinement (0 = raw output only)
 
 
 @dataclass
@@ -52,6 +55,8 @@ class VariantRun:
     attention: dict | None = None
     disparity_at_cap: float | None = None  # collapse detector (eval-depth)
     motion: dict | None = None  # first test sequence's eval-pose motion diagnostics
+    ate_refined: dict[str, float] | None = None  # the same with refined rotations
+    motion_refined: dict | None = None
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
@@ -71,14 +76,16 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
             prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
                                               width=cfg.data.width)
             cfg.data.root = str(prepared)
-            runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress))
+            runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
+                                         s.refine_steps))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)
     return doc.write(out)
 
 
-def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
+def _train_and_score(cfg, world, folder: Path, progress: bool,
+                     refine_steps: int = 0) -> VariantRun:
     from egodepth.models import build_disp_net, build_pose_net
 
     done = folder / "train.json"
@@ -89,8 +96,9 @@ def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
                                     "train_s": time.perf_counter() - t0}) + "\n")
     info = json.loads(done.read_text())
     metrics = pipeline.evaluate_checkpoint(folder / "run" / "last.pt", world, folder / "eval",
-                                           name=cfg.variant)
+                                           name=cfg.variant, refine_steps=refine_steps)
     nets = (build_disp_net(cfg), build_pose_net(cfg))
+    refined = metrics.get("pose_refined")
     params = sum(p.numel() for m in nets for p in m.parameters())
     return VariantRun(
         variant=cfg.variant, seed=cfg.train.seed, depth=metrics["depth"]["mean"],
@@ -98,8 +106,27 @@ def _train_and_score(cfg, world, folder: Path, progress: bool) -> VariantRun:
         parameters=params, train_s=info["train_s"], steps=info["steps"],
         attention=metrics["depth"].get("attention_motion"),
         disparity_at_cap=metrics["depth"].get("disparity_at_cap"),
-        motion=next(iter(metrics["pose"]["sequences"].values())).get("motion"),
+        motion=_first_motion(metrics["pose"]),
+        ate_refined=refined and {k: m for k, (m, _) in
+                                 pipeline.snippet_ate(metrics, "pose_refined").items()},
+        motion_refined=refined and _first_motion(refined),
     )
+
+
+def _first_motion(pose_metrics: dict) -> dict | None:
+    return next(iter(pose_metrics["sequences"].values())).get("motion")
+
+
+REFINED = "refined"
+
+
+def _turning_cells(motions: list[dict], cell) -> str:
+    """yaw gain | yaw correlation | tx gain | heading | of eval-pose motion diagnostics."""
+    ax = [m["axes"] for m in motions]
+    return (f"{cell([a['yaw']['gain'] for a in ax], '{:.2f}')} | "
+            f"{cell([a['yaw']['correlation'] for a in ax], '{:.2f}')} | "
+            f"{cell([a['tx']['gain'] for a in ax], '{:.2f}')} | "
+            f"{cell([m['heading_deg']['predicted'] for m in motions], '{:.1f}')}° |")
 
 
 def _true_heading(runs: list[VariantRun]) -> float:
@@ -147,6 +174,10 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
     for v in variants:
         lines.append(f"| {v} | " + " | ".join(cell([r.ate[q] for r in by[v]], "{:.4f}")
                                               for q in seqs) + " |")
+        refined = [r.ate_refined for r in by[v] if r.ate_refined]
+        if len(refined) == len(by[v]):
+            lines.append(f"| {v}, {REFINED} | " + " | ".join(
+                cell([a[q] for a in refined], "{:.4f}") for q in seqs) + " |")
     for name in ("zero motion", "constant velocity") if baselines else ():
         ate = pipeline.snippet_ate(baselines[name])
         lines.append(f"| {name} | " + " | ".join(f"{ate[q][0]:.4f}" for q in seqs) + " |")
@@ -159,14 +190,17 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         rs = [r for r in by[v] if r.motion and r.disparity_at_cap is not None]
         if not rs:
             continue
-        ax = [r.motion["axes"] for r in rs]
-        lines.append(
-            f"| {v} | {cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} % | "
-            f"{cell([a['yaw']['gain'] for a in ax], '{:.2f}')} | "
-            f"{cell([a['yaw']['correlation'] for a in ax], '{:.2f}')} | "
-            f"{cell([a['tx']['gain'] for a in ax], '{:.2f}')} | "
-            f"{cell([r.motion['heading_deg']['predicted'] for r in rs], '{:.1f}')}° |")
+        cap = f"{cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} %"
+        lines.append(f"| {v} | {cap} | " + _turning_cells([r.motion for r in rs], cell))
+        if all(r.motion_refined for r in rs):
+            lines.append(f"| {v}, {REFINED} | {cap} | "
+                         + _turning_cells([r.motion_refined for r in rs], cell))
     doc.table("\n".join(lines))
+    if any(r.ate_refined for r in runs):
+        doc.text(f"Rows \"{REFINED}\": PoseNet's rotations refined at test time on each "
+                 "snippet's photometric loss with the checkpoint's depth, translations "
+                 "PoseNet's (eval-pose --refine-steps; not the paper's protocol, which scores "
+                 "the raw output in the rows above them).")
 
     doc.heading("Model size and training speed (paper Section IV-C)")
     base = by.get("baseline")

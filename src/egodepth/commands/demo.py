@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from egodepth.demo import DEFAULT_STEPS
+from egodepth.pipeline import REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=100, help="frames per drive")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
+    parser.add_argument("--refine-steps", type=int, default=REFINE_STEPS,
+                        help="also score pose with its rotations refined at test time by this "
+                        f"many steps (eval-pose --refine-steps; default {REFINE_STEPS}, 0 = "
+                        "the raw output only)")
     parser.add_argument("--fresh", action="store_true", help="delete --out first")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
@@ -33,15 +38,17 @@ def run(args) -> int:
     from egodepth.errors import InputError
 
     steps = DEFAULT_STEPS if args.steps is None else args.steps
-    if steps < 1 or args.minutes < 0 or args.drives < 2 or args.frames < 10:
-        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2 and --frames >= 10 "
-                         "are needed")
+    if steps < 1 or args.minutes < 0 or args.drives < 2 or args.frames < 10 \
+            or args.refine_steps < 0:
+        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --frames >= 10 and "
+                         "--refine-steps >= 0 are needed")
     out = Path(args.out)
     if args.fresh:
         clean(out)
     result = run_demo(DemoSettings(out=out, steps=steps, minutes=args.minutes, drives=args.drives,
                                    frames=args.frames, seed=args.seed, config=args.config,
-                                   overrides=list(args.overrides)))
+                                   overrides=list(args.overrides),
+                                   refine_steps=args.refine_steps))
     # The chain ran: exit 0 either way, but a model that does not beat the trivial
     # baselines is a defect, so it is said loudly rather than buried in the report.
     prefix = "" if result.beats_baselines else "WARNING: the model does not clearly beat the " \

@@ -9,6 +9,7 @@ import argparse
 from pathlib import Path
 
 from egodepth.demo import DEFAULT_STEPS
+from egodepth.pipeline import REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "--drives 8 --test-drives 3: the 4-drive world's test drive, 7 to "
                         "train on")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
+    parser.add_argument("--refine-steps", type=int, default=REFINE_STEPS,
+                        help="also score pose with its rotations refined at test time by this "
+                        f"many steps (eval-pose --refine-steps; default {REFINE_STEPS}, 0 = "
+                        "the raw output only)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
@@ -43,12 +48,13 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    if args.steps < 1 or args.minutes < 0 or args.drives < 2:
-        raise InputError("--steps >= 1, --minutes >= 0 and --drives >= 2 are needed")
+    if args.steps < 1 or args.minutes < 0 or args.drives < 2 or args.refine_steps < 0:
+        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2 and --refine-steps >= 0 "
+                         "are needed")
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
         world_seed=args.world_seed, test_drives=args.test_drives, config=args.config,
-        overrides=list(args.overrides)))
+        overrides=list(args.overrides), refine_steps=args.refine_steps))
     print(f"report: {md}  {html}")
     return 0
