@@ -28,8 +28,12 @@ test-all: setup
 lint: setup
 	$(BIN)/ruff check .
 
+# The speed benchmarks; the probes (bf_probe, pose_probe, yaw_landscape, yaw_response) need a
+# checkpoint or a prepared world, and learning_curve trains for an hour: run those by hand.
+BENCHMARKS := warp model_overhead train_step dataloader synth_render export_latency
+
 bench: setup
-	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+	for b in $(BENCHMARKS); do $(BIN)/python benchmarks/$$b.py || exit 1; done
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
