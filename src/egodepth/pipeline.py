@@ -17,8 +17,9 @@ import numpy as np
 from egodepth.errors import InputError
 
 # Test-time rotation refinement of demo and reproduce (eval-pose --refine-steps): Adam steps
-# at eval-pose's rate 1e-3, by which the yaw has settled (demo world, held-out drive: yaw
-# gain 1.08 / 1.05 / 1.05 after 25 / 50 / 100 steps; docs/learning.md section 17).
+# at eval-pose's rate 1e-3, by which the yaw has settled (demo world's held-out drive,
+# cpu_small seed 2: yaw gain 1.09 / 1.05 / 1.06 / 1.06 after 25 / 50 / 100 / 200 steps;
+# docs/learning.md section 17).
 REFINE_STEPS = 50
 
 
@@ -105,7 +106,10 @@ def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
         _cli(*pose, "--out", out / "pose")
     if refine_steps and not _refined_with(out / "pose_refined", refine_steps):
         _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps))
-    return read_metrics(out)
+    metrics = read_metrics(out)
+    if not refine_steps:  # an earlier run's refined results are not this run's
+        metrics.pop("pose_refined", None)
+    return metrics
 
 
 def _refined_with(folder: Path, steps: int) -> bool:
