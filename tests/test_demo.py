@@ -17,7 +17,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     for expected in ("## Depth", "## Pose", "constant depth", "zero motion",
                      "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving",
                      "heading change", "collapse detector",
-                     "rotations refined at test time", "50 Adam steps"):
+                     "rotations refined at test time", "50 Adam steps",
+                     "pose_refined/figures/01_trajectory.png"):
         assert expected in md
     assert "<table>" in result.report_html.read_text()
     # the numbers in the report are the eval commands' own metrics.json

@@ -181,10 +181,13 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         out / "eval" / "model" / "depth" / "figures" / "attention.png",
         *sorted((out / "eval" / "model" / "pose" / "figures").glob("*.png")),
     ]
+    if "pose_refined" in model:
+        figures += sorted((out / "eval" / "model" / "pose_refined" / "figures").glob("*.png"))
     doc.heading("Figures")
     for f in figures:
         if f.is_file():
-            doc.image(_relpath(f, out), f.stem.replace("_", " "))
+            refined = ", rotations refined" if f.parent.parent.name == "pose_refined" else ""
+            doc.image(_relpath(f, out), f.stem.replace("_", " ") + refined)
     doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
     return doc
 
