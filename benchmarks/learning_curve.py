@@ -60,7 +60,7 @@ def main() -> None:
                              f"({result.stopped_by}), not {steps}; rerun to continue")
         shutil.rmtree(ev, ignore_errors=True)
         m = pipeline.evaluate_checkpoint(run / "last.pt", world, ev, name=a.preset)
-        motion = next(iter(m["pose"]["sequences"].values()))["motion"]
+        motion = pipeline.first_motion(m["pose"])
         line = json.dumps({
             "preset": a.preset, "steps": steps, "abs_rel": m["depth"]["mean"]["abs_rel"],
             "disparity_at_cap": m["depth"].get("disparity_at_cap"),

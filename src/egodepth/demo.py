@@ -115,7 +115,7 @@ def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
 
 def _heading(pose_metrics: dict) -> str:
     """'heading 54.0° of 51.4°' for the first sequence, from eval-pose's motion diagnostics."""
-    m = next(iter(pose_metrics["sequences"].values())).get("motion")
+    m = pipeline.first_motion(pose_metrics)
     if not m:
         return "no ground-truth motion"
     h = m["heading_deg"]
@@ -176,18 +176,19 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "
                  "pixels.")
 
+    ev = out / "eval" / "model"
     figures = [
-        *sorted((out / "eval" / "model" / "depth" / "figures").glob("disp_*.png"))[:2],
-        out / "eval" / "model" / "depth" / "figures" / "attention.png",
-        *sorted((out / "eval" / "model" / "pose" / "figures").glob("*.png")),
+        *[(f, "") for f in sorted((ev / "depth" / "figures").glob("disp_*.png"))[:2]],
+        (ev / "depth" / "figures" / "attention.png", ""),
+        *[(f, "") for f in sorted((ev / "pose" / "figures").glob("*.png"))],
     ]
     if "pose_refined" in model:
-        figures += sorted((out / "eval" / "model" / "pose_refined" / "figures").glob("*.png"))
+        figures += [(f, ", rotations refined")
+                    for f in sorted((ev / "pose_refined" / "figures").glob("*.png"))]
     doc.heading("Figures")
-    for f in figures:
+    for f, suffix in figures:
         if f.is_file():
-            refined = ", rotations refined" if f.parent.parent.name == "pose_refined" else ""
-            doc.image(_relpath(f, out), f.stem.replace("_", " ") + refined)
+            doc.image(_relpath(f, out), f.stem.replace("_", " ") + suffix)
     doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
     return doc
 

@@ -115,8 +115,7 @@ def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
 def _refined_with(folder: Path, steps: int) -> bool:
     """Whether folder holds eval-pose results refined with this many steps."""
     f = folder / "metrics.json"
-    return f.is_file() and f" {steps} Adam steps" in json.loads(f.read_text())["protocol"].get(
-        "refinement", "")
+    return f.is_file() and json.loads(f.read_text())["protocol"].get("refine_steps") == steps
 
 
 def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:
@@ -179,6 +178,11 @@ def snippet_ate(metrics: dict, part: str = "pose") -> dict[str, tuple[float, flo
         seq: (r["snippet"]["ate_mean"], r["snippet"]["ate_std"])
         for seq, r in metrics[part]["sequences"].items()
     }
+
+
+def first_motion(pose_metrics: dict) -> dict | None:
+    """eval-pose's motion diagnostics of the first sequence (None without ground truth)."""
+    return next(iter(pose_metrics["sequences"].values())).get("motion")
 
 
 def mean_ate(metrics: dict, part: str = "pose") -> float:

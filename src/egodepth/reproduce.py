@@ -102,19 +102,19 @@ def _train_and_score(cfg, world, folder: Path, progress: bool,
     params = sum(p.numel() for m in nets for p in m.parameters())
     return VariantRun(
         variant=cfg.variant, seed=cfg.train.seed, depth=metrics["depth"]["mean"],
-        ate={k: m for k, (m, _) in pipeline.snippet_ate(metrics).items()},
+        ate=_ate_means(metrics, "pose"),
         parameters=params, train_s=info["train_s"], steps=info["steps"],
         attention=metrics["depth"].get("attention_motion"),
         disparity_at_cap=metrics["depth"].get("disparity_at_cap"),
-        motion=_first_motion(metrics["pose"]),
-        ate_refined=refined and {k: m for k, (m, _) in
-                                 pipeline.snippet_ate(metrics, "pose_refined").items()},
-        motion_refined=refined and _first_motion(refined),
+        motion=pipeline.first_motion(metrics["pose"]),
+        ate_refined=refined and _ate_means(metrics, "pose_refined"),
+        motion_refined=refined and pipeline.first_motion(refined),
     )
 
 
-def _first_motion(pose_metrics: dict) -> dict | None:
-    return next(iter(pose_metrics["sequences"].values())).get("motion")
+def _ate_means(metrics: dict, part: str) -> dict[str, float]:
+    """sequence -> mean snippet ATE of read_metrics's part."""
+    return {seq: mean for seq, (mean, _) in pipeline.snippet_ate(metrics, part).items()}
 
 
 REFINED = "refined"

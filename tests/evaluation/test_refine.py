@@ -148,6 +148,7 @@ def test_eval_pose_refines_only_when_asked(kitti_odometry, tmp_path, make_checkp
     raw, ref = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("raw", "ref"))
     assert "raw output" in raw["protocol"]["refinement"]
     assert "rotations refined" in ref["protocol"]["refinement"]
+    assert (raw["protocol"]["refine_steps"], ref["protocol"]["refine_steps"]) == (0, 3)
     assert "3 Adam steps" in (tmp_path / "ref" / "table.md").read_text()
     yaw = [m["sequences"]["09"]["motion"]["axes"]["yaw"]["gain"] for m in (raw, ref)]
     assert yaw[0] != yaw[1]

@@ -89,6 +89,7 @@ def run(args) -> int:
         "KITTI t_err/r_err over 100..800 m (devkit calcSequenceErrors)",
         "chaining": P.CHAINING,
         "refinement": _refinement(args),
+        "refine_steps": args.refine_steps,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
     rmse_rows: dict = {}

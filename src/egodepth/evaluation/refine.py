@@ -54,6 +54,7 @@ def refine_poses(system, tgt: Tensor, srcs: Tensor, K: Tensor, pose_out, *, step
     masks = system.scale_masks(disp_out, pose_out)
     masks = None if masks is None else [m.detach() for m in masks]
     rotation = system.cfg.model.rotation
+    tgt, srcs, K = tgt.float(), srcs.float(), K.float()
     fixed = start[..., :3] if what == "rotation" else start[..., :0]
     free = start[..., fixed.shape[-1]:].clone().requires_grad_(True)
     opt = torch.optim.Adam([free], lr=lr)
@@ -61,8 +62,7 @@ def refine_poses(system, tgt: Tensor, srcs: Tensor, K: Tensor, pose_out, *, step
         for _ in range(steps):
             opt.zero_grad(set_to_none=True)
             T = pose_vec_to_mat(torch.cat([fixed, free], -1), rotation)
-            loss, _, _ = system.photometric(tgt.float(), srcs.float(), K.float(), disps, T,
-                                            masks, per_snippet=True)
+            loss, _, _ = system.photometric(tgt, srcs, K, disps, T, masks, per_snippet=True)
             loss.backward()
             opt.step()
     return torch.cat([fixed, free.detach()], -1)
