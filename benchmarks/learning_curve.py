@@ -2,7 +2,8 @@
 trivial motions, and when (issue #11: the paper presets at 128x416 over their first 3000 steps).
 
   .venv/bin/python benchmarks/learning_curve.py --preset baseline --steps 3000 --every 500 \
-      [--world-seed 0] [--drives 4] [--frames 150] [--out runs/curve] [key=value ...]
+      [--world-seed 0] [--drives 4] [--frames 150] [--out runs/curve] [--refine-steps 50] \
+      [key=value ...]
 
 Trains in chunks of --every steps (resume is exact, so the chunks are one run), and after
 each chunk scores the checkpoint on the world's held-out drive with eval-depth / eval-pose.
@@ -10,7 +11,9 @@ Rerunning the same command continues: a chunk already scored prints its saved li
 (eval_STEPS/curve.json); a chunk cut short (Ctrl-C, SIGTERM) stops the script unscored.
 Prints one JSON object per chunk: steps, AbsRel, the fraction of disparities at the cap
 (collapse), snippet ATE beside zero motion and constant velocity, yaw gain/correlation and
-the heading change. A step budget, not wall time, so the curve is the same on any machine.
+the heading change; with --refine-steps the same pose figures again after test-time rotation
+refinement (eval-pose --refine-steps), under "refined". A step budget, not wall time, so the
+curve is the same on any machine.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/curve")
+    ap.add_argument("--refine-steps", type=int, default=0,
+                    help="also score the pose refined with this many steps (0 = raw only)")
     ap.add_argument("overrides", nargs="*", metavar="key=value")
     a = ap.parse_intermixed_args()
 
@@ -59,21 +64,29 @@ def main() -> None:
             raise SystemExit(f"{run}: training stopped at step {result.steps} "
                              f"({result.stopped_by}), not {steps}; rerun to continue")
         shutil.rmtree(ev, ignore_errors=True)
-        m = pipeline.evaluate_checkpoint(run / "last.pt", world, ev, name=a.preset)
-        motion = pipeline.first_motion(m["pose"])
-        line = json.dumps({
+        m = pipeline.evaluate_checkpoint(run / "last.pt", world, ev, name=a.preset,
+                                         refine_steps=a.refine_steps)
+        row = {
             "preset": a.preset, "steps": steps, "abs_rel": m["depth"]["mean"]["abs_rel"],
             "disparity_at_cap": m["depth"].get("disparity_at_cap"),
             "constant_depth_abs_rel": base["constant depth"]["depth"]["mean"]["abs_rel"],
-            "snippet_ate": pipeline.mean_ate(m),
             "zero_motion_ate": pipeline.mean_ate(base["zero motion"]),
             "constant_velocity_ate": pipeline.mean_ate(base["constant velocity"]),
-            "yaw_gain": motion["axes"]["yaw"]["gain"],
-            "yaw_correlation": motion["axes"]["yaw"]["correlation"],
-            "heading_deg": motion["heading_deg"],
-        })
+            **_pose_figures(m, "pose"),
+        }
+        if a.refine_steps:
+            row["refined"] = _pose_figures(m, "pose_refined")
+        line = json.dumps(row)
         (ev / "curve.json").write_text(line + "\n")
         print(line, flush=True)
+
+
+def _pose_figures(metrics: dict, part: str) -> dict:
+    motion = pipeline.first_motion(metrics[part])
+    return {"snippet_ate": pipeline.mean_ate(metrics, part),
+            "yaw_gain": motion["axes"]["yaw"]["gain"],
+            "yaw_correlation": motion["axes"]["yaw"]["correlation"],
+            "heading_deg": motion["heading_deg"]}
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ SMOOTHNESS = ("edge_aware", "second_order")
 BF_INPUTS = ("swap", "mirror")
 MULTISCALES = ("downsample", "upsample")
 ZERO_REFERENCES = ("none", "rotation", "all")
+SIDEWAYS = ("free", "circular")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -46,6 +47,10 @@ class ModelConfig:
     # augmentation does the same for translations too and loses them in sharp turns
     # (docs/learning.md section 16).
     pose_reversed_rotation: bool = False
+    # PoseNet's sideways translation: free (SfMLearner) | circular: tx = tz tan(ry/2), the
+    # camera moving along its heading on an arc (evaluation.motion_prior), so a turn cannot
+    # be traded for a sideways step the loss hardly sees (docs/learning.md section 18)
+    pose_sideways: str = "free"
 
 
 @dataclass
@@ -209,6 +214,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_rotation_scale", _above(0), "a number > 0"),
     ("model.pose_zero_reference", lambda v: v in ZERO_REFERENCES,
      f"one of {', '.join(ZERO_REFERENCES)}"),
+    ("model.pose_sideways", lambda v: v in SIDEWAYS, f"one of {', '.join(SIDEWAYS)}"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),
     ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_weight", _at_least(0), "a number >= 0"),

@@ -164,3 +164,28 @@ def test_reversed_rotation_reads_both_orders_the_same_and_keeps_the_translation(
     cfg = Config()
     cfg.model.pose_reversed_rotation = True
     assert build_pose_net(cfg).reversed_rotation
+
+
+@pytest.mark.parametrize("rotation", ["euler", "quat", "axis_angle"])
+def test_circular_sideways_derives_tx_from_the_turn_and_keeps_the_rest(rotation):
+    from egodepth.evaluation.motion_prior import circular_steps
+
+    torch.manual_seed(0)
+    kw = dict(num_sources=2, width=0.25, rotation=rotation, translation_scale=1.0,
+              rotation_scale=1.0)
+    ref, net = PoseNet(**kw), PoseNet(**kw, sideways="circular")
+    net.load_state_dict(ref.state_dict())
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 2, 3, 32, 96)
+    a, b = ref(tgt, srcs), net(tgt, srcs)
+    assert torch.equal(a.pose_vec[..., 1:], b.pose_vec[..., 1:])
+    # the same rule as the evaluation's prior, on the matrices
+    T = b.T_src_from_tgt().detach().double().reshape(-1, 4, 4).numpy()
+    assert abs(T[:, 0, 3]).max() > 0
+    torch.testing.assert_close(torch.from_numpy(circular_steps(T)), torch.from_numpy(T),
+                               atol=1e-6, rtol=0)
+    b.pose_vec.sum().backward()  # tx is no output of its own: its channel gets no gradient
+    head = net.pose_pred.weight.grad.reshape(2, -1, *net.pose_pred.weight.shape[1:])
+    assert head[:, 0].abs().sum() == 0 and head[:, 2].abs().sum() > 0
+    cfg = Config()
+    cfg.model.pose_sideways = "circular"
+    assert build_pose_net(cfg).sideways == "circular"

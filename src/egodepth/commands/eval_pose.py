@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-what", choices=("rotation", "pose"), default="rotation",
                         help="what refinement moves: the rotations (PoseNet's translations "
                         "kept) or the whole pose")
+    parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
+                        help="circular: each step's sideways translation from its turn, "
+                        "tx = tz tan(yaw/2), as for a camera moving along its heading on an arc "
+                        "(applied after any refinement; default none, the paper's protocol)")
 
 
 def run(args) -> int:
@@ -90,6 +94,7 @@ def run(args) -> int:
         "chaining": P.CHAINING,
         "refinement": _refinement(args),
         "refine_steps": args.refine_steps,
+        "motion_prior": args.motion_prior,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
     rmse_rows: dict = {}
@@ -194,12 +199,15 @@ def _predicted_snippets(root: Path, seq: str, n: int, args, nets) -> dict:
 
 
 def _refinement(args) -> str:
+    prior = ("; sideways steps from the turns (circular motion, tx = tz tan(yaw/2); not the "
+             "paper's protocol)" if args.motion_prior == "circular" else "")
     if not args.refine_steps:
-        return "PoseNet's raw output (the paper's protocol)"
+        source = "the predictions" if args.predictions else "PoseNet's raw output"
+        return source + (prior or " (the paper's protocol)")
     moved = "rotations" if args.refine_what == "rotation" else "poses"
     return (f"{moved} refined at test time, {args.refine_steps} Adam steps (rate "
             f"{args.refine_lr:g}) on each snippet's photometric loss with the checkpoint's "
-            "depth (not the paper's protocol)")
+            "depth (not the paper's protocol)" + prior)
 
 
 def _refiner(root: Path, seq: str, first_image: Path, nets, args):
@@ -236,6 +244,10 @@ def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
 
     gt, times = _read_ground_truth(root, seq)
     snippets = _predicted_snippets(root, seq, len(gt), args, nets)
+    if args.motion_prior == "circular":
+        from egodepth.evaluation.motion_prior import apply_circular_motion
+
+        snippets = apply_circular_motion(snippets)
     snippet = P.evaluate_snippets(gt, snippets, seq)  # first: it names missing snippets
     traj = P.trajectory_from_snippets(snippets, len(gt))
     gt0 = np.linalg.inv(gt[0])[None] @ gt

@@ -80,7 +80,8 @@ class PoseNet(nn.Module):
                  width: float = 1.0, rotation: str = "euler",
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
                  zero_init_head: bool = False, batch_norm: bool = False,
-                 zero_reference: str = "none", reversed_rotation: bool = False):
+                 zero_reference: str = "none", reversed_rotation: bool = False,
+                 sideways: str = "free"):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -97,6 +98,9 @@ class PoseNet(nn.Module):
             raise ValueError(
                 f"zero_reference: expected one of {ZERO_REFERENCES}, got {zero_reference!r}"
             )
+        if sideways not in ("free", "circular"):
+            raise ValueError(f"sideways: expected free or circular, got {sideways!r}")
+        self.sideways = sideways
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.num_sources = num_sources
@@ -169,6 +173,8 @@ class PoseNet(nn.Module):
         pose_vec = torch.cat(
             [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
         )
+        if self.sideways == "circular":
+            pose_vec = _circular_sideways(pose_vec, self.rotation)
 
         masks = None
         if self.explainability and with_masks:
@@ -181,3 +187,12 @@ class PoseNet(nn.Module):
                     masks.append(torch.sigmoid(self.predict_mask[j - 1](y)))
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation)
+
+
+def _circular_sideways(pose_vec: Tensor, rotation: str) -> Tensor:
+    """pose_vec with tx = tz tan(ry/2), ry the turn about the camera's y axis read off the
+    rotation matrix (any parametrization): a camera moving along its heading on an arc."""
+    R = pose_vec_to_mat(pose_vec.float(), rotation)[..., :3, :3]
+    ry = torch.atan2(R[..., 0, 2], R[..., 2, 2])
+    tx = (pose_vec[..., 2].float() * torch.tan(ry / 2)).to(pose_vec.dtype)
+    return torch.cat([tx[..., None], pose_vec[..., 1:]], -1)
