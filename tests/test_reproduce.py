@@ -1,3 +1,4 @@
+import json
 from pathlib import Path
 
 import pytest
@@ -71,6 +72,10 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     assert "| baseline, refined | 2.0 ± 1.0 % | 1.00 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | " \
         "50.0 ± 5.0° |" in md
     assert "not the paper's protocol" in md
+    assert "motion-prior" not in md
+    for r in runs:
+        r.motion_prior = "circular"
+    assert "--motion-prior circular" in report(runs, WORLD, baselines).markdown()
 
 
 def test_an_interrupted_run_is_neither_scored_nor_marked_done(tmp_path, monkeypatch):
@@ -89,3 +94,15 @@ def test_an_interrupted_run_is_neither_scored_nor_marked_done(tmp_path, monkeypa
         reproduce._train_and_score(Config(), None, tmp_path / "attention_seed0", False)
     assert not (tmp_path / "attention_seed0" / "train.json").exists()  # a rerun resumes
     assert scored == []
+
+
+def test_refined_results_are_reused_only_for_the_same_steps_and_prior(tmp_path):
+    from egodepth.pipeline import _refined_with
+
+    f = tmp_path / "metrics.json"
+    assert not _refined_with(tmp_path, 50, "none")
+    f.write_text(json.dumps({"protocol": {"refine_steps": 50}}))  # written before the prior
+    assert _refined_with(tmp_path, 50, "none")
+    assert not _refined_with(tmp_path, 50, "circular") and not _refined_with(tmp_path, 25, "none")
+    f.write_text(json.dumps({"protocol": {"refine_steps": 50, "motion_prior": "circular"}}))
+    assert _refined_with(tmp_path, 50, "circular") and not _refined_with(tmp_path, 50, "none")

@@ -93,10 +93,10 @@ def _cli(*argv: str) -> None:
 
 
 def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
-                        refine_steps: int = 0) -> dict:
+                        refine_steps: int = 0, motion_prior: str = "none") -> dict:
     """eval-depth and eval-pose of a checkpoint on the world's test drives; with
-    refine_steps also eval-pose --refine-steps into out/pose_refined (read_metrics's
-    "pose_refined")."""
+    refine_steps also eval-pose --refine-steps [--motion-prior] into out/pose_refined
+    (read_metrics's "pose_refined")."""
     if not (out / "depth" / "metrics.json").is_file():
         _cli("eval-depth", "--checkpoint", checkpoint, "--kitti-raw", world.raw_root,
              "--files", world.test_files, "--out", out / "depth", "--name", name)
@@ -104,18 +104,23 @@ def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
             "--sequences", *world.test_sequences, "--name", name]
     if not (out / "pose" / "metrics.json").is_file():
         _cli(*pose, "--out", out / "pose")
-    if refine_steps and not _refined_with(out / "pose_refined", refine_steps):
-        _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps))
+    if refine_steps and not _refined_with(out / "pose_refined", refine_steps, motion_prior):
+        _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps),
+             "--motion-prior", motion_prior)
     metrics = read_metrics(out)
     if not refine_steps:  # an earlier run's refined results are not this run's
         metrics.pop("pose_refined", None)
     return metrics
 
 
-def _refined_with(folder: Path, steps: int) -> bool:
-    """Whether folder holds eval-pose results refined with this many steps."""
+def _refined_with(folder: Path, steps: int, motion_prior: str) -> bool:
+    """Whether folder holds eval-pose results refined with this many steps and this prior."""
     f = folder / "metrics.json"
-    return f.is_file() and json.loads(f.read_text())["protocol"].get("refine_steps") == steps
+    if not f.is_file():
+        return False
+    protocol = json.loads(f.read_text())["protocol"]
+    return (protocol.get("refine_steps"), protocol.get("motion_prior", "none")) == \
+        (steps, motion_prior)
 
 
 def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:

@@ -39,6 +39,7 @@ class ReproduceSettings:
     config: str = "cpu_small"
     overrides: list[str] = field(default_factory=list)
     refine_steps: int = pipeline.REFINE_STEPS  # test-time rotation refinement (0 = raw output only)
+    motion_prior: str = "none"  # circular: the refined rows also get eval-pose --motion-prior
 
 
 @dataclass
@@ -57,6 +58,7 @@ class VariantRun:
     motion: dict | None = None  # first test sequence's eval-pose motion diagnostics
     ate_refined: dict[str, float] | None = None  # the same with refined rotations
     motion_refined: dict | None = None
+    motion_prior: str = "none"  # of the refined rows (eval-pose --motion-prior)
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
@@ -77,7 +79,7 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
                                               width=cfg.data.width)
             cfg.data.root = str(prepared)
             runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
-                                         s.refine_steps))
+                                         s.refine_steps, s.motion_prior))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)
@@ -85,7 +87,7 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
 
 
 def _train_and_score(cfg, world, folder: Path, progress: bool,
-                     refine_steps: int = 0) -> VariantRun:
+                     refine_steps: int = 0, motion_prior: str = "none") -> VariantRun:
     from egodepth.models import build_disp_net, build_pose_net
 
     done = folder / "train.json"
@@ -96,7 +98,8 @@ def _train_and_score(cfg, world, folder: Path, progress: bool,
                                     "train_s": time.perf_counter() - t0}) + "\n")
     info = json.loads(done.read_text())
     metrics = pipeline.evaluate_checkpoint(folder / "run" / "last.pt", world, folder / "eval",
-                                           name=cfg.variant, refine_steps=refine_steps)
+                                           name=cfg.variant, refine_steps=refine_steps,
+                                           motion_prior=motion_prior)
     nets = (build_disp_net(cfg), build_pose_net(cfg))
     refined = metrics.get("pose_refined")
     params = sum(p.numel() for m in nets for p in m.parameters())
@@ -109,6 +112,7 @@ def _train_and_score(cfg, world, folder: Path, progress: bool,
         motion=pipeline.first_motion(metrics["pose"]),
         ate_refined=refined and _ate_means(metrics, "pose_refined"),
         motion_refined=refined and pipeline.first_motion(refined),
+        motion_prior=refined["protocol"].get("motion_prior", "none") if refined else "none",
     )
 
 
@@ -200,7 +204,10 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         doc.text(f"Rows \"{REFINED}\": PoseNet's rotations refined at test time on each "
                  "snippet's photometric loss with the checkpoint's depth, translations "
                  "PoseNet's (eval-pose --refine-steps; not the paper's protocol, which scores "
-                 "the raw output in the rows above them).")
+                 "the raw output in the rows above them)."
+                 + (" Their sideways steps follow from their turns, tx = tz tan(yaw/2), as for "
+                    "a camera moving along its heading on an arc (eval-pose --motion-prior "
+                    "circular)." if any(r.motion_prior == "circular" for r in runs) else ""))
 
     doc.heading("Model size and training speed (paper Section IV-C)")
     base = by.get("baseline")

@@ -93,3 +93,17 @@ def test_eval_pose_applies_it_only_when_asked(kitti_odometry, tmp_path):
     assert "circular motion" in (tmp_path / "prior" / "table.md").read_text()
     ate = [m["sequences"]["09"]["snippet"]["ate_mean"] for m in (plain, prior)]
     assert ate[1] < 0.5 * ate[0]
+
+
+def test_eval_pose_of_a_checkpoint_with_refinement_and_the_prior(kitti_odometry, tmp_path,
+                                                                  make_checkpoint):
+    ckpt = make_checkpoint(tmp_path / "m.pt", 5)
+    root, _ = kitti_odometry
+    assert main(["eval-pose", "--checkpoint", str(ckpt), "--kitti-odometry", str(root),
+                 "--sequences", "09", "--device", "cpu", "--out", str(tmp_path / "out"),
+                 "--refine-steps", "2", "--motion-prior", "circular"]) == 0
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert (m["protocol"]["refine_steps"], m["protocol"]["motion_prior"]) == (2, "circular")
+    for S in P.read_snippets(tmp_path / "out" / "snippets" / "09").values():
+        steps = np.linalg.inv(S[:-1]) @ S[1:]
+        np.testing.assert_allclose(circular_steps(steps), steps, atol=1e-7)

@@ -152,3 +152,18 @@ def test_eval_pose_refines_only_when_asked(kitti_odometry, tmp_path, make_checkp
     assert "3 Adam steps" in (tmp_path / "ref" / "table.md").read_text()
     yaw = [m["sequences"]["09"]["motion"]["axes"]["yaw"]["gain"] for m in (raw, ref)]
     assert yaw[0] != yaw[1]
+
+
+def test_circular_refinement_keeps_the_sideways_step_tied_to_the_turn():
+    from egodepth.geometry import circular_sideways
+
+    batch, true = _batch([_turning_snippet(4, 1.5)])
+    system = _system()
+    start = _under_read(true, t=(0.03, 0.0, 0.05))  # a sideways step of the wrong size
+    refined = refine_poses(system, batch.tgt, batch.srcs, batch.K, start, steps=40,
+                           sideways="circular")
+    torch.testing.assert_close(refined, circular_sideways(refined, "euler"))
+    assert (refined[..., 0] - start.pose_vec[..., 0]).abs().min() > 0.01
+    torch.testing.assert_close(refined[..., 1:3], start.pose_vec[..., 1:3])
+    free = refine_poses(system, batch.tgt, batch.srcs, batch.K, start, steps=40)
+    assert not torch.allclose(free[..., 3:], refined[..., 3:])

@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also score pose with its rotations refined at test time by this "
                         f"many steps (eval-pose --refine-steps; default {REFINE_STEPS}, 0 = "
                         "the raw output only)")
+    parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
+                        help="the refined rows also with sideways steps from the turns "
+                        "(eval-pose --motion-prior; default none)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
@@ -55,6 +58,7 @@ def run(args) -> int:
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
         world_seed=args.world_seed, test_drives=args.test_drives, config=args.config,
-        overrides=list(args.overrides), refine_steps=args.refine_steps))
+        overrides=list(args.overrides), refine_steps=args.refine_steps,
+        motion_prior=args.motion_prior))
     print(f"report: {md}  {html}")
     return 0

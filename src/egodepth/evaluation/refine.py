@@ -25,16 +25,18 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from egodepth.geometry import pose_vec_to_mat
+from egodepth.geometry import circular_sideways, pose_vec_to_mat
 
 REFINED = ("rotation", "pose")
 
 
 def refine_poses(system, tgt: Tensor, srcs: Tensor, K: Tensor, pose_out, *, steps: int,
-                 lr: float = 1e-3, what: str = "rotation") -> Tensor:
+                 lr: float = 1e-3, what: str = "rotation", sideways: str = "free") -> Tensor:
     """PoseNet's pose vectors [B,S,D] after `steps` Adam steps (rate lr) on each snippet's L_p.
 
     what: "rotation" moves the rotations and keeps PoseNet's translations; "pose" moves both.
+    sideways: "circular" derives tx from the turn at every step (geometry.circular_sideways),
+    so the rotations are judged with the sideways motion the motion prior will give them.
 
     system: a DepthPoseSystem (its DispNet gives the depth and the attention masks; pose_out,
     PoseNet's answer to (tgt, srcs), gives the start and ExpNet's masks where it has them).
@@ -58,11 +60,17 @@ def refine_poses(system, tgt: Tensor, srcs: Tensor, K: Tensor, pose_out, *, step
     fixed = start[..., :3] if what == "rotation" else start[..., :0]
     free = start[..., fixed.shape[-1]:].clone().requires_grad_(True)
     opt = torch.optim.Adam([free], lr=lr)
+
+    def assemble() -> Tensor:
+        vec = torch.cat([fixed, free], -1)
+        return circular_sideways(vec, rotation) if sideways == "circular" else vec
+
     with torch.enable_grad():
         for _ in range(steps):
             opt.zero_grad(set_to_none=True)
-            T = pose_vec_to_mat(torch.cat([fixed, free], -1), rotation)
+            T = pose_vec_to_mat(assemble(), rotation)
             loss, _, _ = system.photometric(tgt, srcs, K, disps, T, masks, per_snippet=True)
             loss.backward()
             opt.step()
-    return torch.cat([fixed, free.detach()], -1)
+    with torch.no_grad():
+        return assemble()

@@ -23,6 +23,7 @@ from egodepth.geometry.camera import (
 )
 from egodepth.geometry.pose import (
     POSE_DIMS,
+    circular_sideways,
     compose,
     mat_to_pose_vec,
     pose_vec_to_mat,
@@ -33,6 +34,7 @@ from egodepth.geometry.warp import inverse_warp
 __all__ = [
     "POSE_DIMS",
     "backproject",
+    "circular_sideways",
     "compose",
     "crop_intrinsics",
     "inverse_warp",

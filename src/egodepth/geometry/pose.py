@@ -110,6 +110,16 @@ def pose_vec_to_mat(vec: Tensor, rotation: str = "euler") -> Tensor:
     return T
 
 
+def circular_sideways(vec: Tensor, rotation: str = "euler") -> Tensor:
+    """Pose vectors with tx = tz tan(ry/2), ry = atan2(R[0,2], R[2,2]) the turn of the optical
+    axis about the camera's y axis: a camera moving along its heading on an arc (the torch
+    twin of evaluation.motion_prior.circular_steps, for PoseNet and test-time refinement)."""
+    R = pose_vec_to_mat(vec.float(), rotation)[..., :3, :3]
+    ry = torch.atan2(R[..., 0, 2], R[..., 2, 2])
+    tx = (vec[..., 2].float() * torch.tan(ry / 2)).to(vec.dtype)
+    return torch.cat([tx[..., None], vec[..., 1:]], -1)
+
+
 def mat_to_pose_vec(T: Tensor, rotation: str = "euler") -> Tensor:
     """T [...,4,4] -> pose vector [..., POSE_DIMS[rotation]]."""
     if T.shape[-2:] != (4, 4):

@@ -37,7 +37,7 @@ import torch
 from torch import Tensor, nn
 
 from egodepth.config import ZERO_REFERENCES
-from egodepth.geometry.pose import POSE_DIMS, pose_vec_to_mat
+from egodepth.geometry.pose import POSE_DIMS, circular_sideways, pose_vec_to_mat
 from egodepth.models.blocks import (
     check_image,
     crop_like,
@@ -174,7 +174,7 @@ class PoseNet(nn.Module):
             [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
         )
         if self.sideways == "circular":
-            pose_vec = _circular_sideways(pose_vec, self.rotation)
+            pose_vec = circular_sideways(pose_vec, self.rotation)
 
         masks = None
         if self.explainability and with_masks:
@@ -188,11 +188,3 @@ class PoseNet(nn.Module):
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation)
 
-
-def _circular_sideways(pose_vec: Tensor, rotation: str) -> Tensor:
-    """pose_vec with tx = tz tan(ry/2), ry the turn about the camera's y axis read off the
-    rotation matrix (any parametrization): a camera moving along its heading on an arc."""
-    R = pose_vec_to_mat(pose_vec.float(), rotation)[..., :3, :3]
-    ry = torch.atan2(R[..., 0, 2], R[..., 2, 2])
-    tx = (pose_vec[..., 2].float() * torch.tan(ry / 2)).to(pose_vec.dtype)
-    return torch.cat([tx[..., None], pose_vec[..., 1:]], -1)

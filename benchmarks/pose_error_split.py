@@ -1,0 +1,112 @@
+"""Where does a snippet ATE come from? Swap parts of the predicted motion for the truth.
+
+  .venv/bin/python benchmarks/pose_error_split.py EVAL_POSE_OUT KITTI_ODOMETRY [--sequence 03]
+
+EVAL_POSE_OUT is an `egodepth eval-pose` output folder (its snippets/NN/ files). Each
+snippet is taken apart into its four steps T_{k from k+1}; one part of every step is
+replaced by the truth's (the translation's direction, its x/y/z component scaled to the
+prediction's length, its length, the rotation), the snippet is chained again and scored by the same
+snippet ATE. The truth itself with one part removed (tx = 0, ty = 0, or tx from the
+circular-motion rule of `evaluation.motion_prior`) says what a method blind to that part
+can reach at best. Then the share of each camera axis in the squared position error (after
+the protocol's scale), and how much of the true sideways step the turn explains
+(least-squares fit of tx on tz*ry, ry and the roll; R^2). docs/learning.md, section 18.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from egodepth.data.kitti_odometry import read_poses
+from egodepth.evaluation.motion import motion_vectors
+from egodepth.evaluation.motion_prior import circular_steps
+from egodepth.evaluation.pose import compute_snippet_ate, gt_snippet, read_snippets
+
+
+def _steps(P: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(P[:-1]) @ P[1:]
+
+
+def _chain(steps: np.ndarray) -> np.ndarray:
+    out = [np.eye(4)]
+    for S in steps:
+        out.append(out[-1] @ S)
+    return np.stack(out)
+
+
+def _true_part(p: np.ndarray, g: np.ndarray, part: str) -> np.ndarray:
+    """Prediction steps p [4,4,4] with `part` taken from the true steps g."""
+    q = p.copy()
+    length = np.linalg.norm(p[:, :3, 3], axis=1, keepdims=True)
+    g_unit = g[:, :3, 3] / np.linalg.norm(g[:, :3, 3], axis=1, keepdims=True).clip(1e-12)
+    if part == "rotation":
+        q[:, :3, :3] = g[:, :3, :3]
+    elif part == "direction":
+        q[:, :3, 3] = g_unit * length
+    elif part == "lengths":  # the speed profile; the protocol's scale takes the mean
+        q[:, :3, 3] = p[:, :3, 3] / length.clip(1e-12) * np.linalg.norm(g[:, :3, 3], axis=1,
+                                                                          keepdims=True)
+    else:  # one axis, at the prediction's length
+        i = "xyz".index(part[-1])
+        q[:, i, 3] = g_unit[:, i] * length[:, 0]
+    return q
+
+
+def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
+    variants = {
+        "prediction": lambda p, g: p,
+        "true rotation": lambda p, g: _true_part(p, g, "rotation"),
+        "true direction": lambda p, g: _true_part(p, g, "direction"),
+        "true tx": lambda p, g: _true_part(p, g, "tx"),
+        "true ty": lambda p, g: _true_part(p, g, "ty"),
+        "true tz": lambda p, g: _true_part(p, g, "tz"),
+        "true lengths": lambda p, g: _true_part(p, g, "lengths"),
+        "circular tx": lambda p, g: circular_steps(p),
+        "circular tx, true ty": lambda p, g: _true_part(circular_steps(p), g, "ty"),
+        "truth, tx = 0": lambda p, g: _zero(g, 0),
+        "truth, ty = 0": lambda p, g: _zero(g, 1),
+        "truth, circular tx": lambda p, g: circular_steps(g),
+    }
+    ate = {k: [] for k in variants}
+    sq = np.zeros(3)
+    for first, P in sorted(pred.items()):
+        G = gt_snippet(gt, first, len(P))
+        p, g = _steps(P), _steps(G)
+        for name, f in variants.items():
+            ate[name].append(compute_snippet_ate(G[:, :3, 3], _chain(f(p, g))[:, :3, 3])[0])
+        x = P[:, :3, 3] - P[0, :3, 3]
+        s = np.sum(G[:, :3, 3] * x) / max(np.sum(x**2), 1e-12)
+        sq += np.sum((s * x - G[:, :3, 3]) ** 2, axis=0)
+    m = motion_vectors(np.linalg.inv(gt[:-1]) @ gt[1:])  # tx ty tz yaw pitch roll
+    A = np.c_[m[:, 2] * m[:, 3], m[:, 3], m[:, 5]]
+    coef, *_ = np.linalg.lstsq(A, m[:, 0], rcond=None)
+    r2 = 1 - np.sum((A @ coef - m[:, 0]) ** 2) / np.sum((m[:, 0] - m[:, 0].mean()) ** 2)
+    return {"snippet_ate": {k: float(np.mean(v)) for k, v in ate.items()},
+            "error_share_xyz": (sq / sq.sum()).round(3).tolist(),
+            "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
+            "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist()))}
+
+
+def _zero(g: np.ndarray, axis: int) -> np.ndarray:
+    q = g.copy()
+    q[:, axis, 3] = 0.0
+    return q
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("eval_pose_out")
+    ap.add_argument("kitti_odometry")
+    ap.add_argument("--sequence", default="03")
+    a = ap.parse_args()
+    gt = read_poses(Path(a.kitti_odometry) / "poses" / f"{a.sequence}.txt")
+    pred = read_snippets(Path(a.eval_pose_out) / "snippets" / a.sequence)
+    print(json.dumps(split(pred, gt), indent=1))
+
+
+if __name__ == "__main__":
+    main()
