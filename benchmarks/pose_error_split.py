@@ -88,7 +88,8 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
     return {"snippet_ate": {k: float(np.mean(v)) for k, v in ate.items()},
             "error_share_xyz": (sq / sq.sum()).round(3).tolist(),
             "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
-            "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist()))}
+            "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist(),
+                                        strict=True))}
 
 
 def _zero(g: np.ndarray, axis: int) -> np.ndarray:
