@@ -5,12 +5,13 @@
 EVAL_POSE_OUT is an `egodepth eval-pose` output folder (its snippets/NN/ files). Each
 snippet is taken apart into its four steps T_{k from k+1}; one part of every step is
 replaced by the truth's (the translation's direction, its x/y/z component scaled to the
-prediction's length, its length, the rotation), the snippet is chained again and scored by the same
-snippet ATE. The truth itself with one part removed (tx = 0, ty = 0, or tx from the
+prediction's length, its length, the rotation), the snippet is chained again and scored by
+the same snippet ATE. The truth itself with one part removed (tx = 0, ty = 0, or tx from the
 circular-motion rule of `evaluation.motion_prior`) says what a method blind to that part
-can reach at best. Then the share of each camera axis in the squared position error (after
-the protocol's scale), and how much of the true sideways step the turn explains
-(least-squares fit of tx on tz*ry, ry and the roll; R^2). docs/learning.md, section 18.
+can reach at best; "constant speed" gives every step the snippet's mean length. Then the
+share of each camera axis in the squared position error (after the protocol's scale), and
+how much of the true sideways step the turn explains (least-squares fit of tx on tz*ry, ry
+and the roll; R^2). docs/learning.md, section 18.
 """
 
 from __future__ import annotations
@@ -65,11 +66,13 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
         "true ty": lambda p, g: _true_part(p, g, "ty"),
         "true tz": lambda p, g: _true_part(p, g, "tz"),
         "true lengths": lambda p, g: _true_part(p, g, "lengths"),
+        "constant speed": lambda p, g: _constant_speed(p),
         "circular tx": lambda p, g: circular_steps(p),
         "circular tx, true ty": lambda p, g: _true_part(circular_steps(p), g, "ty"),
         "truth, tx = 0": lambda p, g: _zero(g, 0),
         "truth, ty = 0": lambda p, g: _zero(g, 1),
         "truth, circular tx": lambda p, g: circular_steps(g),
+        "truth, constant speed": lambda p, g: _constant_speed(g),
     }
     ate = {k: [] for k in variants}
     sq = np.zeros(3)
@@ -90,6 +93,14 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
             "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
             "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist(),
                                         strict=True))}
+
+
+def _constant_speed(p: np.ndarray) -> np.ndarray:
+    """Steps with every translation's length set to the snippet's mean length."""
+    q = p.copy()
+    length = np.linalg.norm(p[:, :3, 3], axis=1, keepdims=True)
+    q[:, :3, 3] = p[:, :3, 3] / length.clip(1e-12) * length.mean()
+    return q
 
 
 def _zero(g: np.ndarray, axis: int) -> np.ndarray:
