@@ -23,8 +23,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-PRIORS = ("none", "circular")
-
 
 def circular_steps(T: np.ndarray) -> np.ndarray:
     """[N,4,4] relative motions -> the same with tx = tz * tan(ry / 2), ry the turn of the

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from egodepth.config import ZERO_REFERENCES
+from egodepth.config import SIDEWAYS, ZERO_REFERENCES
 from egodepth.geometry.pose import POSE_DIMS, circular_sideways, pose_vec_to_mat
 from egodepth.models.blocks import (
     check_image,
@@ -98,8 +98,8 @@ class PoseNet(nn.Module):
             raise ValueError(
                 f"zero_reference: expected one of {ZERO_REFERENCES}, got {zero_reference!r}"
             )
-        if sideways not in ("free", "circular"):
-            raise ValueError(f"sideways: expected free or circular, got {sideways!r}")
+        if sideways not in SIDEWAYS:
+            raise ValueError(f"sideways: expected one of {SIDEWAYS}, got {sideways!r}")
         self.sideways = sideways
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
@@ -187,4 +187,3 @@ class PoseNet(nn.Module):
                     masks.append(torch.sigmoid(self.predict_mask[j - 1](y)))
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation)
-
