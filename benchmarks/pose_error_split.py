@@ -25,18 +25,16 @@ import numpy as np
 from egodepth.data.kitti_odometry import read_poses
 from egodepth.evaluation.motion import motion_vectors
 from egodepth.evaluation.motion_prior import circular_steps
-from egodepth.evaluation.pose import compute_snippet_ate, gt_snippet, read_snippets
+from egodepth.evaluation.pose import (
+    chain_relative,
+    compute_snippet_ate,
+    gt_snippet,
+    read_snippets,
+)
 
 
 def _steps(P: np.ndarray) -> np.ndarray:
     return np.linalg.inv(P[:-1]) @ P[1:]
-
-
-def _chain(steps: np.ndarray) -> np.ndarray:
-    out = [np.eye(4)]
-    for S in steps:
-        out.append(out[-1] @ S)
-    return np.stack(out)
 
 
 def _true_part(p: np.ndarray, g: np.ndarray, part: str) -> np.ndarray:
@@ -80,7 +78,7 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
         G = gt_snippet(gt, first, len(P))
         p, g = _steps(P), _steps(G)
         for name, f in variants.items():
-            ate[name].append(compute_snippet_ate(G[:, :3, 3], _chain(f(p, g))[:, :3, 3])[0])
+            ate[name].append(compute_snippet_ate(G[:, :3, 3], chain_relative(f(p, g))[:, :3, 3])[0])
         x = P[:, :3, 3] - P[0, :3, 3]
         s = np.sum(G[:, :3, 3] * x) / max(np.sum(x**2), 1e-12)
         sq += np.sum((s * x - G[:, :3, 3]) ** 2, axis=0)

@@ -56,20 +56,13 @@ def test_snippets_of_an_arc_with_sideways_noise_come_back_exact():
     for f, S in true.items():
         steps = np.linalg.inv(S[:-1]) @ S[1:]
         steps[:, 0, 3] += rng.normal(0, 0.04, len(steps))
-        noisy[f] = _chain(steps)
+        noisy[f] = P.chain_relative(steps)
     fixed = apply_circular_motion(noisy)
     before = P.evaluate_snippets(G, noisy).ate_mean
     after = P.evaluate_snippets(G, fixed).ate_mean
     assert before > 1e-3 and after < 1e-9
     for f in true:
         np.testing.assert_allclose(fixed[f], true[f], atol=1e-9)
-
-
-def _chain(steps: np.ndarray) -> np.ndarray:
-    out = [np.eye(4)]
-    for S in steps:
-        out.append(out[-1] @ S)
-    return np.stack(out)
 
 
 def test_eval_pose_applies_it_only_when_asked(kitti_odometry, tmp_path):
@@ -80,7 +73,7 @@ def test_eval_pose_applies_it_only_when_asked(kitti_odometry, tmp_path):
     for f in P.snippet_starts(len(G)):
         steps = np.linalg.inv(P.gt_snippet(G, f)[:-1]) @ P.gt_snippet(G, f)[1:]
         steps[:, 0, 3] += rng.normal(0, 0.05, len(steps))
-        snippets[f] = _chain(steps)
+        snippets[f] = P.chain_relative(steps)
     P.write_snippets(tmp_path / "pred", snippets, read_times(root / "sequences/09/times.txt"))
     common = ["eval-pose", "--predictions", str(tmp_path / "pred"), "--kitti-odometry",
               str(root), "--sequences", "09"]

@@ -229,8 +229,7 @@ def _refiner(root: Path, seq: str, first_image: Path, nets, args):
     K = scale_intrinsics(K, cfg.data.width / w0, cfg.data.height / h0).to(device)
     system = DepthPoseSystem(disp_net, pose_net, cfg)
     # a PoseNet trained with circular sideways motion keeps that rule while its turns move
-    circular = "circular" in (args.motion_prior, cfg.model.pose_sideways)
-    sideways = "circular" if circular else "free"
+    sideways = "circular" if "circular" in (args.motion_prior, cfg.model.pose_sideways) else "free"
 
     def refine(tgt, srcs, pose_out):
         return refine_poses(system, tgt, srcs, K.expand(len(tgt), 3, 3), pose_out,

@@ -23,6 +23,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from egodepth.evaluation.pose import chain_relative
+
 
 def circular_steps(T: np.ndarray) -> np.ndarray:
     """[N,4,4] relative motions -> the same with tx = tz * tan(ry / 2), ry the turn of the
@@ -39,9 +41,5 @@ def apply_circular_motion(snippets: Mapping[int, np.ndarray]) -> dict[int, np.nd
     out = {}
     for first, P in snippets.items():
         P = np.asarray(P, dtype=np.float64)
-        steps = circular_steps(np.linalg.inv(P[:-1]) @ P[1:])
-        chained = [P[0]]
-        for S in steps:
-            chained.append(chained[-1] @ S)
-        out[first] = np.stack(chained)
+        out[first] = P[0] @ chain_relative(circular_steps(np.linalg.inv(P[:-1]) @ P[1:]))
     return out
