@@ -96,6 +96,14 @@ class LossConfig:
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
     # exactly as a turn does, and a PoseNet can take one for the other)
     lateral_weight: float = 0.0
+    # weight of the extra-turn consistency (not in SfMLearner or the paper): PoseNet also reads
+    # the snippet with each source turned by a known yaw (a homography, exact for any depth),
+    # and there its rotations must be those it gives the snippet as it is, composed with the
+    # turns. The photometric loss asks the same only through the pixels; this asks it with
+    # the turn known exactly, so that the response to a turn is measured, not recalled from
+    # the place (`DepthPoseSystem.turn_consistency`, docs/learning.md section 19)
+    turn_consistency: float = 0.0
+    turn_consistency_deg: float = 1.5  # the turn's rate, drawn in [-deg, deg] a frame
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -227,6 +235,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.smooth_scale_decay", _above(0), "a number > 0"),
     ("loss.disparity_anchor", _at_least(0), "a number >= 0"),
     ("loss.lateral_weight", _at_least(0), "a number >= 0"),
+    ("loss.turn_consistency", _at_least(0), "a number >= 0"),
+    ("loss.turn_consistency_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),

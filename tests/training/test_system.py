@@ -346,3 +346,70 @@ def test_disparity_anchor_is_zero_in_the_sigmoids_middle_and_grows_towards_the_c
     assert float(at_quarter.terms["disparity_anchor"]) == pytest.approx(0.0, abs=1e-10)
     at_mid = DepthPoseSystem(middle, pose, cfg)(batch)
     assert float(at_mid.terms["disparity_anchor"]) == pytest.approx(4 * math.log(5.01 / 2.51) ** 2)
+
+
+def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
+    """The batched turn is the dataset's `rotate_sources`, and both are the view of a camera
+    turned by that yaw, rendered exactly (the plane: exact ray-plane intersection)."""
+    from egodepth.data import transforms
+    from egodepth.training.system import turn_sources
+
+    batch = plane_scene(batch_size=1)
+    angle = torch.tensor([[0.02, -0.015]])
+    turned = turn_sources(batch.srcs, batch.K, angle)[0]
+    images = torch.cat([batch.tgt, batch.srcs[0]])
+    expected, _ = transforms.rotate_sources(images, batch.K[0], angle[0].tolist())
+    assert torch.allclose(turned, expected[1:], atol=1e-5)
+    K = batch.K[0].double()
+    T = pose_vec_to_mat(TRUE_POSES.double())
+    for s in range(2):
+        R = transforms.yaw_matrix(float(angle[0, s])).double()
+        exact = render(K, R @ T[s])
+        inner = (slice(None), slice(4, -4), slice(8, -8))  # the border is padded, not seen
+        assert (turned[s][inner] - exact[inner]).abs().mean() < 2e-3
+
+
+def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
+    """A PoseNet that ignores its input misses every turn whole: the term is the sum over
+    sources of |sin(turn)| (offsets -1, +1 turn by -rate, +rate); one that follows the turns
+    exactly scores 0; the term's gradient reaches PoseNet only through the turned reading."""
+    batch = plane_scene(batch_size=3)
+    still = torch.zeros(2, 6)
+    cfg = Config(variant="baseline")
+    cfg.loss.turn_consistency, cfg.loss.turn_consistency_deg = 1.0, 2.0
+    system = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(still), cfg)
+    T_fwd = pose_vec_to_mat(still.expand(3, 2, 6))
+    torch.manual_seed(0)
+    rate = (torch.rand(3, 1) * 2 - 1) * math.radians(2.0)
+    torch.manual_seed(0)
+    term = system.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd)
+    assert torch.isclose(term, (2 * rate.sin().abs()).mean(), atol=1e-6)
+    assert term > 0.01
+
+    class Follows(nn.Module):
+        """Reads the turn off the inputs the way turn_consistency makes them (its rate)."""
+
+        explainability, num_sources = True, 2
+
+        def forward(self, tgt, srcs, *, with_masks=True):
+            turned = not torch.equal(srcs, batch.srcs)
+            yaw = (rate * torch.tensor([-1.0, 1.0])) if turned else torch.zeros(3, 2)
+            vec = torch.zeros(3, 2, 6)
+            vec[..., 4] = yaw  # euler [rx, ry, rz]: ry is the yaw
+            return PoseOutput(pose_vec=vec, exp_masks=None)
+
+    torch.manual_seed(0)
+    follows = DepthPoseSystem(FixedDisp(PLANE_Z), Follows(), cfg)
+    assert follows.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd) < 1e-6
+
+    trained = tiny_system("baseline", turn_consistency=1.0)
+    out = trained(Batch(tgt=batch.tgt[:1, :, :, :64], srcs=batch.srcs[:1, ..., :64],
+                        K=batch.K[:1]))
+    assert "turn" in out.terms
+    grads = torch.autograd.grad(out.terms["turn"], list(trained.pose_net.parameters()),
+                                allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+    trained.eval()
+    with torch.no_grad():
+        assert "turn" not in trained(Batch(tgt=batch.tgt[:1], srcs=batch.srcs[:1],
+                                           K=batch.K[:1])).terms

@@ -20,7 +20,8 @@ SfMLearner does:
 - L_bf (eq. BF, bf variants): PoseNet run a second time with the roles swapped, see
   `DepthPoseSystem.backward_poses`.
 - Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
-  loss.normalize_depth) and loss.lateral_weight ((tx/tz)^2, a prior against sideways motion).
+  loss.normalize_depth), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion) and
+  loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources).
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -79,6 +80,35 @@ def _lateral_ratio(T: Tensor) -> Tensor:
     t = T[..., :3, 3]
     tz = t[..., 2].detach()
     return (t[..., 0] ** 2 / (tz**2 + 1e-4)).mean()
+
+
+def _yaw_matrices(angle: Tensor) -> Tensor:
+    """[...] radians -> [...,4,4]: the camera turning about its y axis (down in KITTI's frame),
+    as `data.transforms.yaw_matrix`."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    o, z = torch.ones_like(angle), torch.zeros_like(angle)
+    rows = [[c, z, s, z], [z, o, z, z], [-s, z, c, z], [z, z, z, o]]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+def turn_sources(srcs: Tensor, K: Tensor, angle: Tensor) -> Tensor:
+    """srcs [B,S,3,H,W] with the camera of source s turned by angle [B,S] radians of yaw:
+    `data.transforms.rotate_sources` for a batch (its pose becomes R(angle) T_src_from_tgt)."""
+    b, s = srcs.shape[:2]
+    flat = srcs.reshape(b * s, *srcs.shape[2:])
+    ones = flat.new_ones(b * s, 1, *flat.shape[-2:])
+    # I_turned(p) = I(K R^-1 K^-1 p): warp the plain source with T_plain_from_turned = R^T
+    T = _yaw_matrices(angle.reshape(-1)).transpose(-1, -2)
+    turned, _ = inverse_warp(flat, ones, T, K.repeat_interleave(s, 0), padding_mode="border")
+    return turned.reshape(srcs.shape)
+
+
+def _rotation_gap(R_a: Tensor, R_b: Tensor) -> Tensor:
+    """[...,3,3] x2 -> [...,3]: sin(angle) x axis of R_a^T R_b, the rotation from one to the
+    other (its skew part; smooth at the identity, where acos of the trace is not)."""
+    E = R_a.transpose(-1, -2) @ R_b
+    return torch.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0],
+                        E[..., 1, 0] - E[..., 0, 1]], -1) / 2
 
 
 def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
@@ -146,6 +176,28 @@ class DepthPoseSystem(nn.Module):
         )
         T_all = out.T_src_from_tgt(self.rotation).reshape(b, s, s, 4, 4)
         return T_all[:, idx, read]
+
+    def turn_consistency(self, tgt: Tensor, srcs: Tensor, K: Tensor, T_fwd: Tensor) -> Tensor:
+        """The extra-turn consistency term (loss.turn_consistency): each source s is turned by
+        a known yaw d_s = rate x o_s (o_s its frame offset, rate drawn per snippet in
+        +-loss.turn_consistency_deg a frame; a homography, exact for any depth, as
+        `data.augment.yaw_rate_deg`), PoseNet reads the turned snippet, and its rotation there
+        is compared with R(d_s) R_s, R_s its rotation on the snippet as it is (detached: the
+        answer to the plain snippet is the reference, the turned reading learns to follow).
+        Returns the sum over sources of |rotation gap| (L1 of sin(angle) x axis, radians),
+        averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3], T_fwd [B,S,4,4].
+        """
+        b, s = srcs.shape[:2]
+        half = s // 2
+        offsets = torch.tensor([o for o in range(-half, half + 1) if o != 0],
+                               dtype=torch.float32, device=srcs.device)
+        rate = (torch.rand(b, 1, device=srcs.device) * 2 - 1) * math.radians(
+            self.cfg.loss.turn_consistency_deg)
+        angle = rate * offsets
+        out = self.pose_net(tgt, turn_sources(srcs, K, angle), with_masks=False)
+        R_turned = out.T_src_from_tgt(self.rotation)[..., :3, :3]
+        R_expected = _yaw_matrices(angle)[..., :3, :3] @ T_fwd[..., :3, :3].detach()
+        return _rotation_gap(R_turned, R_expected).abs().sum((-1, -2)).mean()
 
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
         """(log mean disparity - log of the anchor level)^2, averaged over images and
@@ -279,6 +331,9 @@ class DepthPoseSystem(nn.Module):
             if lw.lateral_weight > 0:
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
+            if lw.turn_consistency > 0 and self.training:
+                terms["turn"] = self.turn_consistency(tgt32, srcs32, K32, T_fwd)
+                total = total + lw.turn_consistency * terms["turn"]
             if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
