@@ -371,7 +371,7 @@ def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
 
 def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
     """A PoseNet that ignores its input misses every turn whole: the term is the sum over
-    sources of |sin(turn)| (offsets -1, +1 turn by -rate, +rate); one that follows the turns
+    sources of 2 sin(|turn| / 2) (offsets -1, +1 turn by -rate, +rate); one that follows the turns
     exactly scores 0; the term's gradient reaches PoseNet only through the turned reading."""
     batch = plane_scene(batch_size=3)
     still = torch.zeros(2, 6)
@@ -383,7 +383,7 @@ def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
     rate = (torch.rand(3, 1) * 2 - 1) * math.radians(2.0)
     torch.manual_seed(0)
     term = system.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd)
-    assert torch.isclose(term, (2 * rate.sin().abs()).mean(), atol=1e-6)
+    assert torch.isclose(term, (2 * 2 * (rate.abs() / 2).sin()).mean(), atol=1e-6)
     assert term > 0.01
 
     class Follows(nn.Module):
@@ -400,7 +400,7 @@ def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
 
     torch.manual_seed(0)
     follows = DepthPoseSystem(FixedDisp(PLANE_Z), Follows(), cfg)
-    assert follows.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd) < 1e-6
+    assert follows.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd) < 1e-5
 
     trained = tiny_system("baseline", turn_consistency=1.0)
     out = trained(Batch(tgt=batch.tgt[:1, :, :, :64], srcs=batch.srcs[:1, ..., :64],

@@ -104,11 +104,11 @@ def turn_sources(srcs: Tensor, K: Tensor, angle: Tensor) -> Tensor:
 
 
 def _rotation_gap(R_a: Tensor, R_b: Tensor) -> Tensor:
-    """[...,3,3] x2 -> [...,3]: sin(angle) x axis of R_a^T R_b, the rotation from one to the
-    other (its skew part; smooth at the identity, where acos of the trace is not)."""
-    E = R_a.transpose(-1, -2) @ R_b
-    return torch.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0],
-                        E[..., 1, 0] - E[..., 0, 1]], -1) / 2
+    """[...,3,3] x2 -> [...]: 2 sin(angle / 2) of the rotation between them, from the chordal
+    distance ||R_a - R_b||_F / sqrt(2); about the angle for small ones and, unlike the skew
+    part's sin(angle), growing up to 180 degrees (a loss on sin(angle) pushes a rotation that is
+    already far off on towards 180 degrees; the first trial run diverged that way)."""
+    return ((R_a - R_b).square().sum((-1, -2)) / 2 + 1e-12).sqrt()
 
 
 def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
@@ -184,8 +184,8 @@ class DepthPoseSystem(nn.Module):
         `data.augment.yaw_rate_deg`), PoseNet reads the turned snippet, and its rotation there
         is compared with R(d_s) R_s, R_s its rotation on the snippet as it is (detached: the
         answer to the plain snippet is the reference, the turned reading learns to follow).
-        Returns the sum over sources of |rotation gap| (L1 of sin(angle) x axis, radians),
-        averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3], T_fwd [B,S,4,4].
+        Returns the sum over sources of the rotation gap (2 sin(angle / 2), about the angle in
+        radians), averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3], T_fwd [B,S,4,4].
         """
         b, s = srcs.shape[:2]
         half = s // 2
@@ -197,7 +197,7 @@ class DepthPoseSystem(nn.Module):
         out = self.pose_net(tgt, turn_sources(srcs, K, angle), with_masks=False)
         R_turned = out.T_src_from_tgt(self.rotation)[..., :3, :3]
         R_expected = _yaw_matrices(angle)[..., :3, :3] @ T_fwd[..., :3, :3].detach()
-        return _rotation_gap(R_turned, R_expected).abs().sum((-1, -2)).mean()
+        return _rotation_gap(R_turned, R_expected).sum(-1).mean()
 
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
         """(log mean disparity - log of the anchor level)^2, averaged over images and
