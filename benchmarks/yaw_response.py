@@ -8,7 +8,10 @@ augmentation's homography), for r in +-0.75 and +-1.5. Prints, per source slot, 
 the change of PoseNet's yaw on the added angle r x offset (1 = it follows the extra turn
 fully), and the mean yaw PoseNet gives the unaltered snippets against the truth. A gain near 1
 with a held-out yaw that is still off (eval-pose) says PoseNet measures changes of turn but
-adds a place-dependent offset of its own (docs/learning.md, section 11). For a held-out
+adds a place-dependent offset of its own (docs/learning.md, section 11). With --band-only
+the sources keep their content and only the band the turn pads at the image's edge (border
+padding repeats the edge column) is put in: a gain there means PoseNet reads the turn off the
+padding, a shortcut the augmentation offers, not off the motion (section 19). For a held-out
 drive, prepare it as the validation split (`egodepth prepare kitti-raw ... --test-scenes none
 --val-fraction 0 --val-sequences DRIVE`) and pass --split val (docs/learning.md, section 13).
 """
@@ -34,12 +37,32 @@ def yaw_deg(T: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(np.degrees(yaw)).view(T.shape[:2])
 
 
+def padded_band(srcs: torch.Tensor, samples: list[dict], angles: list[float]) -> torch.Tensor:
+    """[B,S,1,H,W] True where turning source s by angles[s] samples outside the image (the
+    band border padding fills), found by turning an image of ones with zero padding."""
+    from egodepth.geometry import inverse_warp
+
+    bands = []
+    for sample in samples:
+        h, w = srcs.shape[-2:]
+        ones = torch.ones(1, 3, h, w)
+        per_slot = []
+        for angle in angles:
+            R = transforms.yaw_matrix(angle)
+            seen, _ = inverse_warp(ones, torch.ones(1, 1, h, w), R.T[None], sample["K"][None])
+            per_slot.append(seen[0, :1] < 0.5)
+        bands.append(torch.stack(per_slot))
+    return torch.stack(bands)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint")
     ap.add_argument("prepared")
     ap.add_argument("--split", default="train")
     ap.add_argument("--snippets", type=int, default=40)
+    ap.add_argument("--band-only", action="store_true",
+                    help="only the padded edge band of each turn, the content unmoved")
     args = ap.parse_args()
 
     _, pose_net, cfg = load_models(args.checkpoint)
@@ -65,6 +88,8 @@ def main() -> None:
             transforms.rotate_sources(torch.cat([t[None], s]), sample["K"], angles)[0][1:]
             for t, s, sample in zip(tgt, srcs, samples, strict=True)
         ])
+        if args.band_only:
+            turned = torch.where(padded_band(srcs, samples, angles), turned, srcs)
         change = (predicted_yaw(turned) - base).mean(0)
         gains.append([float(change[j]) / (rate * o) for j, o in enumerate(offsets)])
     gain = np.mean(gains, 0)
