@@ -101,7 +101,9 @@ class LossConfig:
     # and there its rotations must be those it gives the snippet as it is, composed with the
     # turns. The photometric loss asks the same only through the pixels; this asks it with
     # the turn known exactly, so that the response to a turn is measured, not recalled from
-    # the place (`DepthPoseSystem.turn_consistency`, docs/learning.md section 19)
+    # the place (`DepthPoseSystem.turn_consistency`). Off: on the demo world it raises the
+    # held-out yaw correlation (0.90 / 0.81 -> 0.93 / 0.93 at 0.3) but the sideways steps
+    # lose theirs, and on world 2 it over-reads the turns (docs/learning.md section 19)
     turn_consistency: float = 0.0
     turn_consistency_deg: float = 1.5  # the turn's rate, drawn in [-deg, deg] a frame
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)

@@ -185,7 +185,8 @@ class DepthPoseSystem(nn.Module):
         is compared with R(d_s) R_s, R_s its rotation on the snippet as it is (detached: the
         answer to the plain snippet is the reference, the turned reading learns to follow).
         Returns the sum over sources of the rotation gap (2 sin(angle / 2), about the angle in
-        radians), averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3], T_fwd [B,S,4,4].
+        radians), averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3],
+        T_fwd [B,S,4,4].
         """
         b, s = srcs.shape[:2]
         half = s // 2
