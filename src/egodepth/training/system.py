@@ -38,7 +38,7 @@ from torch import Tensor, nn
 
 from egodepth.config import Config
 from egodepth.data.batch import Batch
-from egodepth.geometry import inverse_warp, scale_intrinsics
+from egodepth.geometry import inverse_warp, pose_vec_to_mat, scale_intrinsics
 from egodepth.losses import (
     backward_forward_loss,
     edge_aware_smoothness,
@@ -84,11 +84,10 @@ def _lateral_ratio(T: Tensor) -> Tensor:
 
 def _yaw_matrices(angle: Tensor) -> Tensor:
     """[...] radians -> [...,4,4]: the camera turning about its y axis (down in KITTI's frame),
-    as `data.transforms.yaw_matrix`."""
-    c, s = torch.cos(angle), torch.sin(angle)
-    o, z = torch.ones_like(angle), torch.zeros_like(angle)
-    rows = [[c, z, s, z], [z, o, z, z], [-s, z, c, z], [z, z, z, o]]
-    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+    as `data.transforms.yaw_matrix`: the euler pose vector [0, 0, 0, 0, angle, 0]."""
+    vec = angle.new_zeros(*angle.shape, 6)
+    vec[..., 4] = angle
+    return pose_vec_to_mat(vec, "euler")
 
 
 def turn_sources(srcs: Tensor, K: Tensor, angle: Tensor) -> Tensor:
