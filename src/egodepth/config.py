@@ -47,6 +47,10 @@ class ModelConfig:
     # augmentation does the same for translations too and loses them in sharp turns
     # (docs/learning.md section 16).
     pose_reversed_rotation: bool = False
+    # average PoseNet's pose with its reading of the snippet flipped left-right, mapped back
+    # (tx, turn and roll change sign): PoseNet becomes mirror-equivariant, a bias towards one
+    # side cancels and a left turn teaches the mirrored right turn; time keeps its direction
+    pose_mirrored: bool = False
     # PoseNet's sideways translation: free (SfMLearner) | circular: tx = tz tan(ry/2), the
     # camera moving along its heading on an arc (evaluation.motion_prior), so a turn cannot
     # be traded for a sideways step the loss hardly sees (docs/learning.md section 18)

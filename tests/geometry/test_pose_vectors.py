@@ -80,3 +80,17 @@ def test_bad_shapes_name_the_argument():
         pose_vec_to_mat(torch.zeros(2, 6), "rodrigues")
     with pytest.raises(ValueError, match="T"):
         se3_inverse(torch.zeros(3, 3))
+
+
+@pytest.mark.parametrize("rotation", ROTATIONS)
+def test_mirror_signs_give_the_motion_seen_in_a_mirror(rotation):
+    """MIRROR_SIGNS * v is M T(v) M with M = diag(-1, 1, 1): the motion of the image flipped
+    left-right, for any raw pose vector (6d's Gram-Schmidt included)."""
+    from egodepth.geometry.pose import MIRROR_SIGNS
+
+    g = torch.Generator().manual_seed(3)
+    v = torch.randn(16, POSE_DIMS[rotation], generator=g, dtype=torch.float64) * 0.4
+    M = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
+    signs = torch.tensor(MIRROR_SIGNS[rotation], dtype=torch.float64)
+    torch.testing.assert_close(pose_vec_to_mat(signs * v, rotation),
+                               M @ pose_vec_to_mat(v, rotation) @ M)

@@ -189,3 +189,35 @@ def test_circular_sideways_derives_tx_from_the_turn_and_keeps_the_rest(rotation)
     cfg = Config()
     cfg.model.pose_sideways = "circular"
     assert build_pose_net(cfg).sideways == "circular"
+
+
+@pytest.mark.parametrize(("rotation", "zero_reference", "reversed_rotation"),
+                         [("euler", "none", False), ("6d", "rotation", True),
+                          ("quat", "all", False)])
+def test_mirrored_pose_net_is_mirror_equivariant_and_the_mean_of_both_readings(
+        rotation, zero_reference, reversed_rotation):
+    from egodepth.geometry.pose import MIRROR_SIGNS
+
+    torch.manual_seed(0)
+    kw = dict(num_sources=2, explainability=True, width=0.25, rotation=rotation,
+              zero_reference=zero_reference, reversed_rotation=reversed_rotation,
+              translation_scale=1.0, rotation_scale=1.0)  # outputs of order 1e-3, not 1e-5
+    ref, net = PoseNet(**kw), PoseNet(**kw, mirrored=True)
+    net.load_state_dict(ref.state_dict())
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 2, 3, 32, 96)
+    signs = torch.tensor(MIRROR_SIGNS[rotation])
+    plain, mirror = ref(tgt, srcs), ref(tgt.flip(-1), srcs.flip(-1))
+    out, out_flipped = net(tgt, srcs), net(tgt.flip(-1), srcs.flip(-1))
+    # the flipped snippet gets the mirrored motion exactly; the plain network does not
+    assert torch.allclose(out_flipped.pose_vec, signs * out.pose_vec, atol=1e-7)
+    assert (mirror.pose_vec - signs * plain.pose_vec).abs().max() > 1e-4
+    # it is the mean of the two readings (each with its own reference and reversed reading)
+    mean = (plain.pose_vec + signs * mirror.pose_vec) / 2
+    assert torch.allclose(out.pose_vec, mean, atol=1e-7)
+    for m, n in zip(plain.exp_masks, out.exp_masks, strict=True):  # masks: the plain input
+        assert torch.allclose(m, n, atol=1e-7)
+    out.pose_vec.sum().backward()
+    assert net.encoder[0][0].weight.grad.abs().sum() > 0
+    cfg = Config()
+    cfg.model.pose_mirrored = True
+    assert build_pose_net(cfg).mirrored

@@ -19,6 +19,18 @@ from torch import Tensor
 
 POSE_DIMS = {"euler": 6, "quat": 6, "axis_angle": 6, "6d": 9}
 
+# The pose vector of the same motion seen in the mirror image (the image flipped left-right,
+# x -> -x): T' = M T M with M = diag(-1, 1, 1). A translation loses the sign of its x; a
+# rotation is an axial vector, so its x part keeps its sign and y, z lose theirs (euler,
+# quat and axis_angle alike); 6d's first column (M R M e1 = -M R e1) keeps x, its second
+# (M R e2) loses it. Tested against M T M.
+MIRROR_SIGNS = {
+    "euler": (-1, 1, 1, 1, -1, -1),
+    "quat": (-1, 1, 1, 1, -1, -1),
+    "axis_angle": (-1, 1, 1, 1, -1, -1),
+    "6d": (-1, 1, 1, 1, -1, -1, -1, 1, 1),
+}
+
 
 def _check_rotation(rotation: str) -> None:
     if rotation not in POSE_DIMS:

@@ -33,6 +33,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         batch_norm=cfg.model.pose_batch_norm,
         zero_reference=cfg.model.pose_zero_reference,
         reversed_rotation=cfg.model.pose_reversed_rotation,
+        mirrored=cfg.model.pose_mirrored,
         sideways=cfg.model.pose_sideways,
     )
 

@@ -22,6 +22,14 @@ recalls a place's turn instead of measuring it gives the two readings opposite s
 It joins the same encoder batch; with zero_reference, each reading is taken less the
 reference's answer for the slots it was read from.
 
+mirrored (off in SfMLearner and the paper): PoseNet also reads every input flipped
+left-right, the same motion seen in a mirror, and each pose is the mean of the plain reading
+and the mirrored one mapped back (`geometry.pose.MIRROR_SIGNS`: tx, and the rotation's turn
+and roll, change sign). The network is then mirror-equivariant by construction: a bias of its
+own towards one side cancels, and a left turn and the mirrored right turn are one lesson.
+Unlike reversed_rotation it keeps the direction of time, so the forward motion keeps its
+sign. With the options above, each of their inputs is mirrored too.
+
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
 1/8, 1/4, 1/2, 1/1 sizes as DispNet's disparities. Each mask is sigmoid of one logit per
@@ -37,7 +45,12 @@ import torch
 from torch import Tensor, nn
 
 from egodepth.config import SIDEWAYS, ZERO_REFERENCES
-from egodepth.geometry.pose import POSE_DIMS, circular_sideways, pose_vec_to_mat
+from egodepth.geometry.pose import (
+    MIRROR_SIGNS,
+    POSE_DIMS,
+    circular_sideways,
+    pose_vec_to_mat,
+)
 from egodepth.models.blocks import (
     check_image,
     crop_like,
@@ -81,7 +94,7 @@ class PoseNet(nn.Module):
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
                  zero_init_head: bool = False, batch_norm: bool = False,
                  zero_reference: str = "none", reversed_rotation: bool = False,
-                 sideways: str = "free"):
+                 mirrored: bool = False, sideways: str = "free"):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -103,6 +116,7 @@ class PoseNet(nn.Module):
         self.sideways = sideways
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
+        self.mirrored = mirrored
         self.num_sources = num_sources
         self.translation_scale = translation_scale
         self.rotation_scale = rotation_scale
@@ -151,6 +165,9 @@ class PoseNet(nn.Module):
             extra.append(normalize_image(backwards_in))
         if self.zero_reference != "none":
             extra.append(normalize_image(tgt.repeat(1, 1 + s, 1, 1)))
+        n = 1 + len(extra)  # readings before mirroring
+        if self.mirrored:  # every input again, flipped left-right (normalising commutes)
+            extra = [*extra, inp.flip(-1), *(e.flip(-1) for e in extra)]
         x = torch.cat([x, *extra]) if extra else x
         feats = []
         for stage in self.encoder:
@@ -161,6 +178,11 @@ class PoseNet(nn.Module):
         if extra:  # (kept off the plain path, so an exported graph keeps a free batch size)
             feats = [f[:b] for f in feats]
             pose, *answers = pose.split(b)
+        if self.mirrored:  # each reading: the mean of it and its mirror's, mapped back
+            signs = pose.new_tensor(MIRROR_SIGNS[self.rotation])
+            everything = [pose, *answers]
+            pose, *answers = [(r + signs * m) / 2
+                              for r, m in zip(everything[:n], everything[n:], strict=True)]
         if self.reversed_rotation:
             backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
             pose = _mean_rotations(pose, backwards)
