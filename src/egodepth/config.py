@@ -110,6 +110,12 @@ class LossConfig:
     # lose theirs, and on world 2 it over-reads the turns (docs/learning.md section 19)
     turn_consistency: float = 0.0
     turn_consistency_deg: float = 1.5  # the turn's rate, drawn in [-deg, deg] a frame
+    # weight of the mirror consistency (needs model.pose_mirrored): the L1 size of half the
+    # difference between PoseNet's plain reading and its mirrored one mapped back. The mean
+    # alone leaves that difference free, and PoseNet fills it: it tells a mirrored image by
+    # its traffic side and adds +-1.8 deg a frame of yaw to each reading, which cancel on the
+    # training drives and not quite on a new one (docs/learning.md section 20)
+    mirror_consistency: float = 0.0
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -243,6 +249,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.lateral_weight", _at_least(0), "a number >= 0"),
     ("loss.turn_consistency", _at_least(0), "a number >= 0"),
     ("loss.turn_consistency_deg", _within(0, 10), "degrees a frame in [0, 10]"),
+    ("loss.mirror_consistency", _at_least(0), "a number >= 0"),
     ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),

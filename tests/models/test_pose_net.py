@@ -214,6 +214,10 @@ def test_mirrored_pose_net_is_mirror_equivariant_and_the_mean_of_both_readings(
     # it is the mean of the two readings (each with its own reference and reversed reading)
     mean = (plain.pose_vec + signs * mirror.pose_vec) / 2
     assert torch.allclose(out.pose_vec, mean, atol=1e-7)
+    # and mirror_gap gives the two readings back
+    assert torch.allclose(out.pose_vec + out.mirror_gap, plain.pose_vec, atol=1e-7)
+    assert torch.allclose(out.pose_vec - out.mirror_gap, signs * mirror.pose_vec, atol=1e-7)
+    assert plain.mirror_gap is None
     for m, n in zip(plain.exp_masks, out.exp_masks, strict=True):  # masks: the plain input
         assert torch.allclose(m, n, atol=1e-7)
     out.pose_vec.sum().backward()

@@ -413,3 +413,28 @@ def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
     with torch.no_grad():
         assert "turn" not in trained(Batch(tgt=batch.tgt[:1], srcs=batch.srcs[:1],
                                            K=batch.K[:1])).terms
+
+
+def test_mirror_consistency_is_the_size_of_the_readings_half_difference():
+    """The term is the L1 size of PoseNet's mirror_gap (summed over sources and numbers,
+    averaged over the batch), enters the total with its weight, and is refused without
+    model.pose_mirrored."""
+    cfg = Config(variant="attention")
+    cfg.model.width, cfg.model.pose_mirrored = 0.25, True
+    cfg.model.pose_translation_scale = cfg.model.pose_rotation_scale = 1.0  # a visible gap
+    batch = plane_scene(batch_size=2)
+    torch.manual_seed(0)
+    system = DepthPoseSystem(build_disp_net(cfg), build_pose_net(cfg), cfg)
+    torch.manual_seed(1)
+    base = system(batch)
+    assert "mirror" not in base.terms
+    cfg.loss.mirror_consistency = 2.0
+    torch.manual_seed(1)
+    out = system(batch)
+    gap = system.pose_net(batch.tgt, batch.srcs).mirror_gap
+    assert torch.isclose(out.terms["mirror"], gap.abs().sum((-1, -2)).mean())
+    assert out.terms["mirror"].item() > 1e-4
+    assert torch.isclose(out.total, base.total + 2.0 * out.terms["mirror"], atol=1e-6)
+    cfg.model.pose_mirrored = False
+    with pytest.raises(ValueError, match="pose_mirrored"):
+        DepthPoseSystem(build_disp_net(cfg), build_pose_net(cfg), cfg)

@@ -70,11 +70,14 @@ EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
 class PoseOutput:
     """pose_vec: [B,S,POSE_DIMS[rotation]] = [t, r] for T_src_from_tgt of every source.
     exp_masks: 4 x [B,S,h,w] finest first (1/1, 1/2, 1/4, 1/8) in [0,1], or None.
-    rotation: the parametrization of pose_vec."""
+    rotation: the parametrization of pose_vec.
+    mirror_gap: [B,S,D] with `mirrored`, half the difference between the plain reading and
+    the mirrored one mapped back (pose_vec +- mirror_gap are the two), else None."""
 
     pose_vec: Tensor
     exp_masks: list[Tensor] | None
     rotation: str = "euler"
+    mirror_gap: Tensor | None = None
 
     def T_src_from_tgt(self, rotation: str | None = None) -> Tensor:
         """[B,S,4,4] in float32 (pose vectors from an autocast region are upcast first)."""
@@ -178,23 +181,17 @@ class PoseNet(nn.Module):
         if extra:  # (kept off the plain path, so an exported graph keeps a free batch size)
             feats = [f[:b] for f in feats]
             pose, *answers = pose.split(b)
-        if self.mirrored:  # each reading: the mean of it and its mirror's, mapped back
+        gap = None
+        if self.mirrored:  # the mean of the plain reading and the mirrored one, mapped back
             signs = pose.new_tensor(MIRROR_SIGNS[self.rotation])
             everything = [pose, *answers]
-            pose, *answers = [(r + signs * m) / 2
-                              for r, m in zip(everything[:n], everything[n:], strict=True)]
-        if self.reversed_rotation:
-            backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
-            pose = _mean_rotations(pose, backwards)
-        if self.zero_reference != "none":
-            still = answers.pop(0)
-            if self.reversed_rotation:  # each reading less the reference of its own slots
-                still = _mean_rotations(still, still.flip(1))
-            first = 0 if self.zero_reference == "all" else 3
-            pose = torch.cat([pose[..., :first], pose[..., first:] - still[..., first:]], -1)
-        pose_vec = torch.cat(
-            [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
-        )
+            mirrored = [signs * r for r in everything[n:]]
+            plain = self._combine(everything[0], everything[1:n])
+            mirror = self._combine(mirrored[0], mirrored[1:])
+            pose, gap = (plain + mirror) / 2, self._scaled((plain - mirror) / 2)
+        else:
+            pose = self._combine(pose, answers)
+        pose_vec = self._scaled(pose)
         if self.sideways == "circular":
             pose_vec = circular_sideways(pose_vec, self.rotation)
 
@@ -208,4 +205,26 @@ class PoseNet(nn.Module):
                 if j >= 1:
                     masks.append(torch.sigmoid(self.predict_mask[j - 1](y)))
             masks = masks[::-1]
-        return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation)
+        return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation,
+                          mirror_gap=gap)
+
+    def _combine(self, pose: Tensor, answers: list[Tensor]) -> Tensor:
+        """One reading [B,S,D] with its reversed reading and its reference (answers, in the
+        order of the encoder batch) -> the head's numbers for the snippet (linear in all)."""
+        answers = list(answers)
+        if self.reversed_rotation:
+            backwards = answers.pop(0).flip(1)  # slot s <- the reading of the same frame
+            pose = _mean_rotations(pose, backwards)
+        if self.zero_reference != "none":
+            still = answers.pop(0)
+            if self.reversed_rotation:  # each reading less the reference of its own slots
+                still = _mean_rotations(still, still.flip(1))
+            first = 0 if self.zero_reference == "all" else 3
+            pose = torch.cat([pose[..., :first], pose[..., first:] - still[..., first:]], -1)
+        return pose
+
+    def _scaled(self, pose: Tensor) -> Tensor:
+        """The head's raw numbers [..., D] -> pose-vector units (the two output scales)."""
+        return torch.cat(
+            [self.translation_scale * pose[..., :3], self.rotation_scale * pose[..., 3:]], -1
+        )

@@ -20,8 +20,9 @@ SfMLearner does:
 - L_bf (eq. BF, bf variants): PoseNet run a second time with the roles swapped, see
   `DepthPoseSystem.backward_poses`.
 - Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
-  loss.normalize_depth), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion) and
-  loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources).
+  loss.normalize_depth), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
+  loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources) and
+  loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -135,6 +136,8 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
         if cfg.loss.automask and not cfg.loss.min_reprojection:
             raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
+        if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
+            raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
         self.pose_net = pose_net
         self.cfg = cfg
@@ -334,6 +337,10 @@ class DepthPoseSystem(nn.Module):
             if lw.turn_consistency > 0 and self.training:
                 terms["turn"] = self.turn_consistency(tgt32, srcs32, K32, T_fwd)
                 total = total + lw.turn_consistency * terms["turn"]
+            if lw.mirror_consistency > 0:
+                # sum over sources and pose numbers, mean over the batch
+                terms["mirror"] = pose_out.mirror_gap.float().abs().sum((-1, -2)).mean()
+                total = total + lw.mirror_consistency * terms["mirror"]
             if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
