@@ -51,6 +51,11 @@ class ModelConfig:
     # (tx, turn and roll change sign): PoseNet becomes mirror-equivariant, a bias towards one
     # side cancels and a left turn teaches the mirrored right turn; time keeps its direction
     pose_mirrored: bool = False
+    # the principal point's x as a fraction of the width (K[0,2] / W) for pose_mirrored: the
+    # mirror is exact about it. None mirrors about the image centre; KITTI and the synthetic
+    # world: 0.49 (203.8 of 416 px), and the centre then shifts straight driving's focus of
+    # expansion by 3.7 px at 208 px wide, which PoseNet reads as a turn
+    pose_mirror_cx: float | None = None
     # PoseNet's sideways translation: free (SfMLearner) | circular: tx = tz tan(ry/2), the
     # camera moving along its heading on an arc (evaluation.motion_prior), so a turn cannot
     # be traded for a sideways step the loss hardly sees (docs/learning.md section 18)
@@ -235,6 +240,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_zero_reference", lambda v: v in ZERO_REFERENCES,
      f"one of {', '.join(ZERO_REFERENCES)}"),
     ("model.pose_sideways", lambda v: v in SIDEWAYS, f"one of {', '.join(SIDEWAYS)}"),
+    ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
+     "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),
     ("loss.mask_reg_weight", _at_least(0), "a number >= 0"),
     ("loss.bf_weight", _at_least(0), "a number >= 0"),

@@ -225,3 +225,34 @@ def test_mirrored_pose_net_is_mirror_equivariant_and_the_mean_of_both_readings(
     cfg = Config()
     cfg.model.pose_mirrored = True
     assert build_pose_net(cfg).mirrored
+
+
+def test_mirror_image_maps_each_column_to_its_mirror_about_the_principal_point():
+    from egodepth.models.pose_net import mirror_image
+
+    w = 96
+    ramp = torch.arange(w, dtype=torch.float32).expand(2, 3, 8, w).contiguous()  # value = u
+    assert torch.equal(mirror_image(ramp), ramp.flip(-1))
+    cx = 45.3 / w  # K[0,2] = 45.3 px
+    out = mirror_image(ramp, cx)
+    inner = out[..., :90]  # columns whose mirror 90.6 - u lies inside the image
+    expected = (2 * 45.3 - torch.arange(w, dtype=torch.float32))[:90].expand_as(inner)
+    assert torch.allclose(inner, expected, atol=1e-3)
+    # a pose net mirrored about cx reads the image mirrored about cx as the mirrored motion,
+    # up to the 4 border columns the shift repeats (cx 45.5 px: a whole-pixel shift of 4)
+    from egodepth.geometry.pose import MIRROR_SIGNS
+
+    torch.manual_seed(0)
+    cx = 45.5 / w
+    net = PoseNet(num_sources=2, width=0.25, mirrored=True, mirror_cx=cx,
+                  translation_scale=1.0, rotation_scale=1.0)
+    tgt, srcs = torch.rand(1, 3, 32, w), torch.rand(1, 2, 3, 32, w)
+    a = net(tgt, srcs).pose_vec
+    b = net(mirror_image(tgt, cx), mirror_image(srcs.flatten(0, 1), cx).view_as(srcs)).pose_vec
+    signs = torch.tensor(MIRROR_SIGNS["euler"])
+    assert (b - signs * a).abs().max() < 0.1 * a.abs().max()
+    with pytest.raises(ValueError, match="mirror_cx"):
+        PoseNet(mirrored=True, mirror_cx=1.2)
+    cfg = Config()
+    cfg.model.pose_mirror_cx = cx
+    assert build_pose_net(cfg).mirror_cx == cx

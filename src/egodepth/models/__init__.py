@@ -34,6 +34,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         zero_reference=cfg.model.pose_zero_reference,
         reversed_rotation=cfg.model.pose_reversed_rotation,
         mirrored=cfg.model.pose_mirrored,
+        mirror_cx=cfg.model.pose_mirror_cx,
         sideways=cfg.model.pose_sideways,
     )
 

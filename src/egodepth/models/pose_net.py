@@ -28,7 +28,11 @@ and the mirrored one mapped back (`geometry.pose.MIRROR_SIGNS`: tx, and the rota
 and roll, change sign). The network is then mirror-equivariant by construction: a bias of its
 own towards one side cancels, and a left turn and the mirrored right turn are one lesson.
 Unlike reversed_rotation it keeps the direction of time, so the forward motion keeps its
-sign. With the options above, each of their inputs is mirrored too.
+sign. With the options above, each of their inputs is mirrored too. The mirror is exact
+about the principal point: mirror_cx = K[0,2] / W mirrors each column u to 2 cx - u (a flip
+and a sub-pixel shift); None flips about the image centre. KITTI's cameras and the synthetic
+world have cx 1.8 px left of centre at 208 px, and mirroring about the centre then moves the
+focus of expansion of straight driving by 3.7 px (docs/learning.md section 20).
 
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
@@ -42,6 +46,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from egodepth.config import SIDEWAYS, ZERO_REFERENCES
@@ -89,6 +94,20 @@ def _mean_rotations(pose: Tensor, other: Tensor) -> Tensor:
     return torch.cat([pose[..., :3], (pose[..., 3:] + other[..., 3:]) / 2], -1)
 
 
+def mirror_image(x: Tensor, cx: float | None = None) -> Tensor:
+    """x [N,C,H,W] mirrored left-right: column u <- column 2 cx W - u (cx = K[0,2] / W), the
+    view of a mirrored camera with the same principal point; cx None: about the centre (a flip).
+    The flip plus a bilinear shift; border columns the shift brings in repeat the edge."""
+    x = x.flip(-1)
+    if cx is None:
+        return x
+    w = x.shape[-1]
+    shift = (w - 1) - 2 * cx * w  # pixels: the flipped image sampled at u + shift
+    theta = x.new_tensor([[1.0, 0.0, 2 * shift / (w - 1)], [0.0, 1.0, 0.0]])
+    grid = F.affine_grid(theta.expand(x.shape[0], 2, 3), list(x.shape), align_corners=True)
+    return F.grid_sample(x, grid, padding_mode="border", align_corners=True)
+
+
 class PoseNet(nn.Module):
     """(tgt [B,3,H,W], srcs [B,S,3,H,W]) in [0,1] -> PoseOutput with S = num_sources."""
 
@@ -97,7 +116,8 @@ class PoseNet(nn.Module):
                  translation_scale: float = 0.01, rotation_scale: float = 0.01,
                  zero_init_head: bool = False, batch_norm: bool = False,
                  zero_reference: str = "none", reversed_rotation: bool = False,
-                 mirrored: bool = False, sideways: str = "free"):
+                 mirrored: bool = False, mirror_cx: float | None = None,
+                 sideways: str = "free"):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -120,6 +140,10 @@ class PoseNet(nn.Module):
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
+        if mirror_cx is not None and not 0 < mirror_cx < 1:
+            raise ValueError(f"mirror_cx: expected a fraction of the width in (0, 1), "
+                             f"got {mirror_cx}")
+        self.mirror_cx = mirror_cx
         self.num_sources = num_sources
         self.translation_scale = translation_scale
         self.rotation_scale = rotation_scale
@@ -169,8 +193,8 @@ class PoseNet(nn.Module):
         if self.zero_reference != "none":
             extra.append(normalize_image(tgt.repeat(1, 1 + s, 1, 1)))
         n = 1 + len(extra)  # readings before mirroring
-        if self.mirrored:  # every input again, flipped left-right (normalising commutes)
-            extra = [*extra, inp.flip(-1), *(e.flip(-1) for e in extra)]
+        if self.mirrored:  # every input again, mirrored (normalising commutes)
+            extra = [*extra, *(mirror_image(e, self.mirror_cx) for e in [inp, *extra])]
         x = torch.cat([x, *extra]) if extra else x
         feats = []
         for stage in self.encoder:
