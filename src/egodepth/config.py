@@ -49,7 +49,11 @@ class ModelConfig:
     pose_reversed_rotation: bool = False
     # average PoseNet's pose with its reading of the snippet flipped left-right, mapped back
     # (tx, turn and roll change sign): PoseNet becomes mirror-equivariant, a bias towards one
-    # side cancels and a left turn teaches the mirrored right turn; time keeps its direction
+    # side cancels and a left turn teaches the mirrored right turn; time keeps its direction.
+    # Off: with loss.mirror_consistency=1 the demo world's pose is better on 3 seeds (raw
+    # snippet ATE 0.029 -> 0.024) but depth is worse (AbsRel 0.225 -> 0.264), every seed
+    # under-reads the held-out turn by 0.3 deg a frame, and world 2's raw pose does not gain
+    # (docs/learning.md section 20)
     pose_mirrored: bool = False
     # the principal point's x as a fraction of the width (K[0,2] / W) for pose_mirrored: the
     # mirror is exact about it. None mirrors about the image centre; KITTI and the synthetic
