@@ -16,9 +16,9 @@ import statistics
 import time
 
 import torch
+from model_overhead import make_batch  # benchmarks/ is on sys.path when run as a script
 
 from egodepth.config import load_config, preset_path
-from egodepth.data.batch import Batch
 from egodepth.training.trainer import build_system
 
 RUNS = {
@@ -35,10 +35,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    torch.manual_seed(0)
-    K = torch.tensor([[120.8, 0.0, 101.9], [0.0, 123.1, 29.3], [0.0, 0.0, 1.0]])
-    batch = Batch(tgt=torch.rand(4, 3, 64, 208), srcs=torch.rand(4, 4, 3, 64, 208),
-                  K=K.expand(4, 3, 3).contiguous())
+    batch = make_batch(4, 64, 208, 4, torch.device("cpu"))
     systems = {}
     for name, overrides in RUNS.items():
         torch.manual_seed(0)

@@ -193,16 +193,17 @@ class PoseNet(nn.Module):
         if self.zero_reference != "none":
             extra.append(normalize_image(tgt.repeat(1, 1 + s, 1, 1)))
         n = 1 + len(extra)  # readings before mirroring
-        if self.mirrored:  # every input again, mirrored (normalising commutes)
-            extra = [*extra, *(mirror_image(e, self.mirror_cx) for e in [inp, *extra])]
+        several = n > 1 or self.mirrored
         x = torch.cat([x, *extra]) if extra else x
+        if self.mirrored:  # every input again, mirrored (normalising commutes)
+            x = torch.cat([x, mirror_image(x, self.mirror_cx)])
         feats = []
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
         pose = self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims)
         answers = []
-        if extra:  # (kept off the plain path, so an exported graph keeps a free batch size)
+        if several:  # (kept off the plain path, so an exported graph keeps a free batch size)
             feats = [f[:b] for f in feats]
             pose, *answers = pose.split(b)
         gap = None
