@@ -63,8 +63,33 @@ def test_a_yaw_offset_and_noise_come_apart():
     assert h["noise_per_frame"] == pytest.approx(np.degrees(0.003), rel=1e-9)
     assert h["predicted"] - h["true"] == pytest.approx(
         h["offset_per_frame"] * len(yaw), rel=1e-9)
+    assert h["true_spread_per_frame"] == pytest.approx(np.degrees(yaw.std()), rel=1e-9)
     table = diagnostics_table({"03": motion_diagnostics(np.stack(pred), gt)})
-    assert "+0.229 ± 0.172" in table
+    assert f"+0.229 ± 0.172 | {np.degrees(yaw.std()):.3f} |" in table
+
+
+def test_noise_against_the_true_spread_sets_the_yaw_correlation():
+    """With noise independent of the truth, correlation = spread / hypot(spread, noise): the
+    same noise that leaves a turning drive at 0.99 leaves a nearly straight one near 0.5."""
+    rng = np.random.default_rng(2)
+    for turn, expected in ((0.03, 0.99), (0.002, 0.5)):
+        yaw = turn * np.sin(np.linspace(0, 6, 2000))
+        noisy = yaw + 0.0025 * rng.standard_normal(len(yaw))
+        poses = {}
+        for name, rates in (("gt", yaw), ("pred", noisy)):
+            chain = [np.eye(4)]
+            for r in rates:
+                rel = np.eye(4)
+                rel[:3, :3] = Rotation.from_rotvec([0.0, r, 0.0]).as_matrix()
+                rel[2, 3] = 1.0
+                chain.append(chain[-1] @ rel)
+            poses[name] = np.stack(chain)
+        d = motion_diagnostics(poses["pred"], poses["gt"])
+        h = d["heading_deg"]
+        ceiling = h["true_spread_per_frame"] / np.hypot(h["true_spread_per_frame"],
+                                                        h["noise_per_frame"])
+        assert d["axes"]["yaw"]["correlation"] == pytest.approx(ceiling, abs=0.02)
+        assert ceiling == pytest.approx(expected, abs=0.05)
 
 
 def test_faked_turning_shows_as_sideways_gain():

@@ -7,6 +7,9 @@ sees the turns but predicts a fifth of them has yaw correlation near 1 and gain 
 heading change over the drive is the sum of per-frame yaw, so turns beyond 180 degrees count;
 its error splits into the mean per-frame yaw error (an offset: heading error = offset x
 frames) and the spread about it (noise, which a chained trajectory partly averages out).
+Beside them the true per-frame yaw's own spread: with noise independent of the truth the yaw
+correlation is spread / sqrt(spread^2 + noise^2), so on a drive that hardly turns even a
+small noise leaves the correlation low (a correlation of 0.95 needs noise <= 0.33 x spread).
 For depth, the fraction of pixels at DispNet's sigmoid cap: a collapse detector, since a
 disparity there has no gradient left and the depth never recovers.
 """
@@ -54,8 +57,9 @@ def _gain_corr(pred: np.ndarray, true: np.ndarray) -> tuple[float, float]:
 def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     """pred_poses, gt_poses: [N,4,4] T_world_from_cam (any common origin, the prediction at
     any scale). Returns {"translation_scale": s, "axes": {axis: {"gain", "correlation"}},
-    "heading_deg": {"predicted", "true", "ratio", "offset_per_frame", "noise_per_frame"}}:
-    the mean and the standard deviation of the per-frame yaw error (degrees).
+    "heading_deg": {"predicted", "true", "ratio", "offset_per_frame", "noise_per_frame",
+    "true_spread_per_frame"}}: the mean and the standard deviation of the per-frame yaw error
+    and the standard deviation of the true per-frame yaw (degrees).
 
     Translations are compared after one least-squares scale s for the whole drive (monocular
     motion has no scale of its own), so a translation gain of 1 on tz and 3 on tx reads as
@@ -71,7 +75,8 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     yaw_error = np.degrees(scaled[:, 3] - g[:, 3])
     out["heading_deg"] = {"predicted": float(hp), "true": float(ht), "ratio": ratio,
                           "offset_per_frame": float(yaw_error.mean()),
-                          "noise_per_frame": float(yaw_error.std())}
+                          "noise_per_frame": float(yaw_error.std()),
+                          "true_spread_per_frame": float(np.degrees(g[:, 3].std()))}
     return out
 
 
@@ -100,12 +105,14 @@ def cap_fraction(disp: np.ndarray, cap: float, *, tolerance: float = 0.01) -> fl
 def diagnostics_table(per_sequence: dict[str, dict]) -> str:
     """Markdown: one row per sequence, gain/correlation per axis and the heading change."""
     head = "| sequence | " + " | ".join(f"{a} gain (corr)" for a in AXES) \
-        + " | heading pred / true (deg) | yaw error a frame: offset ± noise (deg) |"
-    lines = [head, "|" + "---|" * (len(AXES) + 3)]
+        + " | heading pred / true (deg) | yaw error a frame: offset ± noise (deg) " \
+        "| true yaw spread a frame (deg) |"
+    lines = [head, "|" + "---|" * (len(AXES) + 4)]
     for seq, d in per_sequence.items():
         cells = [f"{d['axes'][a]['gain']:.2f} ({d['axes'][a]['correlation']:.2f})" for a in AXES]
         h = d["heading_deg"]
         lines.append(f"| {seq} | " + " | ".join(cells)
                      + f" | {h['predicted']:.1f} / {h['true']:.1f} | "
-                     f"{h['offset_per_frame']:+.3f} ± {h['noise_per_frame']:.3f} |")
+                     f"{h['offset_per_frame']:+.3f} ± {h['noise_per_frame']:.3f} | "
+                     f"{h['true_spread_per_frame']:.3f} |")
     return "\n".join(lines)
