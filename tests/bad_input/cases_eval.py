@@ -185,6 +185,13 @@ def pose_refine_without_checkpoint(tmp_path: Path) -> Call:
                 names="--refine-steps", keep=[pred, out])
 
 
+def pose_passes_without_checkpoint(tmp_path: Path) -> Call:
+    """Reading PoseNet again needs PoseNet; snippet files have none."""
+    (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], out) + ["--pose-passes", "3"],
+                names="--pose-passes", keep=[pred, out])
+
+
 def pose_gt_with_nan(tmp_path: Path) -> Call:
     (root, pred), out = _gt_snippets(tmp_path), _earlier_output(tmp_path)
     poses = root / "poses" / "09.txt"
@@ -308,6 +315,7 @@ CASES: list[Case] = [
         lambda lines: [" ".join(line.split()[:7]) for line in lines])),
     Case("eval-pose snippet not text", pose_snippet_not_text),
     Case("eval-pose --refine-steps without a checkpoint", pose_refine_without_checkpoint),
+    Case("eval-pose --pose-passes without a checkpoint", pose_passes_without_checkpoint),
     Case("eval-pose GT pose with NaN", pose_gt_with_nan),
     Case("eval-pose times.txt with NaN", pose_time_nan),
     Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),

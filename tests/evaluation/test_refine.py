@@ -152,6 +152,12 @@ def test_eval_pose_refines_only_when_asked(kitti_odometry, tmp_path, make_checkp
     assert "3 Adam steps" in (tmp_path / "ref" / "table.md").read_text()
     yaw = [m["sequences"]["09"]["motion"]["axes"]["yaw"]["gain"] for m in (raw, ref)]
     assert yaw[0] != yaw[1]
+    assert main(["eval-pose", *common, "--out", str(tmp_path / "read"),
+                 "--pose-passes", "3"]) == 0
+    read = json.loads((tmp_path / "read" / "metrics.json").read_text())
+    assert "read 3 times" in read["protocol"]["refinement"]
+    assert (raw["protocol"]["pose_passes"], read["protocol"]["pose_passes"]) == (1, 3)
+    assert read["sequences"]["09"]["motion"]["axes"]["yaw"]["gain"] != yaw[0]
 
 
 def test_circular_refinement_keeps_the_sideways_step_tied_to_the_turn():

@@ -7,6 +7,7 @@ from egodepth.geometry import (
     inverse_warp,
     pose_vec_to_mat,
     project,
+    rotate_views,
     scale_intrinsics,
 )
 
@@ -115,3 +116,34 @@ def test_shape_errors_name_the_argument():
         inverse_warp(img, depth, torch.eye(4), K)
     with pytest.raises(ValueError, match="K"):
         inverse_warp(img, depth, translation(), torch.eye(3))
+
+
+def _ramp(h=20, w=64):
+    """An image linear in u and v: bilinear sampling reproduces it exactly inside."""
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32),
+                          torch.arange(w, dtype=torch.float32), indexing="ij")
+    return torch.stack([0.01 * u, 0.02 * v, 0.01 * u + 0.005 * v])[None]
+
+
+def test_rotated_view_is_the_homography_of_the_turned_camera():
+    K = kitti_like_K()
+    R = pose_vec_to_mat(torch.tensor([[0.0, 0, 0, 0.01, 0.03, -0.02]]))[:, :3, :3]
+    img = _ramp()
+    turned = rotate_views(img, R, K)
+    # where each new pixel's ray came from in the old camera: X_old = R^T X_new
+    h, w = img.shape[-2:]
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32),
+                          torch.arange(w, dtype=torch.float32), indexing="ij")
+    rays = torch.linalg.inv(K[0]) @ torch.stack([u, v, torch.ones_like(u)]).reshape(3, -1)
+    old = K[0] @ (R[0].T @ rays)
+    uo, vo = (old[0] / old[2]).reshape(h, w), (old[1] / old[2]).reshape(h, w)
+    inside = (uo > 0) & (uo < w - 1) & (vo > 0) & (vo < h - 1)
+    assert inside.float().mean() > 0.6
+    expected = torch.stack([0.01 * uo, 0.02 * vo, 0.01 * uo + 0.005 * vo])
+    torch.testing.assert_close(turned[0][:, inside], expected[:, inside], atol=1e-4, rtol=0)
+    # turning back recovers the view where both warps stayed inside
+    back = rotate_views(turned, R.transpose(-1, -2), K)
+    assert (back - img)[..., 4:-4, 6:-6].abs().max() < 1e-4
+    torch.testing.assert_close(rotate_views(img, torch.eye(3)[None], K), img)
+    with pytest.raises(ValueError, match="R: expected"):
+        rotate_views(img, R[0], K)

@@ -47,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-what", choices=("rotation", "pose"), default="rotation",
                         help="what refinement moves: the rotations (PoseNet's translations "
                         "kept) or the whole pose")
+    parser.add_argument(
+        "--pose-passes", type=int, default=1,
+        help="read PoseNet N times, each time on the sources turned back by the rotation read "
+        "so far (translations from the first reading; default 1, the paper's protocol)")
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="circular: each step's sideways translation from its turn, "
                         "tx = tz tan(yaw/2), as for a camera moving along its heading on an arc "
@@ -70,6 +74,10 @@ def run(args) -> int:
                          "expected steps >= 0 and a rate > 0")
     if args.refine_steps and not args.checkpoint:
         raise InputError("--refine-steps: needs --checkpoint (the depth comes from its DispNet)")
+    if args.pose_passes < 1:
+        raise InputError(f"--pose-passes {args.pose_passes}: expected >= 1")
+    if args.pose_passes > 1 and not args.checkpoint:
+        raise InputError("--pose-passes: needs --checkpoint (PoseNet reads again)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
     out = output_dir(args.out)
 
@@ -94,6 +102,7 @@ def run(args) -> int:
         "chaining": P.CHAINING,
         "refinement": _refinement(args),
         "refine_steps": args.refine_steps,
+        "pose_passes": args.pose_passes,
         "motion_prior": args.motion_prior,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
@@ -189,7 +198,7 @@ def _predicted_snippets(root: Path, seq: str, n: int, args, nets) -> dict:
         raise InputError(f"{paths[0].parent if paths else root / 'sequences' / seq}: "
                          f"{len(paths)} images for {n} poses")
     refine = None
-    if args.refine_steps:
+    if args.refine_steps or args.pose_passes > 1:
         refine = _refiner(root, seq, paths[0], nets, args)
     middle = predict_middle_poses(
         pose_net, paths, cfg.data.height, cfg.data.width, cfg.data.snippet_length,
@@ -201,22 +210,32 @@ def _predicted_snippets(root: Path, seq: str, n: int, args, nets) -> dict:
 def _refinement(args) -> str:
     prior = ("; sideways steps from the turns (circular motion, tx = tz tan(yaw/2); not the "
              "paper's protocol)" if args.motion_prior == "circular" else "")
-    if not args.refine_steps:
+    passes = args.pose_passes
+    if not args.refine_steps and passes == 1:
         source = "the predictions" if args.predictions else "PoseNet's raw output"
         return source + (prior or " (the paper's protocol)")
+    read = (f"PoseNet read {passes} times, the sources turned back by the rotation read so far "
+            "(translations from the first reading)" if passes > 1 else "")
+    if not args.refine_steps:
+        return read + " (not the paper's protocol)" + prior
     moved = "rotations" if args.refine_what == "rotation" else "poses"
+    start = f", starting from {read}" if read else ""
     return (f"{moved} refined at test time, {args.refine_steps} Adam steps (rate "
             f"{args.refine_lr:g}) on each snippet's photometric loss with the checkpoint's "
-            "depth (not the paper's protocol)" + prior)
+            f"depth{start} (not the paper's protocol)" + prior)
 
 
 def _refiner(root: Path, seq: str, first_image: Path, nets, args):
-    """(tgt, srcs, PoseOutput) -> refined pose vectors, with camera 2's intrinsics (calib.txt
-    P2) scaled from the sequence's image size to the network's."""
+    """(tgt, srcs, PoseOutput) -> pose vectors read again (--pose-passes) and then refined
+    (--refine-steps), with camera 2's intrinsics (calib.txt P2) scaled from the sequence's
+    image size to the network's."""
+    from dataclasses import replace
+
     import torch
     from PIL import Image
 
     from egodepth.data.kitti_odometry import read_odometry_calib
+    from egodepth.evaluation.derotate import derotated_poses
     from egodepth.evaluation.refine import refine_poses
     from egodepth.geometry import scale_intrinsics
     from egodepth.training.system import DepthPoseSystem
@@ -232,7 +251,10 @@ def _refiner(root: Path, seq: str, first_image: Path, nets, args):
     sideways = "circular" if "circular" in (args.motion_prior, cfg.model.pose_sideways) else "free"
 
     def refine(tgt, srcs, pose_out):
-        return refine_poses(system, tgt, srcs, K.expand(len(tgt), 3, 3), pose_out,
+        Kb = K.expand(len(tgt), 3, 3)
+        vec = derotated_poses(pose_net, tgt, srcs, Kb, pose_out.pose_vec,
+                              passes=args.pose_passes)
+        return refine_poses(system, tgt, srcs, Kb, replace(pose_out, pose_vec=vec),
                             steps=args.refine_steps, lr=args.refine_lr, what=args.refine_what,
                             sideways=sideways)
 

@@ -29,7 +29,7 @@ from egodepth.geometry.pose import (
     pose_vec_to_mat,
     se3_inverse,
 )
-from egodepth.geometry.warp import inverse_warp
+from egodepth.geometry.warp import inverse_warp, rotate_views
 
 __all__ = [
     "POSE_DIMS",
@@ -42,6 +42,7 @@ __all__ = [
     "pixel_grid",
     "pose_vec_to_mat",
     "project",
+    "rotate_views",
     "scale_intrinsics",
     "se3_inverse",
 ]

@@ -58,3 +58,20 @@ def inverse_warp(
         inside = (u > -1e-3) & (u < w - 1 + 1e-3) & (v > -1e-3) & (v < h - 1 + 1e-3)
         valid = (inside & (z[:, 0] > 1e-3)).reshape(b, 1, h, w)
     return warped, valid.to(dtype)
+
+
+def rotate_views(images: Tensor, R: Tensor, K: Tensor) -> Tensor:
+    """The views [N,C,H,W] as cameras turned by R [N,3,3] (X_new = R X_old) would see them.
+
+    A pure rotation maps pixels by the homography K R K^-1 whatever the depth, so the new view
+    is exact but for the band it turns into, which repeats the border pixels. K: [N,3,3].
+    """
+    n = images.shape[0]
+    if R.shape != (n, 3, 3):
+        raise ValueError(f"R: expected [{n},3,3], got {list(R.shape)}")
+    # I_new(p) = I_old(K R^-1 K^-1 p): warp the old view with T_old_from_new = R^T
+    T = torch.eye(4, dtype=R.dtype, device=R.device).repeat(n, 1, 1)
+    T[:, :3, :3] = R.transpose(-1, -2)
+    ones = images.new_ones(n, 1, *images.shape[-2:])
+    turned, _ = inverse_warp(images, ones, T, K, padding_mode="border")
+    return turned

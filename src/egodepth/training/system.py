@@ -39,7 +39,7 @@ from torch import Tensor, nn
 
 from egodepth.config import Config
 from egodepth.data.batch import Batch
-from egodepth.geometry import inverse_warp, pose_vec_to_mat, scale_intrinsics
+from egodepth.geometry import inverse_warp, pose_vec_to_mat, rotate_views, scale_intrinsics
 from egodepth.losses import (
     backward_forward_loss,
     edge_aware_smoothness,
@@ -95,11 +95,8 @@ def turn_sources(srcs: Tensor, K: Tensor, angle: Tensor) -> Tensor:
     """srcs [B,S,3,H,W] with the camera of source s turned by angle [B,S] radians of yaw:
     `data.transforms.rotate_sources` for a batch (its pose becomes R(angle) T_src_from_tgt)."""
     b, s = srcs.shape[:2]
-    flat = srcs.reshape(b * s, *srcs.shape[2:])
-    ones = flat.new_ones(b * s, 1, *flat.shape[-2:])
-    # I_turned(p) = I(K R^-1 K^-1 p): warp the plain source with T_plain_from_turned = R^T
-    T = _yaw_matrices(angle.reshape(-1)).transpose(-1, -2)
-    turned, _ = inverse_warp(flat, ones, T, K.repeat_interleave(s, 0), padding_mode="border")
+    R = _yaw_matrices(angle.reshape(-1))[:, :3, :3]
+    turned = rotate_views(srcs.reshape(b * s, *srcs.shape[2:]), R, K.repeat_interleave(s, 0))
     return turned.reshape(srcs.shape)
 
 
