@@ -76,6 +76,16 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     for r in runs:
         r.motion_prior = "circular"
     assert "--motion-prior circular" in report(runs, WORLD, baselines).markdown()
+    assert "read 5 times" not in md  # no rows of PoseNet read again unless asked
+
+    for r, yaw, head in zip(runs, (0.95, 1.05), (48.0, 52.0), strict=True):
+        r.ate_passes, r.motion_passes = {"05": r.ate["05"] * 0.75}, motion(yaw, head)
+        r.pose_passes = 5
+    md = report(runs, WORLD, baselines).markdown()
+    assert "| baseline, read 5 times | 0.0150 ± 0.0000 |" in md
+    assert "| baseline, read 5 times | 2.0 ± 1.0 % | 1.00 ± 0.05 | 0.90 ± 0.00 | 1.00 ± 0.00 | " \
+        "50.0 ± 2.0° |" in md
+    assert "--pose-passes" in md
 
 
 def test_an_interrupted_run_is_neither_scored_nor_marked_done(tmp_path, monkeypatch):
@@ -106,3 +116,28 @@ def test_refined_results_are_reused_only_for_the_same_steps_and_prior(tmp_path):
     assert not _refined_with(tmp_path, 50, "circular") and not _refined_with(tmp_path, 25, "none")
     f.write_text(json.dumps({"protocol": {"refine_steps": 50, "motion_prior": "circular"}}))
     assert _refined_with(tmp_path, 50, "circular") and not _refined_with(tmp_path, 50, "none")
+
+
+def test_pose_passes_are_scored_once_and_only_when_asked(tmp_path, monkeypatch):
+    from egodepth import pipeline
+
+    calls = []
+
+    def fake_cli(*argv):
+        calls.append(argv)
+        out = Path(argv[argv.index("--out") + 1])
+        out.mkdir(parents=True, exist_ok=True)
+        passes = int(argv[argv.index("--pose-passes") + 1]) if "--pose-passes" in argv else 1
+        (out / "metrics.json").write_text(json.dumps({"protocol": {"pose_passes": passes}}))
+
+    monkeypatch.setattr(pipeline, "_cli", fake_cli)
+    metrics = pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a")
+    assert "pose_passes" not in metrics and len(calls) == 2  # eval-depth, eval-pose
+    metrics = pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a",
+                                           pose_passes=5)
+    assert metrics["pose_passes"]["protocol"]["pose_passes"] == 5
+    assert calls[-1][-2:] == ("--pose-passes", "5") and len(calls) == 3
+    pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", pose_passes=5)
+    assert len(calls) == 3  # reused
+    pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", pose_passes=3)
+    assert calls[-1][-2:] == ("--pose-passes", "3") and len(calls) == 4

@@ -93,10 +93,12 @@ def _cli(*argv: str) -> None:
 
 
 def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
-                        refine_steps: int = 0, motion_prior: str = "none") -> dict:
+                        refine_steps: int = 0, motion_prior: str = "none",
+                        pose_passes: int = 1) -> dict:
     """eval-depth and eval-pose of a checkpoint on the world's test drives; with
     refine_steps also eval-pose --refine-steps [--motion-prior] into out/pose_refined
-    (read_metrics's "pose_refined")."""
+    (read_metrics's "pose_refined"), with pose_passes > 1 also eval-pose --pose-passes into
+    out/pose_passes ("pose_passes")."""
     if not (out / "depth" / "metrics.json").is_file():
         _cli("eval-depth", "--checkpoint", checkpoint, "--kitti-raw", world.raw_root,
              "--files", world.test_files, "--out", out / "depth", "--name", name)
@@ -107,18 +109,25 @@ def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
     if refine_steps and not _refined_with(out / "pose_refined", refine_steps, motion_prior):
         _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps),
              "--motion-prior", motion_prior)
+    if pose_passes > 1 and _protocol(out / "pose_passes").get("pose_passes") != pose_passes:
+        _cli(*pose, "--out", out / "pose_passes", "--pose-passes", str(pose_passes))
     metrics = read_metrics(out)
     if not refine_steps:  # an earlier run's refined results are not this run's
         metrics.pop("pose_refined", None)
+    if pose_passes == 1:
+        metrics.pop("pose_passes", None)
     return metrics
+
+
+def _protocol(folder: Path) -> dict:
+    """The "protocol" of the eval-pose results in folder ({} if there are none)."""
+    f = folder / "metrics.json"
+    return json.loads(f.read_text())["protocol"] if f.is_file() else {}
 
 
 def _refined_with(folder: Path, steps: int, motion_prior: str) -> bool:
     """Whether folder holds eval-pose results refined with this many steps and this prior."""
-    f = folder / "metrics.json"
-    if not f.is_file():
-        return False
-    protocol = json.loads(f.read_text())["protocol"]
+    protocol = _protocol(folder)
     return (protocol.get("refine_steps"), protocol.get("motion_prior", "none")) == \
         (steps, motion_prior)
 
@@ -167,9 +176,10 @@ def evaluate_trivial_baselines(world: World, out: Path) -> dict[str, dict]:
 
 def read_metrics(folder: Path) -> dict:
     """{"depth": eval-depth metrics.json, "pose": eval-pose metrics.json, "pose_refined":
-    eval-pose --refine-steps metrics.json} where present."""
+    eval-pose --refine-steps metrics.json, "pose_passes": eval-pose --pose-passes
+    metrics.json} where present."""
     out = {}
-    for part in ("depth", "pose", "pose_refined"):
+    for part in ("depth", "pose", "pose_refined", "pose_passes"):
         f = folder / part / "metrics.json"
         if f.is_file():
             out[part] = json.loads(f.read_text())

@@ -6,7 +6,8 @@ and eval-pose (Table 2 layout) on the held-out drives, with model size and train
 per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
 several seeds every number is reported as mean ± std over seeds. Pose is scored twice:
 PoseNet's raw output (the paper's protocol) and, unless refine_steps is 0, with its rotations
-refined at test time (`evaluation.refine`), each in rows of its own.
+refined at test time (`evaluation.refine`), each in rows of its own; with pose_passes > 1 also
+PoseNet read that many times on turned-back sources (`evaluation.derotate`).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class ReproduceSettings:
     overrides: list[str] = field(default_factory=list)
     refine_steps: int = pipeline.REFINE_STEPS  # test-time rotation refinement (0 = raw output only)
     motion_prior: str = "none"  # circular: the refined rows also get eval-pose --motion-prior
+    pose_passes: int = 1  # > 1: rows of PoseNet read that many times (eval-pose --pose-passes)
 
 
 @dataclass
@@ -59,6 +61,9 @@ class VariantRun:
     ate_refined: dict[str, float] | None = None  # the same with refined rotations
     motion_refined: dict | None = None
     motion_prior: str = "none"  # of the refined rows (eval-pose --motion-prior)
+    ate_passes: dict[str, float] | None = None  # PoseNet read pose_passes times
+    motion_passes: dict | None = None
+    pose_passes: int = 1
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
@@ -79,15 +84,15 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
                                               width=cfg.data.width)
             cfg.data.root = str(prepared)
             runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
-                                         s.refine_steps, s.motion_prior))
+                                         s.refine_steps, s.motion_prior, s.pose_passes))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)
     return doc.write(out)
 
 
-def _train_and_score(cfg, world, folder: Path, progress: bool,
-                     refine_steps: int = 0, motion_prior: str = "none") -> VariantRun:
+def _train_and_score(cfg, world, folder: Path, progress: bool, refine_steps: int = 0,
+                     motion_prior: str = "none", pose_passes: int = 1) -> VariantRun:
     from egodepth.models import build_disp_net, build_pose_net
 
     done = folder / "train.json"
@@ -99,9 +104,9 @@ def _train_and_score(cfg, world, folder: Path, progress: bool,
     info = json.loads(done.read_text())
     metrics = pipeline.evaluate_checkpoint(folder / "run" / "last.pt", world, folder / "eval",
                                            name=cfg.variant, refine_steps=refine_steps,
-                                           motion_prior=motion_prior)
+                                           motion_prior=motion_prior, pose_passes=pose_passes)
     nets = (build_disp_net(cfg), build_pose_net(cfg))
-    refined = metrics.get("pose_refined")
+    refined, passes = metrics.get("pose_refined"), metrics.get("pose_passes")
     params = sum(p.numel() for m in nets for p in m.parameters())
     return VariantRun(
         variant=cfg.variant, seed=cfg.train.seed, depth=metrics["depth"]["mean"],
@@ -113,6 +118,9 @@ def _train_and_score(cfg, world, folder: Path, progress: bool,
         ate_refined=refined and _ate_means(metrics, "pose_refined"),
         motion_refined=refined and pipeline.first_motion(refined),
         motion_prior=refined["protocol"].get("motion_prior", "none") if refined else "none",
+        ate_passes=passes and _ate_means(metrics, "pose_passes"),
+        motion_passes=passes and pipeline.first_motion(passes),
+        pose_passes=passes["protocol"]["pose_passes"] if passes else 1,
     )
 
 
@@ -122,6 +130,15 @@ def _ate_means(metrics: dict, part: str) -> dict[str, float]:
 
 
 REFINED = "refined"
+
+
+def _readouts(runs: list[VariantRun]) -> list[tuple[str, str, str]]:
+    """(row label, ATE field, motion field) of the read-outs beside PoseNet's single one."""
+    out = [(REFINED, "ate_refined", "motion_refined")]
+    passes = {r.pose_passes for r in runs if r.ate_passes}
+    if len(passes) == 1:
+        out.append((f"read {passes.pop()} times", "ate_passes", "motion_passes"))
+    return out
 
 
 def _turning_cells(motions: list[dict], cell) -> str:
@@ -178,10 +195,11 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
     for v in variants:
         lines.append(f"| {v} | " + " | ".join(cell([r.ate[q] for r in by[v]], "{:.4f}")
                                               for q in seqs) + " |")
-        refined = [r.ate_refined for r in by[v] if r.ate_refined]
-        if len(refined) == len(by[v]):
-            lines.append(f"| {v}, {REFINED} | " + " | ".join(
-                cell([a[q] for a in refined], "{:.4f}") for q in seqs) + " |")
+        for label, ate, _ in _readouts(by[v]):
+            other = [getattr(r, ate) for r in by[v] if getattr(r, ate)]
+            if len(other) == len(by[v]):
+                lines.append(f"| {v}, {label} | " + " | ".join(
+                    cell([a[q] for a in other], "{:.4f}") for q in seqs) + " |")
     for name in ("zero motion", "constant velocity") if baselines else ():
         ate = pipeline.snippet_ate(baselines[name])
         lines.append(f"| {name} | " + " | ".join(f"{ate[q][0]:.4f}" for q in seqs) + " |")
@@ -196,9 +214,10 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
             continue
         cap = f"{cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} %"
         lines.append(f"| {v} | {cap} | " + _turning_cells([r.motion for r in rs], cell))
-        if all(r.motion_refined for r in rs):
-            lines.append(f"| {v}, {REFINED} | {cap} | "
-                         + _turning_cells([r.motion_refined for r in rs], cell))
+        for label, _, motion in _readouts(rs):
+            if all(getattr(r, motion) for r in rs):
+                lines.append(f"| {v}, {label} | {cap} | "
+                             + _turning_cells([getattr(r, motion) for r in rs], cell))
     doc.table("\n".join(lines))
     if any(r.ate_refined for r in runs):
         doc.text(f"Rows \"{REFINED}\": PoseNet's rotations refined at test time on each "
@@ -208,6 +227,11 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
                  + (" Their sideways steps follow from their turns, tx = tz tan(yaw/2), as for "
                     "a camera moving along its heading on an arc (eval-pose --motion-prior "
                     "circular)." if any(r.motion_prior == "circular" for r in runs) else ""))
+    passes = [label for label, *_ in _readouts(runs)[1:]]
+    if passes:
+        doc.text(f"Rows \"{passes[0]}\": PoseNet read again on its sources turned back by the "
+                 "rotation read so far, translations from the first reading (eval-pose "
+                 "--pose-passes; not the paper's protocol).")
 
     doc.heading("Model size and training speed (paper Section IV-C)")
     base = by.get("baseline")

@@ -39,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="the refined rows also with sideways steps from the turns "
                         "(eval-pose --motion-prior; default none)")
+    parser.add_argument("--pose-passes", type=int, default=1,
+                        help="also score PoseNet read this many times on its sources turned "
+                        "back by the rotation read so far (eval-pose --pose-passes; default 1: "
+                        "no such rows)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
@@ -51,14 +55,16 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    if args.steps < 1 or args.minutes < 0 or args.drives < 2 or args.refine_steps < 0:
-        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2 and --refine-steps >= 0 "
-                         "are needed")
+    if args.steps < 1 or args.minutes < 0 or args.drives < 2 or args.refine_steps < 0 \
+            or args.pose_passes < 1:
+        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --refine-steps >= 0 "
+                         "and --pose-passes >= 1 are needed")
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
         world_seed=args.world_seed, test_drives=args.test_drives, config=args.config,
         overrides=list(args.overrides), refine_steps=args.refine_steps,
+        pose_passes=args.pose_passes,
         motion_prior=args.motion_prior))
     print(f"report: {md}  {html}")
     return 0
