@@ -11,6 +11,7 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
         velo_azimuth_step=1.0,
         overrides=["data.height=32", "data.width=104", "model.width=0.25", "train.max_steps=3",
                    "data.num_workers=0", "train.val_every=0", "train.image_every=0"],
+        pose_passes=2,
     )
     result = run_demo(s, progress=False)
     md = result.report_md.read_text()
@@ -18,7 +19,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
                      "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving",
                      "heading change", "collapse detector",
                      "rotations refined at test time", "50 Adam steps",
-                     "pose_refined/figures/01_trajectory.png"):
+                     "pose_refined/figures/01_trajectory.png", "read 2 times",
+                     "pose_passes/figures/01_trajectory.png"):
         assert expected in md
     assert "<table>" in result.report_html.read_text()
     # the numbers in the report are the eval commands' own metrics.json
@@ -28,6 +30,8 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     assert isinstance(result.beats_baselines, bool) and result.verdict.startswith("depth:")
     refined = json.loads((s.out / "eval" / "model" / "pose_refined" / "metrics.json").read_text())
     assert f"{refined['sequences']['01']['snippet']['ate_mean']:.4f}" in result.verdict
+    passes = json.loads((s.out / "eval" / "model" / "pose_passes" / "metrics.json").read_text())
+    assert f"{passes['sequences']['01']['snippet']['ate_mean']:.4f}" in result.verdict
 
     # a rerun reuses every stage (nothing is rendered, trained or scored again)
     stamp = (s.out / "run" / "last.pt").stat().st_mtime_ns

@@ -34,6 +34,9 @@ class DemoSettings:
     config: str = "cpu_small"  # preset (or YAML path) to train with
     overrides: list[str] = field(default_factory=list)  # key=value on top of the preset
     refine_steps: int = pipeline.REFINE_STEPS  # pose also with refined rotations (0 = not)
+    # pose also read this many times on turned-back sources (eval-pose --pose-passes); None:
+    # pipeline.POSE_PASSES for a mirrored PoseNet, which it helps, else 1 (no such rows)
+    pose_passes: int | None = None
 
 
 @dataclass
@@ -81,8 +84,10 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
 
     t0 = time.perf_counter()
     checkpoint = run_dir / "last.pt"
+    passes = s.pose_passes or (pipeline.POSE_PASSES if cfg.model.pose_mirrored else 1)
     model = pipeline.evaluate_checkpoint(checkpoint, world, out / "eval" / "model",
-                                         name=cfg.variant, refine_steps=s.refine_steps)
+                                         name=cfg.variant, refine_steps=s.refine_steps,
+                                         pose_passes=passes)
     baselines = pipeline.evaluate_trivial_baselines(world, out / "eval")
     timings["evaluate"] = time.perf_counter() - t0
 
@@ -106,11 +111,22 @@ def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
         f"pose: snippet ATE {ate:.4f} vs {ate_base:.4f} for the better trivial motion "
         f"({'better' if pose_ok else 'NOT clearly better'})"
     )
-    if "pose_refined" in model:
-        refined = pipeline.mean_ate(model, "pose_refined")
-        text += (f"; with rotations refined at test time, snippet ATE {refined:.4f} "
-                 f"({_heading(model['pose_refined'])})")
+    for part, name in _readouts(model)[1:]:
+        text += (f"; {name}: snippet ATE {pipeline.mean_ate(model, part):.4f} "
+                 f"({_heading(model[part])})")
     return text, depth_ok and pose_ok
+
+
+def _readouts(model: dict) -> list[tuple[str, str]]:
+    """(metrics part, name) of every pose read-out the model was scored with, PoseNet's own
+    (the paper's protocol) first."""
+    out = [("pose", "PoseNet's output")]
+    if "pose_passes" in model:
+        n = model["pose_passes"]["protocol"]["pose_passes"]
+        out.append(("pose_passes", f"PoseNet read {n} times on turned-back sources"))
+    if "pose_refined" in model:
+        out.append(("pose_refined", "rotations refined at test time"))
+    return out
 
 
 def _heading(pose_metrics: dict) -> str:
@@ -152,15 +168,14 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         )
 
     doc.heading("Pose (Table 2 layout; snippet ATE, SfMLearner protocol, metres)")
-    rows = {cfg.variant: pipeline.snippet_ate(model)}
-    refined = f"{cfg.variant}, rotations refined at test time"
-    if "pose_refined" in model:
-        rows[refined] = pipeline.snippet_ate(model, "pose_refined")
+    readouts = _readouts(model)
+    rows = {cfg.variant if part == "pose" else f"{cfg.variant}, {name}":
+            pipeline.snippet_ate(model, part) for part, name in readouts}
     rows.update({name: pipeline.snippet_ate(baselines[name])
                  for name in ("zero motion", "constant velocity")})
     doc.table(pose_table(rows))
-    for part, name in (("pose", "PoseNet's output"), ("pose_refined", refined)):
-        for seq, r in model.get(part, {}).get("sequences", {}).items():
+    for part, name in readouts:
+        for seq, r in model[part]["sequences"].items():
             m = r.get("motion")
             if m:
                 yaw, h = m["axes"]["yaw"], m["heading_deg"]
@@ -168,9 +183,9 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
                          f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; "
                          f"heading change {h['predicted']:.1f}° predicted, {h['true']:.1f}° "
                          "true.")
-    if "pose_refined" in model:
-        doc.text(f"Refined: {model['pose_refined']['protocol']['refinement']}; the first row "
-                 "is the paper's protocol, PoseNet's raw output.")
+    for part, name in readouts[1:]:
+        doc.text(f"{name[0].upper()}{name[1:]}: {model[part]['protocol']['refinement']}; the "
+                 "first row is the paper's protocol, PoseNet's raw output.")
     cap = model["depth"].get("disparity_at_cap")
     if cap is not None:
         doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "
@@ -182,9 +197,8 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         (ev / "depth" / "figures" / "attention.png", ""),
         *[(f, "") for f in sorted((ev / "pose" / "figures").glob("*.png"))],
     ]
-    if "pose_refined" in model:
-        figures += [(f, ", rotations refined")
-                    for f in sorted((ev / "pose_refined" / "figures").glob("*.png"))]
+    for part, name in readouts[1:]:
+        figures += [(f, f", {name}") for f in sorted((ev / part / "figures").glob("*.png"))]
     doc.heading("Figures")
     for f, suffix in figures:
         if f.is_file():

@@ -21,6 +21,11 @@ from egodepth.errors import InputError
 # cpu_small seed 2: yaw gain 1.09 / 1.05 / 1.06 / 1.06 after 25 / 50 / 100 / 200 steps;
 # docs/learning.md section 17).
 REFINE_STEPS = 50
+# PoseNet read again on turned-back sources (eval-pose --pose-passes) in demo and reproduce,
+# for a mirrored PoseNet: the heading of the demo world's held-out drive comes within
+# 0.90-0.96x of the truth after 5 passes, against 0.79-0.93x after 3 (docs/learning.md
+# section 21); each pass adds its own noise, so more are not better.
+POSE_PASSES = 5
 
 
 @dataclass

@@ -41,7 +41,9 @@ class ReproduceSettings:
     overrides: list[str] = field(default_factory=list)
     refine_steps: int = pipeline.REFINE_STEPS  # test-time rotation refinement (0 = raw output only)
     motion_prior: str = "none"  # circular: the refined rows also get eval-pose --motion-prior
-    pose_passes: int = 1  # > 1: rows of PoseNet read that many times (eval-pose --pose-passes)
+    # > 1: rows of PoseNet read that many times (eval-pose --pose-passes); None:
+    # pipeline.POSE_PASSES for a mirrored PoseNet (model.pose_mirrored), which it helps, else 1
+    pose_passes: int | None = None
 
 
 @dataclass
@@ -83,8 +85,9 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
             prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
                                               width=cfg.data.width)
             cfg.data.root = str(prepared)
+            passes = s.pose_passes or (pipeline.POSE_PASSES if cfg.model.pose_mirrored else 1)
             runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
-                                         s.refine_steps, s.motion_prior, s.pose_passes))
+                                         s.refine_steps, s.motion_prior, passes))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from egodepth.demo import DEFAULT_STEPS
-from egodepth.pipeline import REFINE_STEPS
+from egodepth.pipeline import POSE_PASSES, REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also score pose with its rotations refined at test time by this "
                         f"many steps (eval-pose --refine-steps; default {REFINE_STEPS}, 0 = "
                         "the raw output only)")
+    parser.add_argument("--pose-passes", type=int, default=None,
+                        help="also score PoseNet read this many times on its sources turned "
+                        "back by the rotation read so far (eval-pose --pose-passes; default "
+                        f"{POSE_PASSES} for a mirrored PoseNet, model.pose_mirrored, else 1: no "
+                        "such rows)")
     parser.add_argument("--fresh", action="store_true", help="delete --out first")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
@@ -39,16 +44,17 @@ def run(args) -> int:
 
     steps = DEFAULT_STEPS if args.steps is None else args.steps
     if steps < 1 or args.minutes < 0 or args.drives < 2 or args.frames < 10 \
-            or args.refine_steps < 0:
-        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --frames >= 10 and "
-                         "--refine-steps >= 0 are needed")
+            or args.refine_steps < 0 or (args.pose_passes is not None and args.pose_passes < 1):
+        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --frames >= 10, "
+                         "--refine-steps >= 0 and --pose-passes >= 1 are needed")
     out = Path(args.out)
     if args.fresh:
         clean(out)
     result = run_demo(DemoSettings(out=out, steps=steps, minutes=args.minutes, drives=args.drives,
                                    frames=args.frames, seed=args.seed, config=args.config,
                                    overrides=list(args.overrides),
-                                   refine_steps=args.refine_steps))
+                                   refine_steps=args.refine_steps,
+                                   pose_passes=args.pose_passes))
     # The chain ran: exit 0 either way, but a model that does not beat the trivial
     # baselines is a defect, so it is said loudly rather than buried in the report.
     prefix = "" if result.beats_baselines else "WARNING: the model does not clearly beat the " \

@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 from egodepth.demo import DEFAULT_STEPS
-from egodepth.pipeline import REFINE_STEPS
+from egodepth.pipeline import POSE_PASSES, REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,10 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="the refined rows also with sideways steps from the turns "
                         "(eval-pose --motion-prior; default none)")
-    parser.add_argument("--pose-passes", type=int, default=1,
+    parser.add_argument("--pose-passes", type=int, default=None,
                         help="also score PoseNet read this many times on its sources turned "
-                        "back by the rotation read so far (eval-pose --pose-passes; default 1: "
-                        "no such rows)")
+                        "back by the rotation read so far (eval-pose --pose-passes; default "
+                        f"{POSE_PASSES} for a mirrored PoseNet, model.pose_mirrored, else 1: no "
+                        "such rows)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
@@ -56,7 +57,7 @@ def run(args) -> int:
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
     if args.steps < 1 or args.minutes < 0 or args.drives < 2 or args.refine_steps < 0 \
-            or args.pose_passes < 1:
+            or (args.pose_passes is not None and args.pose_passes < 1):
         raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --refine-steps >= 0 "
                          "and --pose-passes >= 1 are needed")
     md, html = run_reproduce(ReproduceSettings(
