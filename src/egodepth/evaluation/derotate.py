@@ -11,8 +11,8 @@ cheaper than `evaluation.refine`; it is still not the paper's single reading, an
 says so in metrics.json and table.md.
 
 The translations stay the first reading's. Read on a turned-back source they lose what they
-had (held-out drive, three mirrored checkpoints: tx correlation 0.90-0.91 -> 0.16-0.60 after
-5 passes), since the forward motion then no longer points along the source's optical axis.
+had (held-out drive, three mirrored checkpoints: tx correlation 0.88-0.91 -> 0.16-0.60 after
+3-5 passes), since the forward motion then no longer points along the source's optical axis.
 """
 
 from __future__ import annotations
