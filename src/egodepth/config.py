@@ -50,10 +50,11 @@ class ModelConfig:
     # average PoseNet's pose with its reading of the snippet flipped left-right, mapped back
     # (tx, turn and roll change sign): PoseNet becomes mirror-equivariant, a bias towards one
     # side cancels and a left turn teaches the mirrored right turn; time keeps its direction.
-    # Off: with loss.mirror_consistency=1 the demo world's pose is better on 3 seeds (raw
-    # snippet ATE 0.029 -> 0.024) but depth is worse (AbsRel 0.225 -> 0.264), every seed
-    # under-reads the held-out turn by 0.3 deg a frame, and world 2's raw pose does not gain
-    # (docs/learning.md section 20)
+    # With loss.mirror_consistency=0.3 the raw pose is better than cpu_small's on every seed
+    # of the demo world (snippet ATE 0.029 -> 0.024 on the mean of 3) and worlds 2 and 3 (2
+    # seeds each) at about the same depth, and what is left of the demo drive's heading is a
+    # gain below 1 that eval-pose --pose-passes 5 removes (docs/learning.md sections 20-21).
+    # Off (the paper's PoseNet) until cpu_small adopts it with the full rerun.
     pose_mirrored: bool = False
     # the principal point's x as a fraction of the width (K[0,2] / W) for pose_mirrored: the
     # mirror is exact about it. None mirrors about the image centre; KITTI and the synthetic
