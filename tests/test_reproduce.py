@@ -141,3 +141,14 @@ def test_pose_passes_are_scored_once_and_only_when_asked(tmp_path, monkeypatch):
     assert len(calls) == 3  # reused
     pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", pose_passes=3)
     assert calls[-1][-2:] == ("--pose-passes", "3") and len(calls) == 4
+
+
+def test_passes_are_scored_by_default_for_a_mirrored_posenet_only():
+    from egodepth import pipeline
+    from egodepth.config import Config
+
+    cfg = Config()
+    assert pipeline.pose_passes(None, cfg) == 1 and pipeline.pose_passes(3, cfg) == 3
+    cfg.model.pose_mirrored = True
+    assert pipeline.pose_passes(None, cfg) == pipeline.POSE_PASSES
+    assert pipeline.pose_passes(1, cfg) == 1

@@ -84,10 +84,9 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
 
     t0 = time.perf_counter()
     checkpoint = run_dir / "last.pt"
-    passes = s.pose_passes or (pipeline.POSE_PASSES if cfg.model.pose_mirrored else 1)
     model = pipeline.evaluate_checkpoint(checkpoint, world, out / "eval" / "model",
                                          name=cfg.variant, refine_steps=s.refine_steps,
-                                         pose_passes=passes)
+                                         pose_passes=pipeline.pose_passes(s.pose_passes, cfg))
     baselines = pipeline.evaluate_trivial_baselines(world, out / "eval")
     timings["evaluate"] = time.perf_counter() - t0
 

@@ -28,6 +28,15 @@ REFINE_STEPS = 50
 POSE_PASSES = 5
 
 
+def pose_passes(asked: int | None, cfg) -> int:
+    """The passes demo and reproduce score beside the single reading: as asked, or by default
+    POSE_PASSES for a mirrored PoseNet, which they help, and 1 (none) for a plain one, to which
+    every pass adds its offset again (docs/learning.md section 21)."""
+    if asked is not None:
+        return asked
+    return POSE_PASSES if cfg.model.pose_mirrored else 1
+
+
 @dataclass
 class World:
     """A synthetic benchmark: raw layout (depth) and odometry layout (pose) of one render."""

@@ -85,9 +85,9 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
             prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
                                               width=cfg.data.width)
             cfg.data.root = str(prepared)
-            passes = s.pose_passes or (pipeline.POSE_PASSES if cfg.model.pose_mirrored else 1)
             runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
-                                         s.refine_steps, s.motion_prior, passes))
+                                         s.refine_steps, s.motion_prior,
+                                         pipeline.pose_passes(s.pose_passes, cfg)))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)
