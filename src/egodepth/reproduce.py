@@ -4,7 +4,7 @@ All four variants (baseline, bf, attention, bf_attention) train with the same se
 and step budget on one rendered world; each is scored by eval-depth (Table 1 layout)
 and eval-pose (Table 2 layout) on the held-out drives, with model size and training time
 per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
-several seeds every number is reported as mean ± std over seeds. Pose is scored twice:
+several seeds every number is reported as mean ± std over seeds. Pose is scored as
 PoseNet's raw output (the paper's protocol) and, unless refine_steps is 0, with its rotations
 refined at test time (`evaluation.refine`), each in rows of its own; with pose_passes > 1 also
 PoseNet read that many times on turned-back sources (`evaluation.derotate`).
