@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from egodepth.geometry import crop_intrinsics, inverse_warp, scale_intrinsics
+from egodepth.geometry import crop_intrinsics, rotate_views, scale_intrinsics
 
 MAX_SCALE = 1.15  # SfMLearner's random zoom range [1, 1.15]
 JITTER = 0.2  # factors drawn in [1 - JITTER, 1 + JITTER]
@@ -169,15 +169,11 @@ def rotate_sources(
     """
     images = images.clone()
     poses = None if poses is None else poses.clone()
-    h, w = images.shape[-2:]
-    ones = images.new_ones(1, 1, h, w)
     for s, angle in enumerate(angles):
         if angle == 0.0:
             continue
         R = yaw_matrix(angle).to(images)
-        # I_new(p) = I_old(K R^-1 K^-1 p): warp the old view with T_old_from_new = R^-1
-        images[1 + s], _ = inverse_warp(images[1 + s][None], ones, R.T[None], K[None].to(images),
-                                        padding_mode="border")
+        images[1 + s] = rotate_views(images[1 + s][None], R[None, :3, :3], K[None].to(images))[0]
         if poses is not None:
             poses[s] = R.to(poses) @ poses[s]
     return images, poses
