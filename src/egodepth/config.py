@@ -54,7 +54,7 @@ class ModelConfig:
     # of the demo world (snippet ATE 0.029 -> 0.024 on the mean of 3) and worlds 2 and 3 (2
     # seeds each) at about the same depth, and what is left of the demo drive's heading is a
     # gain below 1 that eval-pose --pose-passes 5 removes (docs/learning.md sections 20-21).
-    # Off (the paper's PoseNet) until cpu_small adopts it with the full rerun.
+    # Off here (the paper's PoseNet); cpu_small turns it on.
     pose_mirrored: bool = False
     # the principal point's x as a fraction of the width (K[0,2] / W) for pose_mirrored: the
     # mirror is exact about it. None mirrors about the image centre; KITTI and the synthetic
@@ -124,7 +124,7 @@ class LossConfig:
     # difference between PoseNet's plain reading and its mirrored one mapped back. The mean
     # alone leaves that difference free, and PoseNet fills it: it tells a mirrored image by
     # its traffic side and adds +-1.8 deg a frame of yaw to each reading, which cancel on the
-    # training drives and not quite on a new one (docs/learning.md section 20)
+    # training drives and not quite on a new one (docs/learning.md section 20); cpu_small: 0.3
     mirror_consistency: float = 0.0
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False

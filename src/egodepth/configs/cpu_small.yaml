@@ -1,7 +1,7 @@
-# cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant (with
-# bf_attention the best of the four here; `egodepth reproduce --seeds 0 1 2`, 1500 steps:
-# AbsRel 0.229 +- 0.007, snippet ATE 0.027 +- 0.003 for both, and attention skips the second
-# PoseNet pass of the backward-forward loss), half-width networks, 64x208 inputs (half the
+# cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant with a
+# mirrored PoseNet (`egodepth reproduce --seeds 0 1 2`, 1500 steps: AbsRel 0.233 +- 0.013,
+# the best depth of the four, snippet ATE 0.024 +- 0.001; bf_attention 0.241 and 0.021 at
+# twice the PoseNet passes a step), half-width networks, 64x208 inputs (half the
 # paper's 128x416), a short schedule. Same losses as the paper; override the variant with
 # variant=bf_attention etc. Measured on the
 # `make demo` world after 1000 steps (snippet ATE on its held-out drive; straight ahead at
@@ -30,6 +30,16 @@ model:
   rotation: euler
   pose_translation_scale: 0.1
   pose_rotation_scale: 0.2
+  # PoseNet reads every snippet as it is and flipped left-right and averages the two, the
+  # mirrored one mapped back (tx, turn and roll change sign): it cannot prefer one side, and
+  # a left turn teaches the mirrored right turn. With loss.mirror_consistency (below), on
+  # the demo world, attention seeds 0 / 1 / 2: raw snippet ATE 0.0268 / 0.0300 / 0.0301 ->
+  # 0.0235 / 0.0254 / 0.0225, held-out yaw correlation 0.90 / 0.81 / 0.90 -> 0.98 / 0.97 /
+  # 0.98; every variant's mean raw ATE better (3 seeds each); worlds 2 and 3 better seed for
+  # seed. What it leaves is a gain below 1 on sharp turns (heading 28-33 deg of 51.4), which
+  # `eval-pose --pose-passes 5` reads out (46-49 deg). Costs a second PoseNet pass a step.
+  # docs/learning.md sections 20-21.
+  pose_mirrored: true
 loss:
   smooth_weight: 0.1
   mask_reg_weight: 0.1
@@ -44,6 +54,11 @@ loss:
   # 0.278 / 0.276, snippet ATE 0.032 / 0.028 -> 0.035 / 0.026 (docs/learning.md section 10).
   disparity_anchor: 0.1
   disparity_anchor_level: 0.25
+  # Half the difference of the plain and the mirrored reading, charged: the mean alone
+  # leaves it free and PoseNet fills it with +-1.8 deg a frame of yaw that tells a mirrored
+  # image by its traffic side and cancels on the training drives only. 0.3 rather than 1:
+  # depth AbsRel 0.242 / 0.267 / 0.284 at 1 -> 0.245 / 0.216 / 0.237 (docs/learning.md s. 21).
+  mirror_consistency: 0.3
 data:
   height: 64
   width: 208
