@@ -17,7 +17,7 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     md = result.report_md.read_text()
     for expected in ("## Depth", "## Pose", "constant depth", "zero motion",
                      "constant velocity", "Abs Rel", "Seq. 01", "Attention vs moving",
-                     "heading change", "collapse detector",
+                     "heading change", "from the bias", "collapse detector",
                      "rotations refined at test time", "50 Adam steps",
                      "pose_refined/figures/01_trajectory.png", "read 2 times",
                      "pose_passes/figures/01_trajectory.png"):

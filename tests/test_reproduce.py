@@ -61,8 +61,11 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     assert "| constant depth (median-scaled) | 0.450 |" in md
     assert "| constant velocity | 0.0400 |" in md
     row = "| baseline | 2.0 ± 1.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | 25.0 ± 5.0° |"
-    assert row in md
+    assert row + " - |" in md  # evaluations from before the yaw fit have no bias
     assert "true 50.0°" in md
+    for r, bias in zip(runs, (-0.1, -0.3), strict=True):
+        r.motion["heading_deg"]["fit_bias_per_frame"] = bias
+    assert row + " -0.200 ± 0.100° |" in report(runs, WORLD, baselines).markdown()
     assert "refined" not in md  # no refined rows unless every seed has them
 
     for r, yaw, head in zip(runs, (0.9, 1.1), (45.0, 55.0), strict=True):

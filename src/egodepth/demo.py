@@ -181,7 +181,7 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
                 doc.text(f"Sequence {seq}, {name}: yaw gain {yaw['gain']:.2f} (correlation "
                          f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; "
                          f"heading change {h['predicted']:.1f}° predicted, {h['true']:.1f}° "
-                         "true.")
+                         "true." + _heading_split(h))
     for part, name in readouts[1:]:
         doc.text(f"{name[0].upper()}{name[1:]}: {model[part]['protocol']['refinement']}; the "
                  "first row is the paper's protocol, PoseNet's raw output.")
@@ -204,6 +204,17 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
             doc.image(_relpath(f, out), f.stem.replace("_", " ") + suffix)
     doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
     return doc
+
+
+def _heading_split(h: dict) -> str:
+    """The heading error's parts under the fit predicted = slope x true + bias (per-frame
+    yaw), for evaluations that have it."""
+    if "fit_bias_per_frame" not in h:
+        return ""
+    return (f" Fitted per frame, predicted = {h['fit_slope']:.2f} x true "
+            f"{h['fit_bias_per_frame']:+.3f}°: of the {h['predicted'] - h['true']:+.1f}° "
+            f"heading error, {h['error_from_slope']:+.1f}° from the slope and "
+            f"{h['error_from_bias']:+.1f}° from the bias.")
 
 
 def _steps(run_dir: Path) -> str:

@@ -145,12 +145,15 @@ def _readouts(runs: list[VariantRun]) -> list[tuple[str, str, str]]:
 
 
 def _turning_cells(motions: list[dict], cell) -> str:
-    """yaw gain | yaw correlation | tx gain | heading | of eval-pose motion diagnostics."""
-    ax = [m["axes"] for m in motions]
+    """yaw gain | yaw correlation | tx gain | heading | yaw bias | of eval-pose motion
+    diagnostics (the bias "-" for evaluations written before eval-pose fitted it)."""
+    ax, heading = [m["axes"] for m in motions], [m["heading_deg"] for m in motions]
+    bias = [h.get("fit_bias_per_frame") for h in heading]
     return (f"{cell([a['yaw']['gain'] for a in ax], '{:.2f}')} | "
             f"{cell([a['yaw']['correlation'] for a in ax], '{:.2f}')} | "
             f"{cell([a['tx']['gain'] for a in ax], '{:.2f}')} | "
-            f"{cell([m['heading_deg']['predicted'] for m in motions], '{:.1f}')}° |")
+            f"{cell([h['predicted'] for h in heading], '{:.1f}')}° | "
+            + (f"{cell(bias, '{:.3f}')}° |" if None not in bias else "- |"))
 
 
 def _true_heading(runs: list[VariantRun]) -> float:
@@ -210,7 +213,8 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
 
     doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
     lines = ["| Variant | disparities at the cap | yaw gain | yaw correlation | tx gain | "
-             f"heading, predicted (true {_true_heading(runs):.1f}°) |", "|---|" + "---|" * 5]
+             f"heading, predicted (true {_true_heading(runs):.1f}°) | yaw bias a frame |",
+             "|---|" + "---|" * 6]
     for v in variants:
         rs = [r for r in by[v] if r.motion and r.disparity_at_cap is not None]
         if not rs:
@@ -222,6 +226,10 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
                 lines.append(f"| {v}, {label} | {cap} | "
                              + _turning_cells([getattr(r, motion) for r in rs], cell))
     doc.table("\n".join(lines))
+    doc.text("Yaw bias: the intercept of the fit predicted = slope x true + bias of the "
+             "per-frame yaw; the heading error is (slope - 1) x the true heading + bias x "
+             "frames, so a bias of -0.2° a frame over 100 frames misses 20° (eval-pose's "
+             "table.md has both parts).")
     if any(r.ate_refined for r in runs):
         doc.text(f"Rows \"{REFINED}\": PoseNet's rotations refined at test time on each "
                  "snippet's photometric loss with the checkpoint's depth, translations "

@@ -68,6 +68,38 @@ def test_a_yaw_offset_and_noise_come_apart():
     assert f"+0.229 ± 0.172 | {np.degrees(yaw.std()):.3f} |" in table
 
 
+def _with_yaw(gt, rates):
+    """gt's per-frame motion with its yaw replaced by `rates`, chained."""
+    pred = [np.eye(4)]
+    for r, g in zip(rates, np.linalg.inv(gt[:-1]) @ gt[1:], strict=True):
+        rel = g.copy()
+        rel[:3, :3] = Rotation.from_rotvec([0.0, r, 0.0]).as_matrix()
+        pred.append(pred[-1] @ rel)
+    return np.stack(pred)
+
+
+def test_a_bias_is_told_from_a_gain_and_the_heading_error_splits_into_them():
+    """pred yaw = 0.9 true - 0.003: the through-origin gain mixes the two on a drive that
+    turns one way; the fit with an intercept recovers both, and its two parts of the heading
+    error add up to the whole error exactly, with noise too."""
+    gt, yaw = _drive()
+    assert yaw.sum() > 0  # turns one way on the whole
+    d = motion_diagnostics(_with_yaw(gt, 0.9 * yaw - 0.003), gt)
+    h = d["heading_deg"]
+    assert d["axes"]["yaw"]["gain"] < 0.9 - 0.05  # the bias reads as a lower gain
+    assert h["fit_slope"] == pytest.approx(0.9, rel=1e-9)
+    assert h["fit_bias_per_frame"] == pytest.approx(np.degrees(-0.003), rel=1e-9)
+    assert h["error_from_slope"] == pytest.approx(-0.1 * np.degrees(yaw.sum()), rel=1e-9)
+    assert h["error_from_bias"] == pytest.approx(np.degrees(-0.003) * len(yaw), rel=1e-9)
+    noisy = 0.9 * yaw - 0.003 + 0.004 * np.random.default_rng(3).standard_normal(len(yaw))
+    h = motion_diagnostics(_with_yaw(gt, noisy), gt)["heading_deg"]
+    assert h["error_from_slope"] + h["error_from_bias"] == pytest.approx(
+        h["predicted"] - h["true"], rel=1e-9)
+    assert h["fit_bias_per_frame"] == pytest.approx(np.degrees(-0.003), abs=0.1)
+    table = diagnostics_table({"03": motion_diagnostics(_with_yaw(gt, 0.9 * yaw - 0.003), gt)})
+    assert f"| 0.90, {np.degrees(-0.003):+.3f} | " in table
+
+
 def test_noise_against_the_true_spread_sets_the_yaw_correlation():
     """With noise independent of the truth, correlation = spread / hypot(spread, noise): the
     same noise that leaves a turning drive at 0.99 leaves a nearly straight one near 0.5."""

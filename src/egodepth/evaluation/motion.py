@@ -7,6 +7,10 @@ sees the turns but predicts a fifth of them has yaw correlation near 1 and gain 
 heading change over the drive is the sum of per-frame yaw, so turns beyond 180 degrees count;
 its error splits into the mean per-frame yaw error (an offset: heading error = offset x
 frames) and the spread about it (noise, which a chained trajectory partly averages out).
+The through-origin gain cannot tell a gain below 1 from a bias on a drive that turns one way
+on the whole, so the yaw is also fitted as pred = slope x true + bias: a fit with an
+intercept leaves residuals that sum to zero, so the heading error is exactly
+(slope - 1) x the true heading + bias x frames, and the two parts are reported apart.
 Beside them the true per-frame yaw's own spread: with noise independent of the truth the yaw
 correlation is spread / sqrt(spread^2 + noise^2), so on a drive that hardly turns even a
 small noise leaves the correlation low (a correlation of 0.95 needs noise <= 0.33 x spread).
@@ -58,8 +62,10 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     """pred_poses, gt_poses: [N,4,4] T_world_from_cam (any common origin, the prediction at
     any scale). Returns {"translation_scale": s, "axes": {axis: {"gain", "correlation"}},
     "heading_deg": {"predicted", "true", "ratio", "offset_per_frame", "noise_per_frame",
-    "true_spread_per_frame"}}: the mean and the standard deviation of the per-frame yaw error
-    and the standard deviation of the true per-frame yaw (degrees).
+    "true_spread_per_frame", "fit_slope", "fit_bias_per_frame", "error_from_slope",
+    "error_from_bias"}}: the mean and the standard deviation of the per-frame yaw error, the
+    standard deviation of the true per-frame yaw, the fit pred = slope x true + bias and the
+    heading error's two parts under it (degrees; they sum to predicted - true).
 
     Translations are compared after one least-squares scale s for the whole drive (monocular
     motion has no scale of its own), so a translation gain of 1 on tz and 3 on tx reads as
@@ -76,8 +82,20 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     out["heading_deg"] = {"predicted": float(hp), "true": float(ht), "ratio": ratio,
                           "offset_per_frame": float(yaw_error.mean()),
                           "noise_per_frame": float(yaw_error.std()),
-                          "true_spread_per_frame": float(np.degrees(g[:, 3].std()))}
+                          "true_spread_per_frame": float(np.degrees(g[:, 3].std())),
+                          **_heading_split(np.degrees(scaled[:, 3]), np.degrees(g[:, 3]))}
     return out
+
+
+def _heading_split(pred: np.ndarray, true: np.ndarray) -> dict:
+    """pred ~ slope * true + bias (per-frame yaw, degrees) and the heading error's parts."""
+    if len(true) < 2 or true.std() == 0:
+        slope, bias = float("nan"), float("nan")
+    else:
+        slope, bias = (float(v) for v in np.polyfit(true, pred, 1))
+    return {"fit_slope": slope, "fit_bias_per_frame": bias,
+            "error_from_slope": (slope - 1.0) * float(true.sum()),
+            "error_from_bias": bias * len(true)}
 
 
 def axis_gains(pred: np.ndarray, true: np.ndarray) -> tuple[dict, np.ndarray]:
@@ -106,13 +124,16 @@ def diagnostics_table(per_sequence: dict[str, dict]) -> str:
     """Markdown: one row per sequence, gain/correlation per axis and the heading change."""
     head = "| sequence | " + " | ".join(f"{a} gain (corr)" for a in AXES) \
         + " | heading pred / true (deg) | yaw error a frame: offset ± noise (deg) " \
-        "| true yaw spread a frame (deg) |"
-    lines = [head, "|" + "---|" * (len(AXES) + 4)]
+        "| true yaw spread a frame (deg) | yaw fit: slope, bias a frame (deg) " \
+        "| heading error from slope / bias (deg) |"
+    lines = [head, "|" + "---|" * (len(AXES) + 6)]
     for seq, d in per_sequence.items():
         cells = [f"{d['axes'][a]['gain']:.2f} ({d['axes'][a]['correlation']:.2f})" for a in AXES]
         h = d["heading_deg"]
         lines.append(f"| {seq} | " + " | ".join(cells)
                      + f" | {h['predicted']:.1f} / {h['true']:.1f} | "
                      f"{h['offset_per_frame']:+.3f} ± {h['noise_per_frame']:.3f} | "
-                     f"{h['true_spread_per_frame']:.3f} |")
+                     f"{h['true_spread_per_frame']:.3f} | "
+                     f"{h['fit_slope']:.2f}, {h['fit_bias_per_frame']:+.3f} | "
+                     f"{h['error_from_slope']:+.1f} / {h['error_from_bias']:+.1f} |")
     return "\n".join(lines)
