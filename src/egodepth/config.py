@@ -50,11 +50,11 @@ class ModelConfig:
     # average PoseNet's pose with its reading of the snippet flipped left-right, mapped back
     # (tx, turn and roll change sign): PoseNet becomes mirror-equivariant, a bias towards one
     # side cancels and a left turn teaches the mirrored right turn; time keeps its direction.
-    # With loss.mirror_consistency=0.3 the raw pose is better than cpu_small's on every seed
-    # of the demo world (snippet ATE 0.029 -> 0.024 on the mean of 3) and worlds 2 and 3 (2
-    # seeds each) at about the same depth, and what is left of the demo drive's heading is a
-    # gain below 1 that eval-pose --pose-passes 5 removes (docs/learning.md sections 20-21).
-    # Off here (the paper's PoseNet); cpu_small turns it on.
+    # With loss.mirror_consistency=0.3 the raw pose is better than the plain PoseNet's on
+    # every seed of the demo world (snippet ATE 0.029 -> 0.024 on the mean of 3) and worlds 2
+    # and 3 (3 seeds each) at about the same depth; what is left of the demo drive's
+    # heading is a bias common to every seed (docs/learning.md sections 20-22). Off here
+    # (the paper's PoseNet); cpu_small turns it on.
     pose_mirrored: bool = False
     # the principal point's x as a fraction of the width (K[0,2] / W) for pose_mirrored: the
     # mirror is exact about it. None mirrors about the image centre; KITTI and the synthetic

@@ -36,9 +36,9 @@ model:
   # the demo world, attention seeds 0 / 1 / 2: raw snippet ATE 0.0268 / 0.0300 / 0.0301 ->
   # 0.0235 / 0.0254 / 0.0225, held-out yaw correlation 0.90 / 0.81 / 0.90 -> 0.98 / 0.97 /
   # 0.98; every variant's mean raw ATE better (3 seeds each); worlds 2 and 3 better seed for
-  # seed. What it leaves is a gain below 1 on sharp turns (heading 28-33 deg of 51.4), which
-  # `eval-pose --pose-passes 5` reads out (46-49 deg). Costs a second PoseNet pass a step.
-  # docs/learning.md sections 20-21.
+  # seed. What it leaves on the demo drive is a bias, -0.16 to -0.29 deg a frame in every
+  # variant and seed (heading 28-33 deg of 51.4); `eval-pose --pose-passes 5` comes to 46-49
+  # deg by over-reading the sharp turn. Costs 1.01-1.15x a step. docs/learning.md 20-22.
   pose_mirrored: true
 loss:
   smooth_weight: 0.1
