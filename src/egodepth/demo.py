@@ -181,7 +181,7 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
                 doc.text(f"Sequence {seq}, {name}: yaw gain {yaw['gain']:.2f} (correlation "
                          f"{yaw['correlation']:.2f}) of predicted on true per-frame yaw; "
                          f"heading change {h['predicted']:.1f}° predicted, {h['true']:.1f}° "
-                         "true." + _heading_split(h))
+                         "true." + _heading_split_sentence(h))
     for part, name in readouts[1:]:
         doc.text(f"{name[0].upper()}{name[1:]}: {model[part]['protocol']['refinement']}; the "
                  "first row is the paper's protocol, PoseNet's raw output.")
@@ -206,7 +206,7 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
     return doc
 
 
-def _heading_split(h: dict) -> str:
+def _heading_split_sentence(h: dict) -> str:
     """The heading error's parts under the fit predicted = slope x true + bias (per-frame
     yaw), for evaluations that have it."""
     if "fit_bias_per_frame" not in h:
