@@ -151,6 +151,14 @@ class AugmentConfig:
     # [-yaw_rate_deg, yaw_rate_deg] degrees a frame (a homography, exact for any depth), so
     # the same place comes with many yaw rates and only comparing the frames gives the turn.
     yaw_rate_deg: float = 0.0
+    # Relighting: the networks see each snippet under a smooth random gain, the same for
+    # every frame (log-gains drawn in +-relight on a 2 x 3 grid: top / bottom by left /
+    # middle / right, bilinearly upsampled), the loss still the frames as recorded. A sun
+    # from another side brightens one row of facades and darkens the other; on a few drives
+    # PoseNet has seen a few suns and reads a new one as a turn (docs/learning.md section
+    # 23). A gain fixed in image coordinates is not brightness-constant for a moving point,
+    # hence network inputs only (monodepth2 does the same with its colour jitter).
+    relight: float = 0.0
 
 
 @dataclass
@@ -268,6 +276,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),
     ("data.augment.reverse_probability", _within(0, 1), "a probability in [0, 1]"),
     ("data.augment.yaw_rate_deg", _within(0, 10), "degrees a frame in [0, 10]"),
+    ("data.augment.relight", _within(0, 1.5), "a log-gain bound in [0, 1.5]"),
     ("optim.lr", _above(0), "a number > 0"),
     ("optim.beta1", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),
     ("optim.beta2", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),

@@ -344,3 +344,35 @@ def test_prepare_then_load(raw_root, tmp_path):
     ds = SnippetDataset(tmp_path / "out", height=12, width=39)
     s = ds[0]
     assert s["gt_T_src_from_tgt"][1, 2, 3] == pytest.approx(-1.0, abs=0.02)  # t+1 is 1 m ahead
+
+
+def test_relight_gain_is_smooth_bounded_and_exact_at_the_grid_corners():
+    gain = transforms.relight_gain(H, W, 0.5, np.random.default_rng(0))
+    assert gain.shape == (1, H, W)
+    assert float(gain.min()) >= np.exp(-0.5) - 1e-6 and float(gain.max()) <= np.exp(0.5) + 1e-6
+    log_gain = np.random.default_rng(0).uniform(-0.5, 0.5, size=transforms.RELIGHT_GRID)
+    corners = gain[0, [0, 0, -1, -1], [0, -1, 0, -1]]
+    expected = np.exp(log_gain[[0, 0, -1, -1], [0, -1, 0, -1]])
+    np.testing.assert_allclose(corners.numpy(), expected, rtol=1e-5)
+    # bilinear: neighbouring pixels differ by at most the grid step over the pixel spacing
+    assert float(gain.diff(dim=-1).abs().max()) < 2 * np.exp(0.5) / (W / 2)
+    assert torch.equal(transforms.relight_gain(H, W, 0.0, np.random.default_rng(1)),
+                       torch.ones(1, H, W))
+
+
+def test_relight_changes_only_the_networks_view_and_draws_nothing_else(tmp_path):
+    root = make_prepared(tmp_path)
+    plain = SnippetDataset(root, height=H, width=W, augment=AugmentConfig())
+    lit = SnippetDataset(root, height=H, width=W, augment=AugmentConfig(relight=0.5))
+    torch.manual_seed(4)
+    a = [plain[i] for i in range(3)]
+    torch.manual_seed(4)
+    b = [lit[i] for i in range(3)]
+    for x, y in zip(a, b, strict=True):
+        assert "net_gain" not in x and y["net_gain"].shape == (1, H, W)
+        for key in x:
+            assert torch.equal(x[key], y[key])  # the loss's frames and every other draw
+    assert not torch.equal(b[0]["net_gain"], b[1]["net_gain"])
+    assert "net_gain" not in SnippetDataset(root, height=H, width=W)[0]  # no augmentation
+    batch = collate(b)
+    assert batch.net_gain.shape == (3, 1, H, W)

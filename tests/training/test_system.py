@@ -438,3 +438,36 @@ def test_mirror_consistency_is_the_size_of_the_readings_half_difference():
     cfg.model.pose_mirrored = False
     with pytest.raises(ValueError, match="pose_mirrored"):
         DepthPoseSystem(build_disp_net(cfg), build_pose_net(cfg), cfg)
+
+
+class SeenBy(nn.Module):
+    """Wraps a stand-in network and keeps the images it was given."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net, self.seen = net, []
+        self.attention = getattr(net, "attention", False)
+        self.explainability = getattr(net, "explainability", False)
+        self.num_sources = getattr(net, "num_sources", None)
+
+    def forward(self, *images, **kwargs):
+        self.seen.append(images)
+        return self.net(*images, **kwargs)
+
+
+def test_relight_gain_reaches_the_networks_only():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    disp, pose = SeenBy(FixedDisp(PLANE_Z)), SeenBy(FixedPose(TRUE_POSES))
+    plain = DepthPoseSystem(disp, pose, cfg)(batch)
+    gain = torch.linspace(0.6, 1.6, W).expand(2, 1, H, W)
+    lit_batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, net_gain=gain)
+    lit = DepthPoseSystem(disp, pose, cfg)(lit_batch)
+    # the networks saw the relit frames, clipped as an exposure would be ...
+    torch.testing.assert_close(disp.seen[1][0], (batch.tgt * gain).clamp(0, 1))
+    torch.testing.assert_close(pose.seen[1][1], (batch.srcs * gain[:, None]).clamp(0, 1))
+    assert torch.equal(disp.seen[0][0], batch.tgt)
+    # ... and the loss compared the frames as recorded: same answers, same loss
+    assert torch.equal(plain.total, lit.total) and torch.equal(plain.warped, lit.warped)
+    ones = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, net_gain=torch.ones(2, 1, H, W))
+    assert torch.equal(DepthPoseSystem(disp, pose, cfg)(ones).total, plain.total)

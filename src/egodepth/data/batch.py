@@ -19,6 +19,8 @@ class Batch:
     gt_depth: [B,1,H,W] dense target depth in metres, where the data have it (synthetic).
     gt_T_src_from_tgt: [B,S,4,4] true relative poses, where the data have poses.
     moving_mask: [B,1,H,W] 1 on moving-object pixels of the target (synthetic).
+    net_gain: [B,1,H,W] the gain of the networks' view of every frame (augment.relight);
+        the loss compares tgt and srcs as they are.
     """
 
     tgt: Tensor
@@ -27,6 +29,7 @@ class Batch:
     gt_depth: Tensor | None = None
     gt_T_src_from_tgt: Tensor | None = None
     moving_mask: Tensor | None = None
+    net_gain: Tensor | None = None
 
     def to(self, device, non_blocking: bool = False) -> Batch:
         moved = {

@@ -227,6 +227,10 @@ class SnippetDataset(Dataset):
                 params, images, K, depth=depth, motion=motion, poses=poses
             )
         sample = {"tgt": images[0], "srcs": images[1:], "K": K}
+        if self.augment is not None and self.augment.relight > 0:
+            rng = np.random.default_rng([self.seed, index, draw, 3])
+            sample["net_gain"] = transforms.relight_gain(
+                self.height, self.width, self.augment.relight, rng)
         if depth is not None:
             sample["gt_depth"] = depth
         if poses is not None:

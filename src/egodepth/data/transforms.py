@@ -13,6 +13,9 @@ the pose, so any geometric change to the images must change those consistently:
   angle about its own centre. A pure rotation is a homography K R K^-1 whatever the depth,
   so the new view is exact except for a strip of delta * fx pixels at one side, which has
   no pixels to come from and repeats the border column; its pose becomes R T.
+- relighting (`relight_gain`): a smooth gain for the networks' inputs only, the same for
+  every frame; the loss compares the frames as recorded (a gain fixed in the image is not
+  brightness-constant for a point that moves across it).
 
 All functions take and return torch tensors; images are float32 in [0, 1].
 """
@@ -192,6 +195,18 @@ def color_jitter(images: Tensor, brightness: float, contrast: float, saturation:
     grey = torch.einsum("...chw,c->...hw", out, weights).unsqueeze(-3)
     out.mul_(saturation).add_(grey, alpha=1.0 - saturation)
     return out.clamp_(0.0, 1.0)
+
+
+RELIGHT_GRID = (2, 3)  # top / bottom x left / middle / right: road, facades on each side
+
+
+def relight_gain(height: int, width: int, strength: float, rng: np.random.Generator) -> Tensor:
+    """A gain [1,H,W] for the networks' view of a snippet: log-gains drawn uniformly in
+    +-strength at the nodes of a RELIGHT_GRID spanning the image corner to corner, bilinear
+    in between (so the corner pixels carry the drawn gains exactly)."""
+    log_gain = rng.uniform(-strength, strength, size=RELIGHT_GRID).astype(np.float32)
+    grid = torch.from_numpy(log_gain).exp()[None, None]
+    return F.interpolate(grid, size=(height, width), mode="bilinear", align_corners=True)[0]
 
 
 def apply(

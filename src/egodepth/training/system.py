@@ -108,6 +108,14 @@ def _rotation_gap(R_a: Tensor, R_b: Tensor) -> Tensor:
     return ((R_a - R_b).square().sum((-1, -2)) / 2 + 1e-12).sqrt()
 
 
+def _networks_view(tgt: Tensor, srcs: Tensor, gain: Tensor | None) -> tuple[Tensor, Tensor]:
+    """tgt [B,3,H,W] and srcs [B,S,3,H,W] under gain [B,1,H,W] (None: as they are), clipped
+    to [0, 1] as an exposure would be."""
+    if gain is None:
+        return tgt, srcs
+    return (tgt * gain).clamp(0, 1), (srcs * gain[:, None]).clamp(0, 1)
+
+
 def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
     """[N,C,H,W] -> [N,C,h,w] by area averaging (SfmLearner-Pytorch's downscaling)."""
     if tuple(x.shape[-2:]) == tuple(size):
@@ -308,9 +316,11 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"batch.K: expected [{b},3,3], got {list(K.shape)}")
         s = srcs.shape[1]
 
-        disp_out = self.disp_net(tgt)
-        pose_out = self.pose_net(tgt, srcs)
-        T_bwd = self.backward_poses(tgt, srcs) if self.cfg.uses_bf else None
+        # what the networks see (augment.relight); the loss below compares tgt and srcs
+        tgt_in, srcs_in = _networks_view(tgt, srcs, batch.net_gain)
+        disp_out = self.disp_net(tgt_in)
+        pose_out = self.pose_net(tgt_in, srcs_in)
+        T_bwd = self.backward_poses(tgt_in, srcs_in) if self.cfg.uses_bf else None
 
         with torch.autocast(device_type=tgt.device.type, enabled=False):
             tgt32, srcs32, K32 = tgt.float(), srcs.float(), K.float()
@@ -332,7 +342,8 @@ class DepthPoseSystem(nn.Module):
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
             if lw.turn_consistency > 0 and self.training:
-                terms["turn"] = self.turn_consistency(tgt32, srcs32, K32, T_fwd)
+                terms["turn"] = self.turn_consistency(tgt_in.float(), srcs_in.float(), K32,
+                                                      T_fwd)
                 total = total + lw.turn_consistency * terms["turn"]
             if lw.mirror_consistency > 0:
                 # sum over sources and pose numbers, mean over the batch
