@@ -22,6 +22,7 @@ BF_INPUTS = ("swap", "mirror")
 MULTISCALES = ("downsample", "upsample")
 ZERO_REFERENCES = ("none", "rotation", "all")
 SIDEWAYS = ("free", "circular")
+POSE_INPUT_NORMS = ("none", "local_contrast")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -65,6 +66,12 @@ class ModelConfig:
     # camera moving along its heading on an arc (evaluation.motion_prior), so a turn cannot
     # be traded for a sideways step the loss hardly sees (docs/learning.md section 18)
     pose_sideways: str = "free"
+    # what PoseNet's frames are scaled by before its encoder: none (SfMLearner's [-1, 1]) |
+    # local_contrast: each channel less its mean over a 9 x 9 window, over the window's
+    # standard deviation, so a surface's brightness under its light cancels and a dim facade
+    # shows its texture as a lit one does (docs/learning.md section 23: the demo drive's yaw
+    # bias follows its sun)
+    pose_input_norm: str = "none"
 
 
 @dataclass
@@ -153,11 +160,12 @@ class AugmentConfig:
     yaw_rate_deg: float = 0.0
     # Relighting: the networks see each snippet under a smooth random gain, the same for
     # every frame (log-gains drawn in +-relight on a 2 x 3 grid: top / bottom by left /
-    # middle / right, bilinearly upsampled), the loss still the frames as recorded. A sun
-    # from another side brightens one row of facades and darkens the other; on a few drives
-    # PoseNet has seen a few suns and reads a new one as a turn (docs/learning.md section
-    # 23). A gain fixed in image coordinates is not brightness-constant for a moving point,
-    # hence network inputs only (monodepth2 does the same with its colour jitter).
+    # middle / right, bilinearly upsampled), the loss still the frames as recorded: a gain
+    # fixed in image coordinates is not brightness-constant for a point that moves across
+    # it, hence network inputs only (as monodepth2 does with its colour jitter). Measured
+    # against the demo drive's yaw bias, which follows the drive's sun (docs/learning.md
+    # section 23): relight=0.5 leaves it, -0.21 / -0.22 deg a frame against -0.20 / -0.21
+    # (attention seeds 0 / 1), so no preset turns it on.
     relight: float = 0.0
 
 
@@ -253,6 +261,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_zero_reference", lambda v: v in ZERO_REFERENCES,
      f"one of {', '.join(ZERO_REFERENCES)}"),
     ("model.pose_sideways", lambda v: v in SIDEWAYS, f"one of {', '.join(SIDEWAYS)}"),
+    ("model.pose_input_norm", lambda v: v in POSE_INPUT_NORMS,
+     f"one of {', '.join(POSE_INPUT_NORMS)}"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),

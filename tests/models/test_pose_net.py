@@ -256,3 +256,47 @@ def test_mirror_image_maps_each_column_to_its_mirror_about_the_principal_point()
     cfg = Config()
     cfg.model.pose_mirror_cx = cx
     assert build_pose_net(cfg).mirror_cx == cx
+
+
+def test_local_contrast_cancels_a_surfaces_light_and_commutes_with_the_mirror():
+    from egodepth.models.pose_net import local_contrast
+
+    torch.manual_seed(0)
+    texture = 0.1 + 0.5 * torch.rand(1, 3, 40, 60)
+    lit, dim = texture * 1.6, texture * 0.5  # one surface under two lights
+    torch.testing.assert_close(local_contrast(lit), local_contrast(dim), atol=0.02, rtol=0.02)
+    assert (normalize(lit) - normalize(dim)).abs().mean() > 0.5  # the plain inputs differ
+    out = local_contrast(texture)
+    assert abs(float(out.mean())) < 0.05 and 0.8 < float(out.std()) < 1.1
+    torch.testing.assert_close(local_contrast(texture.flip(-1)), out.flip(-1))
+    flat = torch.full((1, 3, 20, 20), 0.7)  # no texture: no signal, not noise blown up
+    assert float(local_contrast(flat).abs().max()) < 1e-3
+
+
+def normalize(x):
+    from egodepth.models.blocks import normalize_image
+
+    return normalize_image(x)
+
+
+def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_config():
+    from egodepth.geometry.pose import MIRROR_SIGNS
+
+    torch.manual_seed(0)
+    net = PoseNet(num_sources=2, width=0.25, mirrored=True, input_norm="local_contrast",
+                  translation_scale=1.0, rotation_scale=1.0)
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 2, 3, 32, 96)
+    out, flipped = net(tgt, srcs), net(tgt.flip(-1), srcs.flip(-1))
+    signs = torch.tensor(MIRROR_SIGNS["euler"])
+    assert torch.allclose(flipped.pose_vec, signs * out.pose_vec, atol=1e-6)
+    # a gain on every frame leaves the reading nearly as it is; the plain input does not
+    plain = PoseNet(num_sources=2, width=0.25, translation_scale=1.0, rotation_scale=1.0)
+    plain.load_state_dict(net.state_dict())
+    gained = net(tgt * 0.6, srcs * 0.6).pose_vec
+    assert (gained - out.pose_vec).abs().max() < 0.2 * (plain(tgt * 0.6, srcs * 0.6).pose_vec
+                                                      - plain(tgt, srcs).pose_vec).abs().max()
+    cfg = Config()
+    cfg.model.pose_input_norm = "local_contrast"
+    assert build_pose_net(cfg).input_norm == "local_contrast"
+    with pytest.raises(ValueError, match="input_norm"):
+        PoseNet(input_norm="grey")

@@ -36,6 +36,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         mirrored=cfg.model.pose_mirrored,
         mirror_cx=cfg.model.pose_mirror_cx,
         sideways=cfg.model.pose_sideways,
+        input_norm=cfg.model.pose_input_norm,
     )
 
 

@@ -49,7 +49,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from egodepth.config import SIDEWAYS, ZERO_REFERENCES
+from egodepth.config import POSE_INPUT_NORMS, SIDEWAYS, ZERO_REFERENCES
 from egodepth.geometry.pose import (
     MIRROR_SIGNS,
     POSE_DIMS,
@@ -69,6 +69,8 @@ from egodepth.models.blocks import (
 ENCODER_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
+CONTRAST_WINDOW = 9  # pixels, for input_norm="local_contrast"
+CONTRAST_FLOOR = 0.01  # the least local standard deviation divided by (sensor-noise size)
 
 
 @dataclass
@@ -94,6 +96,19 @@ def _mean_rotations(pose: Tensor, other: Tensor) -> Tensor:
     return torch.cat([pose[..., :3], (pose[..., 3:] + other[..., 3:]) / 2], -1)
 
 
+def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW,
+                   floor: float = CONTRAST_FLOOR) -> Tensor:
+    """x [N,C,H,W] -> each channel less its mean over a window x window neighbourhood, over
+    that neighbourhood's standard deviation (at least `floor`). A gain that is constant over
+    the window cancels, so a surface reads the same under any light; the windows shrink at
+    the borders instead of padding, and a symmetric window keeps a left-right flip exact."""
+    def mean(t: Tensor) -> Tensor:
+        return F.avg_pool2d(t, window, stride=1, padding=window // 2, count_include_pad=False)
+
+    centred = x - mean(x)
+    return centred / mean(centred.square()).add(floor**2).sqrt()
+
+
 def mirror_image(x: Tensor, cx: float | None = None) -> Tensor:
     """x [N,C,H,W] mirrored left-right: column u <- column 2 cx W - u (cx = K[0,2] / W), the
     view of a mirrored camera with the same principal point; cx None: about the centre (a flip).
@@ -117,7 +132,7 @@ class PoseNet(nn.Module):
                  zero_init_head: bool = False, batch_norm: bool = False,
                  zero_reference: str = "none", reversed_rotation: bool = False,
                  mirrored: bool = False, mirror_cx: float | None = None,
-                 sideways: str = "free"):
+                 sideways: str = "free", input_norm: str = "none"):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -137,6 +152,9 @@ class PoseNet(nn.Module):
         if sideways not in SIDEWAYS:
             raise ValueError(f"sideways: expected one of {SIDEWAYS}, got {sideways!r}")
         self.sideways = sideways
+        if input_norm not in POSE_INPUT_NORMS:
+            raise ValueError(f"input_norm: expected one of {POSE_INPUT_NORMS}, got {input_norm!r}")
+        self.input_norm = input_norm
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
@@ -184,14 +202,14 @@ class PoseNet(nn.Module):
         s = self.num_sources
         if srcs.shape != (b, s, 3, h, w):
             raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
-        x = normalize_image(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
+        x = self._normalized(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
         inp = x
         extra = []  # inputs that join the encoder batch, in this order
         if self.reversed_rotation:
             backwards_in = torch.cat([tgt, srcs.flip(1).reshape(b, s * 3, h, w)], 1)
-            extra.append(normalize_image(backwards_in))
+            extra.append(self._normalized(backwards_in))
         if self.zero_reference != "none":
-            extra.append(normalize_image(tgt.repeat(1, 1 + s, 1, 1)))
+            extra.append(self._normalized(tgt.repeat(1, 1 + s, 1, 1)))
         n = 1 + len(extra)  # readings before mirroring
         several = n > 1 or self.mirrored
         x = torch.cat([x, *extra]) if extra else x
@@ -232,6 +250,12 @@ class PoseNet(nn.Module):
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation,
                           mirror_gap=gap)
+
+    def _normalized(self, frames: Tensor) -> Tensor:
+        """Stacked frames [B,3(1+S),H,W] in [0,1] as the encoder takes them."""
+        if self.input_norm == "local_contrast":
+            return local_contrast(frames)
+        return normalize_image(frames)
 
     def _combine(self, pose: Tensor, answers: list[Tensor]) -> Tensor:
         """One reading [B,S,D] with its reversed reading and its reference (answers, in the
