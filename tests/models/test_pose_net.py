@@ -269,6 +269,12 @@ def test_local_contrast_cancels_a_surfaces_light_and_commutes_with_the_mirror():
     out = local_contrast(texture)
     assert abs(float(out.mean())) < 0.05 and 0.8 < float(out.std()) < 1.1
     torch.testing.assert_close(local_contrast(texture.flip(-1)), out.flip(-1))
+    # the separable passes are the 9 x 9 window mean, borders included
+    def window_mean(t):
+        return torch.nn.functional.avg_pool2d(t, 9, stride=1, padding=4, count_include_pad=False)
+
+    centred = texture - window_mean(texture)
+    torch.testing.assert_close(out, centred / window_mean(centred.square()).add(1e-4).sqrt())
     flat = torch.full((1, 3, 20, 20), 0.7)  # no texture: no signal, not noise blown up
     assert float(local_contrast(flat).abs().max()) < 1e-3
 

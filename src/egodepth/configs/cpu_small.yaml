@@ -38,7 +38,9 @@ model:
   # 0.98; every variant's mean raw ATE better (3 seeds each); worlds 2 and 3 better seed for
   # seed. What it leaves on the demo drive is a bias, -0.16 to -0.29 deg a frame in every
   # variant and seed (heading 28-33 deg of 51.4); `eval-pose --pose-passes 5` comes to 46-49
-  # deg by over-reading the sharp turn. Costs 1.01-1.15x a step. docs/learning.md 20-22.
+  # deg by over-reading the sharp turn. Costs 1.01-1.15x a step. docs/learning.md 20-22. The
+  # bias is the right lane's parallax read as a left turn, discounted on the training drives
+  # and, under a sun the network has not seen there, too little (section 23).
   pose_mirrored: true
 loss:
   smooth_weight: 0.1

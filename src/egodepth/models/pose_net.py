@@ -102,8 +102,12 @@ def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW,
     that neighbourhood's standard deviation (at least `floor`). A gain that is constant over
     the window cancels, so a surface reads the same under any light; the windows shrink at
     the borders instead of padding, and a symmetric window keeps a left-right flip exact."""
-    def mean(t: Tensor) -> Tensor:
-        return F.avg_pool2d(t, window, stride=1, padding=window // 2, count_include_pad=False)
+    def mean(t: Tensor) -> Tensor:  # a row pass, then a column pass: the same window mean
+        # (the border windows are rectangles too), and cpu_small's training step with this
+        # input costs 1.17x the plain one instead of 1.42x (benchmarks/mirror_cost.py)
+        h = window // 2
+        t = F.avg_pool2d(t, (1, window), stride=1, padding=(0, h), count_include_pad=False)
+        return F.avg_pool2d(t, (window, 1), stride=1, padding=(h, 0), count_include_pad=False)
 
     centred = x - mean(x)
     return centred / mean(centred.square()).add(floor**2).sqrt()
