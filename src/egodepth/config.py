@@ -69,8 +69,10 @@ class ModelConfig:
     # what PoseNet's frames are scaled by before its encoder: none (SfMLearner's [-1, 1]) |
     # local_contrast: each channel less its mean over a 9 x 9 window, over the window's
     # standard deviation, so a surface's brightness under its light cancels and a dim facade
-    # shows its texture as a lit one does (docs/learning.md section 23: the demo drive's yaw
-    # bias follows its sun)
+    # shows its texture as a lit one does. The demo drive's yaw bias follows its sun; this
+    # more than halves it on attention seeds 0-2 (-0.20 -> -0.08 deg a frame) but makes the
+    # yaw noisier elsewhere (demo seed 2, two of three seeds on worlds 2 and 3), so no preset
+    # turns it on (docs/learning.md section 23). 1.17x a cpu_small training step.
     pose_input_norm: str = "none"
 
 
