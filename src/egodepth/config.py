@@ -74,6 +74,9 @@ class ModelConfig:
     # yaw noisier elsewhere (demo seed 2, two of three seeds on worlds 2 and 3), so no preset
     # turns it on (docs/learning.md section 23). 1.17x a cpu_small training step.
     pose_input_norm: str = "none"
+    # local_contrast's least spread divided by (image units, about a sensor's noise): a flat
+    # sky or road stays flat rather than its faintest gradient blown up to unit contrast
+    pose_contrast_floor: float = 0.01
 
 
 @dataclass
@@ -265,6 +268,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_sideways", lambda v: v in SIDEWAYS, f"one of {', '.join(SIDEWAYS)}"),
     ("model.pose_input_norm", lambda v: v in POSE_INPUT_NORMS,
      f"one of {', '.join(POSE_INPUT_NORMS)}"),
+    ("model.pose_contrast_floor", _above(0), "a number > 0"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),

@@ -287,6 +287,7 @@ def normalize(x):
 
 def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_config():
     from egodepth.geometry.pose import MIRROR_SIGNS
+    from egodepth.models.pose_net import local_contrast
 
     torch.manual_seed(0)
     net = PoseNet(num_sources=2, width=0.25, mirrored=True, input_norm="local_contrast",
@@ -303,6 +304,13 @@ def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_confi
                                                       - plain(tgt, srcs).pose_vec).abs().max()
     cfg = Config()
     cfg.model.pose_input_norm = "local_contrast"
-    assert build_pose_net(cfg).input_norm == "local_contrast"
+    cfg.model.pose_contrast_floor = 0.05
+    built = build_pose_net(cfg)
+    assert built.input_norm == "local_contrast" and built.contrast_floor == 0.05
+    # a higher floor damps faint texture: less contrast where the spread is under it
+    faint = 0.5 + 0.01 * torch.rand(1, 3, 32, 96)
+    assert float(local_contrast(faint, floor=0.05).std()) < 0.5 * float(local_contrast(faint).std())
     with pytest.raises(ValueError, match="input_norm"):
         PoseNet(input_norm="grey")
+    with pytest.raises(ValueError, match="contrast_floor"):
+        PoseNet(input_norm="local_contrast", contrast_floor=0.0)

@@ -37,6 +37,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         mirror_cx=cfg.model.pose_mirror_cx,
         sideways=cfg.model.pose_sideways,
         input_norm=cfg.model.pose_input_norm,
+        contrast_floor=cfg.model.pose_contrast_floor,
     )
 
 

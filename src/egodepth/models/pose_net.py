@@ -70,7 +70,6 @@ ENCODER_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
 CONTRAST_WINDOW = 9  # pixels, for input_norm="local_contrast"
-CONTRAST_FLOOR = 0.01  # smallest spread divided by (about sensor noise): flat sky stays flat
 
 
 @dataclass
@@ -96,8 +95,7 @@ def _mean_rotations(pose: Tensor, other: Tensor) -> Tensor:
     return torch.cat([pose[..., :3], (pose[..., 3:] + other[..., 3:]) / 2], -1)
 
 
-def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW,
-                   floor: float = CONTRAST_FLOOR) -> Tensor:
+def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW, floor: float = 0.01) -> Tensor:
     """x [N,C,H,W] -> each channel less its mean over a window x window neighbourhood, over
     that neighbourhood's standard deviation (at least `floor`). A gain that is constant over
     the window cancels, so a surface reads the same under any light; the windows shrink at
@@ -136,7 +134,8 @@ class PoseNet(nn.Module):
                  zero_init_head: bool = False, batch_norm: bool = False,
                  zero_reference: str = "none", reversed_rotation: bool = False,
                  mirrored: bool = False, mirror_cx: float | None = None,
-                 sideways: str = "free", input_norm: str = "none"):
+                 sideways: str = "free", input_norm: str = "none",
+                 contrast_floor: float = 0.01):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -159,6 +158,9 @@ class PoseNet(nn.Module):
         if input_norm not in POSE_INPUT_NORMS:
             raise ValueError(f"input_norm: expected one of {POSE_INPUT_NORMS}, got {input_norm!r}")
         self.input_norm = input_norm
+        if contrast_floor <= 0:
+            raise ValueError(f"contrast_floor: expected > 0, got {contrast_floor}")
+        self.contrast_floor = contrast_floor
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
@@ -258,7 +260,7 @@ class PoseNet(nn.Module):
     def _normalized(self, frames: Tensor) -> Tensor:
         """Stacked frames [B,3(1+S),H,W] in [0,1] as the encoder takes them."""
         if self.input_norm == "local_contrast":
-            return local_contrast(frames)
+            return local_contrast(frames, floor=self.contrast_floor)
         return normalize_image(frames)
 
     def _combine(self, pose: Tensor, answers: list[Tensor]) -> Tensor:
