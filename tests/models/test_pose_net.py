@@ -3,6 +3,8 @@ import torch
 
 from egodepth.config import Config
 from egodepth.models import PoseNet, build_pose_net
+from egodepth.models.blocks import normalize_image
+from egodepth.models.pose_net import local_contrast
 
 
 def n_params(m):
@@ -259,13 +261,11 @@ def test_mirror_image_maps_each_column_to_its_mirror_about_the_principal_point()
 
 
 def test_local_contrast_cancels_a_surfaces_light_and_commutes_with_the_mirror():
-    from egodepth.models.pose_net import local_contrast
-
     torch.manual_seed(0)
     texture = 0.1 + 0.5 * torch.rand(1, 3, 40, 60)
     lit, dim = texture * 1.6, texture * 0.5  # one surface under two lights
     torch.testing.assert_close(local_contrast(lit), local_contrast(dim), atol=0.02, rtol=0.02)
-    assert (normalize(lit) - normalize(dim)).abs().mean() > 0.5  # the plain inputs differ
+    assert (normalize_image(lit) - normalize_image(dim)).abs().mean() > 0.5  # plain inputs differ
     out = local_contrast(texture)
     assert abs(float(out.mean())) < 0.05 and 0.8 < float(out.std()) < 1.1
     torch.testing.assert_close(local_contrast(texture.flip(-1)), out.flip(-1))
@@ -279,15 +279,8 @@ def test_local_contrast_cancels_a_surfaces_light_and_commutes_with_the_mirror():
     assert float(local_contrast(flat).abs().max()) < 1e-3
 
 
-def normalize(x):
-    from egodepth.models.blocks import normalize_image
-
-    return normalize_image(x)
-
-
 def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_config():
     from egodepth.geometry.pose import MIRROR_SIGNS
-    from egodepth.models.pose_net import local_contrast
 
     torch.manual_seed(0)
     net = PoseNet(num_sources=2, width=0.25, mirrored=True, input_norm="local_contrast",
