@@ -67,16 +67,20 @@ class ModelConfig:
     # be traded for a sideways step the loss hardly sees (docs/learning.md section 18)
     pose_sideways: str = "free"
     # what PoseNet's frames are scaled by before its encoder: none (SfMLearner's [-1, 1]) |
-    # local_contrast: each channel less its mean over a 9 x 9 window, over the window's
-    # standard deviation, so a surface's brightness under its light cancels and a dim facade
-    # shows its texture as a lit one does. The demo drive's yaw bias follows its sun; this
-    # more than halves it on attention seeds 0-2 (-0.20 -> -0.08 deg a frame) but makes the
-    # yaw noisier elsewhere (demo seed 2, two of three seeds on worlds 2 and 3), so no preset
-    # turns it on (docs/learning.md section 23). 1.17x a cpu_small training step.
+    # local_contrast: each channel less its mean over a square window (pose_contrast_window),
+    # over the window's standard deviation, so a surface's brightness under its light cancels
+    # and a dim facade shows its texture as a lit one does. The demo drive's yaw bias follows
+    # its sun; with the 9-pixel window this more than halves it on attention seeds 0-2 (-0.20
+    # -> -0.08 deg a frame) but makes the yaw noisier elsewhere (demo seed 2, two of three
+    # seeds on worlds 2 and 3), so no preset turns it on (docs/learning.md section 23). 1.17x
+    # a cpu_small training step.
     pose_input_norm: str = "none"
     # local_contrast's least spread divided by (image units, about a sensor's noise): a flat
     # sky or road stays flat rather than its faintest gradient blown up to unit contrast
     pose_contrast_floor: float = 0.01
+    # local_contrast's window side in pixels (odd, so that the window is symmetric and the
+    # mirror stays exact); 9 at 208 px wide is the width of a near facade's window bay
+    pose_contrast_window: int = 9
 
 
 @dataclass
@@ -269,6 +273,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_input_norm", lambda v: v in POSE_INPUT_NORMS,
      f"one of {', '.join(POSE_INPUT_NORMS)}"),
     ("model.pose_contrast_floor", _above(0), "a number > 0"),
+    ("model.pose_contrast_window", lambda v: _at_least(3)(v) and v % 2 == 1,
+     "an odd integer >= 3"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),

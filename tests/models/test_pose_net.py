@@ -298,8 +298,16 @@ def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_confi
     cfg = Config()
     cfg.model.pose_input_norm = "local_contrast"
     cfg.model.pose_contrast_floor = 0.05
+    cfg.model.pose_contrast_window = 25
     built = build_pose_net(cfg)
     assert built.input_norm == "local_contrast" and built.contrast_floor == 0.05
+    assert built.contrast_window == 25
+    # the window it reads with is the configured one
+    pool = torch.nn.functional.avg_pool2d
+    x = torch.rand(1, 15, 32, 96)
+    centred = x - pool(x, 25, stride=1, padding=12, count_include_pad=False)
+    spread = pool(centred.square(), 25, stride=1, padding=12, count_include_pad=False)
+    torch.testing.assert_close(built._normalized(x), centred / spread.add(0.05**2).sqrt())
     # a higher floor damps faint texture: less contrast where the spread is under it
     faint = 0.5 + 0.01 * torch.rand(1, 3, 32, 96)
     assert float(local_contrast(faint, floor=0.05).std()) < 0.5 * float(local_contrast(faint).std())
@@ -307,3 +315,5 @@ def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_confi
         PoseNet(input_norm="grey")
     with pytest.raises(ValueError, match="contrast_floor"):
         PoseNet(input_norm="local_contrast", contrast_floor=0.0)
+    with pytest.raises(ValueError, match="contrast_window"):
+        PoseNet(input_norm="local_contrast", contrast_window=10)

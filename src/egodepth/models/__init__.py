@@ -38,6 +38,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         sideways=cfg.model.pose_sideways,
         input_norm=cfg.model.pose_input_norm,
         contrast_floor=cfg.model.pose_contrast_floor,
+        contrast_window=cfg.model.pose_contrast_window,
     )
 
 

@@ -135,7 +135,7 @@ class PoseNet(nn.Module):
                  zero_reference: str = "none", reversed_rotation: bool = False,
                  mirrored: bool = False, mirror_cx: float | None = None,
                  sideways: str = "free", input_norm: str = "none",
-                 contrast_floor: float = 0.01):
+                 contrast_floor: float = 0.01, contrast_window: int = CONTRAST_WINDOW):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -161,6 +161,10 @@ class PoseNet(nn.Module):
         if contrast_floor <= 0:
             raise ValueError(f"contrast_floor: expected > 0, got {contrast_floor}")
         self.contrast_floor = contrast_floor
+        if contrast_window < 3 or contrast_window % 2 != 1:
+            raise ValueError(
+                f"contrast_window: expected an odd integer >= 3, got {contrast_window}")
+        self.contrast_window = contrast_window
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
@@ -260,7 +264,7 @@ class PoseNet(nn.Module):
     def _normalized(self, frames: Tensor) -> Tensor:
         """Stacked frames [B,3(1+S),H,W] in [0,1] as the encoder takes them."""
         if self.input_norm == "local_contrast":
-            return local_contrast(frames, floor=self.contrast_floor)
+            return local_contrast(frames, window=self.contrast_window, floor=self.contrast_floor)
         return normalize_image(frames)
 
     def _combine(self, pose: Tensor, answers: list[Tensor]) -> Tensor:
