@@ -1,7 +1,8 @@
-"""What PoseNet's options cost a training step (docs/learning.md sections 20 and 23):
+"""What PoseNet's options cost a training step (docs/learning.md sections 20, 23, 24):
 `cpu_small` as it is, with `model.pose_mirrored=true loss.mirror_consistency=1`, with the
 mirror about the principal point (`model.pose_mirror_cx=0.49`, a flip plus a bilinear shift),
-and with the local-contrast input (`model.pose_input_norm=local_contrast`). One full
+and with the local-contrast input (`model.pose_input_norm=local_contrast`, its 9-pixel window
+and a 25-pixel one, `model.pose_contrast_window=25`, section 24). One full
 optimizer step each (forward, backward, Adam) on one random batch of 4 five-frame snippets at
 64x208, round-robin so that load on a shared machine hits all alike; median of the rounds
 after two warm-up rounds. Prints JSON: seconds a step and the ratio to `cpu_small`.
@@ -28,6 +29,8 @@ RUNS = {
     "mirrored about cx": ["model.pose_mirrored=true", "loss.mirror_consistency=1",
                           "model.pose_mirror_cx=0.49"],
     "local-contrast input": ["model.pose_input_norm=local_contrast"],
+    "local-contrast input, window 25": ["model.pose_input_norm=local_contrast",
+                                        "model.pose_contrast_window=25"],
 }
 
 

@@ -1,6 +1,7 @@
 """Where does a snippet ATE come from? Swap parts of the predicted motion for the truth.
 
   .venv/bin/python benchmarks/pose_error_split.py EVAL_POSE_OUT KITTI_ODOMETRY [--sequence 03]
+  .venv/bin/python benchmarks/pose_error_split.py --truth-only KITTI_ODOMETRY|POSES [--sequence 03]
 
 EVAL_POSE_OUT is an `egodepth eval-pose` output folder (its snippets/NN/ files). Each
 snippet is taken apart into its four steps T_{k from k+1}; one part of every step is
@@ -12,6 +13,13 @@ can reach at best; "constant speed" gives every step the snippet's mean length. 
 share of each camera axis in the squared position error (after the protocol's scale), and
 how much of the true sideways step the turn explains (least-squares fit of tx on tz*ry, ry
 and the roll; R^2). docs/learning.md, section 18.
+
+--truth-only takes no prediction: the truth's rows alone, each as a fraction of constant
+velocity's (straight ahead at constant speed), for any pose file in KITTI's format (a real
+KITTI sequence too). They say what a world's drive asks of a method before it can score
+0.7x constant velocity: "truth, ty = 0 at constant speed" is what a method scores that gets
+every rotation and the sideways steps exactly, but neither the speed profile within a snippet
+nor the vertical step ty (the body's heave on its suspension), section 24.
 """
 
 from __future__ import annotations
@@ -26,10 +34,12 @@ from egodepth.data.kitti_odometry import read_poses
 from egodepth.evaluation.motion import motion_vectors
 from egodepth.evaluation.motion_prior import circular_steps
 from egodepth.evaluation.pose import (
+    SNIPPET_LENGTH,
     chain_relative,
     compute_snippet_ate,
     gt_snippet,
     read_snippets,
+    snippet_starts,
 )
 
 
@@ -55,7 +65,7 @@ def _true_part(p: np.ndarray, g: np.ndarray, part: str) -> np.ndarray:
     return q
 
 
-def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
+def split(pred: dict[int, np.ndarray] | None, gt: np.ndarray) -> dict:
     variants = {
         "prediction": lambda p, g: p,
         "true rotation": lambda p, g: _true_part(p, g, "rotation"),
@@ -72,13 +82,20 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
         "truth, circular tx": lambda p, g: circular_steps(g),
         "truth, constant speed": lambda p, g: _constant_speed(g),
     }
+    if pred is None:  # --truth-only: the truth's rows, against constant velocity
+        variants = {k: f for k, f in variants.items() if k.startswith("truth")}
+        variants["truth, ty = 0 at constant speed"] = lambda p, g: _constant_speed(_zero(g, 1))
+        variants["constant velocity"] = lambda p, g: _straight(len(g))
+        pred = {f: None for f in snippet_starts(len(gt))}
     ate = {k: [] for k in variants}
     sq = np.zeros(3)
     for first, P in sorted(pred.items()):
-        G = gt_snippet(gt, first, len(P))
-        p, g = _steps(P), _steps(G)
+        G = gt_snippet(gt, first, SNIPPET_LENGTH if P is None else len(P))
+        p, g = (None, _steps(G)) if P is None else (_steps(P), _steps(G))
         for name, f in variants.items():
             ate[name].append(compute_snippet_ate(G[:, :3, 3], chain_relative(f(p, g))[:, :3, 3])[0])
+        if P is None:
+            continue
         x = P[:, :3, 3] - P[0, :3, 3]
         s = np.sum(G[:, :3, 3] * x) / max(np.sum(x**2), 1e-12)
         sq += np.sum((s * x - G[:, :3, 3]) ** 2, axis=0)
@@ -86,7 +103,11 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
     A = np.c_[m[:, 2] * m[:, 3], m[:, 3], m[:, 5]]
     coef, *_ = np.linalg.lstsq(A, m[:, 0], rcond=None)
     r2 = 1 - np.sum((A @ coef - m[:, 0]) ** 2) / np.sum((m[:, 0] - m[:, 0].mean()) ** 2)
-    return {"snippet_ate": {k: float(np.mean(v)) for k, v in ate.items()},
+    ate = {k: float(np.mean(v)) for k, v in ate.items()}
+    if "constant velocity" in ate:
+        return {"snippet_ate": ate, "of_constant_velocity": {
+            k: round(v / ate["constant velocity"], 3) for k, v in ate.items()}}
+    return {"snippet_ate": ate,
             "error_share_xyz": (sq / sq.sum()).round(3).tolist(),
             "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
             "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist(),
@@ -101,6 +122,13 @@ def _constant_speed(p: np.ndarray) -> np.ndarray:
     return q
 
 
+def _straight(n: int) -> np.ndarray:
+    """n unit steps straight ahead (+z): constant velocity's snippet, in steps."""
+    q = np.tile(np.eye(4), (n, 1, 1))
+    q[:, 2, 3] = 1.0
+    return q
+
+
 def _zero(g: np.ndarray, axis: int) -> np.ndarray:
     q = g.copy()
     q[:, axis, 3] = 0.0
@@ -109,12 +137,16 @@ def _zero(g: np.ndarray, axis: int) -> np.ndarray:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("eval_pose_out")
-    ap.add_argument("kitti_odometry")
+    ap.add_argument("paths", nargs="+", metavar="EVAL_POSE_OUT KITTI_ODOMETRY")
     ap.add_argument("--sequence", default="03")
+    ap.add_argument("--truth-only", action="store_true",
+                    help="one path: KITTI_ODOMETRY or a poses file; the truth's rows alone")
     a = ap.parse_args()
-    gt = read_poses(Path(a.kitti_odometry) / "poses" / f"{a.sequence}.txt")
-    pred = read_snippets(Path(a.eval_pose_out) / "snippets" / a.sequence)
+    if len(a.paths) != (1 if a.truth_only else 2):
+        ap.error("expected EVAL_POSE_OUT KITTI_ODOMETRY, or --truth-only and one path")
+    truth = Path(a.paths[-1])
+    gt = read_poses(truth if truth.is_file() else truth / "poses" / f"{a.sequence}.txt")
+    pred = None if a.truth_only else read_snippets(Path(a.paths[0]) / "snippets" / a.sequence)
     print(json.dumps(split(pred, gt), indent=1))
 
 
