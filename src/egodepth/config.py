@@ -72,8 +72,7 @@ class ModelConfig:
     # and a dim facade shows its texture as a lit one does. The demo drive's yaw bias follows
     # its sun; with the 9-pixel window this more than halves it on attention seeds 0-2 (-0.20
     # -> -0.08 deg a frame) but makes the yaw noisier elsewhere (demo seed 2, two of three
-    # seeds on worlds 2 and 3), so no preset turns it on (docs/learning.md section 23). 1.17x
-    # a cpu_small training step.
+    # seeds on worlds 2 and 3), so no preset turns it on (docs/learning.md section 23).
     pose_input_norm: str = "none"
     # local_contrast's least spread divided by (image units, about a sensor's noise): a flat
     # sky or road stays flat rather than its faintest gradient blown up to unit contrast

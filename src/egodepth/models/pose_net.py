@@ -95,17 +95,29 @@ def _mean_rotations(pose: Tensor, other: Tensor) -> Tensor:
     return torch.cat([pose[..., :3], (pose[..., 3:] + other[..., 3:]) / 2], -1)
 
 
+def _window_mean(t: Tensor, window: int, dim: int) -> Tensor:
+    """The mean of t over `window` neighbours along dim (dim < 0), the window cut at the ends
+    (avg_pool's count_include_pad=False), from running sums: the cost does not grow with the
+    window. The line's mean is taken out first so the float32 sums stay small and exact."""
+    h, n = window // 2, t.shape[dim]
+    offset = t.mean(dim, keepdim=True)
+    sums = F.pad(t - offset, [0, 0] * (-1 - dim) + [h + 1, h]).cumsum(dim)
+    total = sums.narrow(dim, window, n) - sums.narrow(dim, 0, n)
+    i = torch.arange(n, device=t.device)
+    count = (i + h).clamp(max=n - 1) - (i - h).clamp(min=0) + 1
+    return total / count.to(t.dtype).view(n, *[1] * (-1 - dim)) + offset
+
+
 def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW, floor: float = 0.01) -> Tensor:
     """x [N,C,H,W] -> each channel less its mean over a window x window neighbourhood, over
     that neighbourhood's standard deviation (at least `floor`). A gain that is constant over
     the window cancels, so a surface reads the same under any light; the windows shrink at
     the borders instead of padding, and a symmetric window keeps a left-right flip exact."""
     def mean(t: Tensor) -> Tensor:  # a row pass, then a column pass: the same window mean
-        # (the border windows are rectangles too), and cpu_small's training step with this
-        # input costs 1.17x the plain one instead of 1.42x (benchmarks/mirror_cost.py)
-        h = window // 2
-        t = F.avg_pool2d(t, (1, window), stride=1, padding=(0, h), count_include_pad=False)
-        return F.avg_pool2d(t, (window, 1), stride=1, padding=(h, 0), count_include_pad=False)
+        # (the border windows are rectangles too). Running sums instead of avg_pool2d's
+        # passes, whose cost grows with the window: 2.3x faster at 9 pixels, 5.2x at 25, the
+        # same means to 2e-7 (`python benchmarks/local_contrast.py`, 1 thread)
+        return _window_mean(_window_mean(t, window, -1), window, -2)
 
     centred = x - mean(x)
     return centred / mean(centred.square()).add(floor**2).sqrt()
