@@ -79,10 +79,10 @@ class ModelConfig:
     pose_contrast_floor: float = 0.01
     # local_contrast's window side in pixels (odd: a symmetric window keeps the mirror exact).
     # 25 keeps what 9 does to the demo drive's bias without its noise: attention, 3 seeds on
-    # each of 3 worlds, raw as good as plain cpu_small or better on all nine (demo bias -0.06
-    # to -0.12 deg a frame, heading 0.75-0.80x; world 2 snippet ATE 0.68x against 0.77x
-    # constant velocity); not in a preset until the README's figures are run with it
-    # (docs/learning.md section 24)
+    # each of 3 worlds, the mean raw snippet ATE better on all three, yaw correlation within
+    # 0.02 of plain cpu_small or higher on all nine runs (demo bias -0.06 to -0.12 deg a
+    # frame, heading 0.75-0.80x; world 2 ATE 0.68x against 0.77x constant velocity); not in
+    # a preset until the README's figures are run with it (docs/learning.md section 24)
     pose_contrast_window: int = 9
 
 
