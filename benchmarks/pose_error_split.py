@@ -34,7 +34,6 @@ from egodepth.data.kitti_odometry import read_poses
 from egodepth.evaluation.motion import motion_vectors
 from egodepth.evaluation.motion_prior import circular_steps
 from egodepth.evaluation.pose import (
-    SNIPPET_LENGTH,
     chain_relative,
     compute_snippet_ate,
     gt_snippet,
@@ -65,7 +64,7 @@ def _true_part(p: np.ndarray, g: np.ndarray, part: str) -> np.ndarray:
     return q
 
 
-def split(pred: dict[int, np.ndarray] | None, gt: np.ndarray) -> dict:
+def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
     variants = {
         "prediction": lambda p, g: p,
         "true rotation": lambda p, g: _true_part(p, g, "rotation"),
@@ -77,25 +76,15 @@ def split(pred: dict[int, np.ndarray] | None, gt: np.ndarray) -> dict:
         "constant speed": lambda p, g: _constant_speed(p),
         "circular tx": lambda p, g: circular_steps(p),
         "circular tx, true ty": lambda p, g: _true_part(circular_steps(p), g, "ty"),
-        "truth, tx = 0": lambda p, g: _zero(g, 0),
-        "truth, ty = 0": lambda p, g: _zero(g, 1),
-        "truth, circular tx": lambda p, g: circular_steps(g),
-        "truth, constant speed": lambda p, g: _constant_speed(g),
+        **{name: (lambda p, g, f=f: f(g)) for name, f in TRUTH_ROWS.items()},
     }
-    if pred is None:  # --truth-only: the truth's rows, against constant velocity
-        variants = {k: f for k, f in variants.items() if k.startswith("truth")}
-        variants["truth, ty = 0 at constant speed"] = lambda p, g: _constant_speed(_zero(g, 1))
-        variants["constant velocity"] = lambda p, g: _straight(len(g))
-        pred = {f: None for f in snippet_starts(len(gt))}
     ate = {k: [] for k in variants}
     sq = np.zeros(3)
     for first, P in sorted(pred.items()):
-        G = gt_snippet(gt, first, SNIPPET_LENGTH if P is None else len(P))
-        p, g = (None, _steps(G)) if P is None else (_steps(P), _steps(G))
+        G = gt_snippet(gt, first, len(P))
+        p, g = _steps(P), _steps(G)
         for name, f in variants.items():
             ate[name].append(compute_snippet_ate(G[:, :3, 3], chain_relative(f(p, g))[:, :3, 3])[0])
-        if P is None:
-            continue
         x = P[:, :3, 3] - P[0, :3, 3]
         s = np.sum(G[:, :3, 3] * x) / max(np.sum(x**2), 1e-12)
         sq += np.sum((s * x - G[:, :3, 3]) ** 2, axis=0)
@@ -103,15 +92,28 @@ def split(pred: dict[int, np.ndarray] | None, gt: np.ndarray) -> dict:
     A = np.c_[m[:, 2] * m[:, 3], m[:, 3], m[:, 5]]
     coef, *_ = np.linalg.lstsq(A, m[:, 0], rcond=None)
     r2 = 1 - np.sum((A @ coef - m[:, 0]) ** 2) / np.sum((m[:, 0] - m[:, 0].mean()) ** 2)
-    ate = {k: float(np.mean(v)) for k, v in ate.items()}
-    if "constant velocity" in ate:
-        return {"snippet_ate": ate, "of_constant_velocity": {
-            k: round(v / ate["constant velocity"], 3) for k, v in ate.items()}}
-    return {"snippet_ate": ate,
+    return {"snippet_ate": {k: float(np.mean(v)) for k, v in ate.items()},
             "error_share_xyz": (sq / sq.sum()).round(3).tolist(),
             "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
             "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist(),
                                         strict=True))}
+
+
+def truth_split(gt: np.ndarray) -> dict:
+    """--truth-only: the truth's rows, and the truth at constant speed with ty = 0, over
+    every snippet of the sequence, each also as a fraction of constant velocity's."""
+    rows = {**TRUTH_ROWS,
+            "truth, ty = 0 at constant speed": lambda g: _constant_speed(_zero(g, 1)),
+            "constant velocity": lambda g: _straight(len(g))}
+    ate = {k: [] for k in rows}
+    for first in snippet_starts(len(gt)):
+        G = gt_snippet(gt, first)
+        for name, f in rows.items():
+            ate[name].append(compute_snippet_ate(G[:, :3, 3],
+                                                 chain_relative(f(_steps(G)))[:, :3, 3])[0])
+    ate = {k: float(np.mean(v)) for k, v in ate.items()}
+    return {"snippet_ate": ate, "of_constant_velocity": {
+        k: round(v / ate["constant velocity"], 3) for k, v in ate.items()}}
 
 
 def _constant_speed(p: np.ndarray) -> np.ndarray:
@@ -135,6 +137,15 @@ def _zero(g: np.ndarray, axis: int) -> np.ndarray:
     return q
 
 
+# the truth with one part removed: what a method blind to that part can reach at best
+TRUTH_ROWS = {
+    "truth, tx = 0": lambda g: _zero(g, 0),
+    "truth, ty = 0": lambda g: _zero(g, 1),
+    "truth, circular tx": circular_steps,
+    "truth, constant speed": _constant_speed,
+}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("paths", nargs="+", metavar="EVAL_POSE_OUT KITTI_ODOMETRY")
@@ -146,7 +157,10 @@ def main() -> None:
         ap.error("expected EVAL_POSE_OUT KITTI_ODOMETRY, or --truth-only and one path")
     truth = Path(a.paths[-1])
     gt = read_poses(truth if truth.is_file() else truth / "poses" / f"{a.sequence}.txt")
-    pred = None if a.truth_only else read_snippets(Path(a.paths[0]) / "snippets" / a.sequence)
+    if a.truth_only:
+        print(json.dumps(truth_split(gt), indent=1))
+        return
+    pred = read_snippets(Path(a.paths[0]) / "snippets" / a.sequence)
     print(json.dumps(split(pred, gt), indent=1))
 
 

@@ -70,6 +70,7 @@ ENCODER_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
 CONTRAST_WINDOW = 9  # pixels, for input_norm="local_contrast"
+CONTRAST_FLOOR = 0.01  # its least spread divided by (image units, about a sensor's noise)
 
 
 @dataclass
@@ -108,7 +109,8 @@ def _window_mean(t: Tensor, window: int, dim: int) -> Tensor:
     return total / count.to(t.dtype).view(n, *[1] * (-1 - dim)) + offset
 
 
-def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW, floor: float = 0.01) -> Tensor:
+def local_contrast(x: Tensor, window: int = CONTRAST_WINDOW,
+                   floor: float = CONTRAST_FLOOR) -> Tensor:
     """x [N,C,H,W] -> each channel less its mean over a window x window neighbourhood, over
     that neighbourhood's standard deviation (at least `floor`). A gain that is constant over
     the window cancels, so a surface reads the same under any light; the windows shrink at
@@ -147,7 +149,8 @@ class PoseNet(nn.Module):
                  zero_reference: str = "none", reversed_rotation: bool = False,
                  mirrored: bool = False, mirror_cx: float | None = None,
                  sideways: str = "free", input_norm: str = "none",
-                 contrast_floor: float = 0.01, contrast_window: int = CONTRAST_WINDOW):
+                 contrast_floor: float = CONTRAST_FLOOR,
+                 contrast_window: int = CONTRAST_WINDOW):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
