@@ -42,6 +42,14 @@ model:
   # bias is the right lane's parallax read as a left turn, discounted on the training drives
   # and, under a sun the network has not seen there, too little (section 23).
   pose_mirrored: true
+  # PoseNet reads each frame as local contrast, (I - mean) / std over a 25-pixel window,
+  # instead of SfMLearner's (I - 0.5) / 0.5: the sun's shading of a street is then less of
+  # a cue to a turn. Demo world, attention seeds 0 / 1 / 2: yaw bias -0.20 to -0.21 ->
+  # -0.058 / -0.111 / -0.122 deg a frame, heading 28-33 -> 39-41 deg of 51.4; the mean raw
+  # snippet ATE better on all three worlds (docs/learning.md section 24). A 9-pixel window
+  # halves the bias but adds noise (section 23).
+  pose_input_norm: local_contrast
+  pose_contrast_window: 25
 loss:
   smooth_weight: 0.1
   mask_reg_weight: 0.1
