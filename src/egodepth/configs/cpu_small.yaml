@@ -1,7 +1,8 @@
 # cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant with a
-# mirrored PoseNet (`egodepth reproduce --seeds 0 1 2`, 1500 steps: AbsRel 0.233 +- 0.013,
-# the best depth of the four, snippet ATE 0.024 +- 0.001; bf_attention 0.241 and 0.021 at
-# twice the PoseNet passes a step), half-width networks, 64x208 inputs (half the
+# mirrored PoseNet that reads local contrast (`egodepth reproduce --seeds 0 1 2`, 1500
+# steps: AbsRel 0.230 +- 0.007, the best depth of the four, snippet ATE 0.022 +- 0.002;
+# bf_attention 0.235 and 0.020, bf 0.247 and 0.019, at twice the PoseNet passes a step),
+# half-width networks, 64x208 inputs (half the
 # paper's 128x416), a short schedule. Same losses as the paper; override the variant with
 # variant=bf_attention etc. Measured on the
 # `make demo` world after 1000 steps (snippet ATE on its held-out drive; straight ahead at
@@ -46,7 +47,9 @@ model:
   # instead of SfMLearner's (I - 0.5) / 0.5: the sun's shading of a street is then less of
   # a cue to a turn. Demo world, attention seeds 0 / 1 / 2: yaw bias -0.20 to -0.21 ->
   # -0.058 / -0.111 / -0.122 deg a frame, heading 28-33 -> 39-41 deg of 51.4; the mean raw
-  # snippet ATE better on all three worlds (docs/learning.md section 24). A 9-pixel window
+  # snippet ATE better on all three worlds (docs/learning.md section 24). Adopted with all
+  # four variants x 3 seeds run again (section 25): every variant's mean AbsRel, raw ATE and
+  # heading better, the bias -0.19..-0.23 -> -0.05..-0.10 deg a frame. A 9-pixel window
   # halves the bias but adds noise (section 23).
   pose_input_norm: local_contrast
   pose_contrast_window: 25
