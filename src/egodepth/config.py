@@ -81,8 +81,8 @@ class ModelConfig:
     # 25 keeps what 9 does to the demo drive's bias without its noise: attention, 3 seeds on
     # each of 3 worlds, the mean raw snippet ATE better on all three, yaw correlation within
     # 0.02 of plain cpu_small or higher on all nine runs (demo bias -0.06 to -0.12 deg a
-    # frame, heading 0.75-0.80x; world 2 ATE 0.68x against 0.77x constant velocity); not in
-    # a preset until the README's figures are run with it (docs/learning.md section 24)
+    # frame, heading 0.75-0.80x; world 2 ATE 0.68x against 0.77x constant velocity;
+    # docs/learning.md section 24). cpu_small sets 25; section 25 reruns its figures with it
     pose_contrast_window: int = 9
 
 

@@ -70,7 +70,7 @@ ENCODER_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 EXP_CHANNELS = (256, 128, 64, 32, 16)  # upconv5 ... upconv1
 CONTRAST_WINDOW = 9  # pixels, for input_norm="local_contrast"
-CONTRAST_FLOOR = 0.01  # its least spread divided by (image units, about a sensor's noise)
+CONTRAST_FLOOR = 0.01  # the least spread it divides by (image units: about a sensor's noise)
 
 
 @dataclass
