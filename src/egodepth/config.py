@@ -72,7 +72,7 @@ class ModelConfig:
     # and a dim facade shows its texture as a lit one does. The demo drive's yaw bias follows
     # its sun; with the 9-pixel window this more than halves it on attention seeds 0-2 (-0.20
     # -> -0.08 deg a frame) but makes the yaw noisier elsewhere (demo seed 2, two of three
-    # seeds on worlds 2 and 3), so no preset turns it on (docs/learning.md section 23).
+    # seeds on worlds 2 and 3); cpu_small turns it on with a 25-pixel window (sections 23-25).
     pose_input_norm: str = "none"
     # local_contrast's least spread divided by (image units, about a sensor's noise): a flat
     # sky or road stays flat rather than its faintest gradient blown up to unit contrast
@@ -84,6 +84,11 @@ class ModelConfig:
     # frame, heading 0.75-0.80x; world 2 ATE 0.68x against 0.77x constant velocity;
     # docs/learning.md section 24). cpu_small sets 25; section 25 reruns its figures with it
     pose_contrast_window: int = 9
+    # two more input channels for PoseNet's encoder, each pixel's column and row (-1 to 1
+    # about the image centre, the mirror's axis). A conv sees a patch and not where it sits,
+    # and at a patch right of centre forward motion's expansion flows as a left turn's does:
+    # only the place in the image tells them apart (CoordConv, Liu et al. 2018)
+    pose_coordinates: bool = False
 
 
 @dataclass

@@ -4,7 +4,7 @@ import torch
 from egodepth.config import Config
 from egodepth.models import PoseNet, build_pose_net
 from egodepth.models.blocks import normalize_image
-from egodepth.models.pose_net import local_contrast
+from egodepth.models.pose_net import local_contrast, mirror_image
 
 
 def n_params(m):
@@ -230,7 +230,6 @@ def test_mirrored_pose_net_is_mirror_equivariant_and_the_mean_of_both_readings(
 
 
 def test_mirror_image_maps_each_column_to_its_mirror_about_the_principal_point():
-    from egodepth.models.pose_net import mirror_image
 
     w = 96
     ramp = torch.arange(w, dtype=torch.float32).expand(2, 3, 8, w).contiguous()  # value = u
@@ -317,3 +316,40 @@ def test_local_contrast_input_keeps_the_mirror_exact_and_is_built_from_the_confi
         PoseNet(input_norm="local_contrast", contrast_floor=0.0)
     with pytest.raises(ValueError, match="contrast_window"):
         PoseNet(input_norm="local_contrast", contrast_window=10)
+
+
+def test_coordinate_channels_keep_the_mirror_exact_and_tell_a_patch_where_it_sits():
+    from egodepth.geometry.pose import MIRROR_SIGNS
+
+    torch.manual_seed(0)
+    net = PoseNet(num_sources=2, width=0.25, mirrored=True, coordinates=True,
+                  input_norm="local_contrast", translation_scale=1.0, rotation_scale=1.0)
+    assert net.encoder[0][0].in_channels == 3 * 3 + 2
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 2, 3, 32, 96)
+    out, flipped = net(tgt, srcs), net(tgt.flip(-1), srcs.flip(-1))
+    signs = torch.tensor(MIRROR_SIGNS["euler"])
+    assert torch.allclose(flipped.pose_vec, signs * out.pose_vec, atol=1e-6)
+    # the columns are antisymmetric under the image's mirror, about the centre or about cx
+    grid = net._coordinates(tgt)
+    assert grid.shape == (2, 2, 32, 96)
+    torch.testing.assert_close(grid[:, 0].flip(-1), -grid[:, 0])
+    torch.testing.assert_close(grid[:, 1].flip(-2), -grid[:, 1])
+    assert float(grid[0, 0, 0, 0]) == pytest.approx(-95 / 96)
+    net.mirror_cx = 45.5 / 96
+    cols = net._coordinates(tgt)[:1, :1]  # column u mirrors to 91 - u: inside for u <= 91
+    torch.testing.assert_close(mirror_image(cols, 45.5 / 96)[..., :92], -cols[..., :92])
+    # on frames of one grey, the first conv's interior answer is flat without the channels
+    # and says the column with them: where a patch sits is no longer left to the padding
+    def first_layer(model):
+        seen = []
+        model.encoder[0].register_forward_hook(lambda m, i, o: seen.append(o))
+        model(torch.full((1, 3, 32, 96), 0.5), torch.full((1, 2, 3, 32, 96), 0.5))
+        return seen[0][..., 4:-4, 4:-4].detach()
+
+    plain = PoseNet(num_sources=2, width=0.25)
+    placed = PoseNet(num_sources=2, width=0.25, coordinates=True)
+    assert float(first_layer(plain).std(-1).max()) < 1e-6
+    assert float(first_layer(placed).std(-1).mean()) > 1e-3
+    cfg = Config()
+    cfg.model.pose_coordinates = True
+    assert build_pose_net(cfg).coordinates

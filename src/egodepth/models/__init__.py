@@ -39,6 +39,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         input_norm=cfg.model.pose_input_norm,
         contrast_floor=cfg.model.pose_contrast_floor,
         contrast_window=cfg.model.pose_contrast_window,
+        coordinates=cfg.model.pose_coordinates,
     )
 
 

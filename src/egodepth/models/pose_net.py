@@ -150,7 +150,7 @@ class PoseNet(nn.Module):
                  mirrored: bool = False, mirror_cx: float | None = None,
                  sideways: str = "free", input_norm: str = "none",
                  contrast_floor: float = CONTRAST_FLOOR,
-                 contrast_window: int = CONTRAST_WINDOW):
+                 contrast_window: int = CONTRAST_WINDOW, coordinates: bool = False):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -180,6 +180,7 @@ class PoseNet(nn.Module):
             raise ValueError(
                 f"contrast_window: expected an odd integer >= 3, got {contrast_window}")
         self.contrast_window = contrast_window
+        self.coordinates = coordinates
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
@@ -195,7 +196,7 @@ class PoseNet(nn.Module):
         self.rotation = rotation
         self.pose_dims = POSE_DIMS[rotation]
         enc = [scaled(c, width) for c in ENCODER_CHANNELS]
-        ins = [3 * (1 + num_sources), *enc[:-1]]
+        ins = [3 * (1 + num_sources) + 2 * coordinates, *enc[:-1]]
         self.encoder = nn.ModuleList(
             strided_conv(i, o, k, batch_norm=batch_norm)
             for i, o, k in zip(ins, enc, ENCODER_KERNELS, strict=True)
@@ -240,6 +241,8 @@ class PoseNet(nn.Module):
         x = torch.cat([x, *extra]) if extra else x
         if self.mirrored:  # every input again, mirrored (normalising commutes)
             x = torch.cat([x, mirror_image(x, self.mirror_cx)])
+        if self.coordinates:  # after the mirror: a mirrored image is seen by the same camera
+            x = torch.cat([x, self._coordinates(x)], 1)
         feats = []
         for stage in self.encoder:
             x = stage(x)
@@ -275,6 +278,17 @@ class PoseNet(nn.Module):
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation,
                           mirror_gap=gap)
+
+    def _coordinates(self, x: Tensor) -> Tensor:
+        """[N,2,H,W] for x [N,C,H,W]: each pixel's column and row over half the width and
+        height, about the mirror's axis (column mirror_cx W as mirror_image takes it, else the
+        centre) and the middle row, so that mirroring the image negates the columns it sees."""
+        n, _, h, w = x.shape
+        axis = (w - 1) / 2 if self.mirror_cx is None else self.mirror_cx * w
+        cols = (torch.arange(w, device=x.device, dtype=x.dtype) - axis) * (2 / w)
+        rows = (torch.arange(h, device=x.device, dtype=x.dtype) - (h - 1) / 2) * (2 / h)
+        grid = torch.stack([cols.expand(h, w), rows.unsqueeze(1).expand(h, w)])
+        return grid.expand(n, 2, h, w)
 
     def _normalized(self, frames: Tensor) -> Tensor:
         """Stacked frames [B,3(1+S),H,W] in [0,1] as the encoder takes them."""
