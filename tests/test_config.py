@@ -73,6 +73,7 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "optim.lr=inf",
         "optim.beta2=1",
         "model.width=0",
+        "model.pose_width=0",
         "model.pose_rotation_scale=-0.2",
         "model.pose_contrast_window=8",  # even: the window would not be symmetric
         "model.pose_contrast_window=1",

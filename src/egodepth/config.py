@@ -29,6 +29,7 @@ PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 @dataclass
 class ModelConfig:
     width: float = 1.0  # channel multiplier of DispNet/PoseNet; 1.0 = the paper's networks
+    pose_width: float | None = None  # PoseNet's own channel multiplier (None: width)
     rotation: str = "euler"  # pose parametrization: euler (SfMLearner) | quat | axis_angle | 6d
     # PoseNet output scales (SfMLearner: 0.01 for both). Monocular depth takes whatever scale
     # the translations give it; where depths come out small, a lateral translation moves
@@ -273,6 +274,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("variant", lambda v: v in VARIANTS, f"one of {', '.join(VARIANTS)}"),
     ("model.rotation", lambda v: v in ROTATIONS, f"one of {', '.join(ROTATIONS)}"),
     ("model.width", _above(0), "a number > 0"),
+    ("model.pose_width", lambda v: v is None or _above(0)(v), "a number > 0 or null"),
     ("model.pose_translation_scale", _above(0), "a number > 0"),
     ("model.pose_rotation_scale", _above(0), "a number > 0"),
     ("model.pose_zero_reference", lambda v: v in ZERO_REFERENCES,

@@ -353,3 +353,14 @@ def test_coordinate_channels_keep_the_mirror_exact_and_tell_a_patch_where_it_sit
     cfg = Config()
     cfg.model.pose_coordinates = True
     assert build_pose_net(cfg).coordinates
+
+
+def test_pose_width_sets_posenets_channels_apart_from_dispnets():
+    from egodepth.models import build_disp_net
+
+    cfg = Config()
+    cfg.model.width = 0.5
+    assert build_pose_net(cfg).encoder[0][0].out_channels == 8
+    cfg.model.pose_width = 1.0
+    assert build_pose_net(cfg).encoder[0][0].out_channels == 16
+    assert build_pose_net(cfg).width == 1.0 and build_disp_net(cfg).width == 0.5

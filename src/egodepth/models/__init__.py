@@ -25,7 +25,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
     return PoseNet(
         num_sources=cfg.data.snippet_length - 1,
         explainability=cfg.uses_explainability,
-        width=cfg.model.width,
+        width=cfg.model.width if cfg.model.pose_width is None else cfg.model.pose_width,
         rotation=cfg.model.rotation,
         translation_scale=cfg.model.pose_translation_scale,
         rotation_scale=cfg.model.pose_rotation_scale,
