@@ -29,7 +29,10 @@ PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 @dataclass
 class ModelConfig:
     width: float = 1.0  # channel multiplier of DispNet/PoseNet; 1.0 = the paper's networks
-    pose_width: float | None = None  # PoseNet's own channel multiplier (None: width)
+    # PoseNet's own channel multiplier (None: width). 1.0 beside cpu_small's half-width
+    # DispNet: 1.10x the training time, world 2's yaw correlation up on every seed, its ATE
+    # and heading down; not adopted (docs/learning.md section 26)
+    pose_width: float | None = None
     rotation: str = "euler"  # pose parametrization: euler (SfMLearner) | quat | axis_angle | 6d
     # PoseNet output scales (SfMLearner: 0.01 for both). Monocular depth takes whatever scale
     # the translations give it; where depths come out small, a lateral translation moves
@@ -88,7 +91,9 @@ class ModelConfig:
     # two more input channels for PoseNet's encoder, each pixel's column and row (-1 to 1
     # about the image centre, the mirror's axis). A conv sees a patch and not where it sits,
     # and at a patch right of centre forward motion's expansion flows as a left turn's does:
-    # only the place in the image tells them apart (CoordConv, Liu et al. 2018)
+    # only the place in the image tells them apart (CoordConv, Liu et al. 2018). Measured:
+    # the mean raw snippet ATE worse on the demo world and on world 2 (2 seeds each), not
+    # adopted: PoseNet already finds the place through its padding (docs/learning.md s. 26)
     pose_coordinates: bool = False
 
 
