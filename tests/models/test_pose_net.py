@@ -230,7 +230,6 @@ def test_mirrored_pose_net_is_mirror_equivariant_and_the_mean_of_both_readings(
 
 
 def test_mirror_image_maps_each_column_to_its_mirror_about_the_principal_point():
-
     w = 96
     ramp = torch.arange(w, dtype=torch.float32).expand(2, 3, 8, w).contiguous()  # value = u
     assert torch.equal(mirror_image(ramp), ramp.flip(-1))
