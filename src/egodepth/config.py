@@ -89,11 +89,12 @@ class ModelConfig:
     # docs/learning.md section 24). cpu_small sets 25; section 25 reruns its figures with it
     pose_contrast_window: int = 9
     # two more input channels for PoseNet's encoder, each pixel's column and row (-1 to 1
-    # about the image centre, the mirror's axis). A conv sees a patch and not where it sits,
-    # and at a patch right of centre forward motion's expansion flows as a left turn's does:
-    # only the place in the image tells them apart (CoordConv, Liu et al. 2018). Measured:
-    # the mean raw snippet ATE worse on the demo world and on world 2 (2 seeds each), not
-    # adopted: PoseNet already finds the place through its padding (docs/learning.md s. 26)
+    # about the mirror's axis: the image centre, or pose_mirror_cx). A conv sees a patch
+    # and not where it sits, and at a patch right of centre forward motion's expansion flows
+    # as a left turn's does: only the place in the image tells them apart (CoordConv, Liu
+    # et al. 2018). Measured: the mean raw snippet ATE worse on the demo world and on world 2
+    # (2 seeds each), not adopted: PoseNet already finds the place through its padding
+    # (docs/learning.md section 26)
     pose_coordinates: bool = False
 
 

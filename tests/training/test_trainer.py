@@ -312,6 +312,8 @@ def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_pa
     resume = ["train", "--resume", str(run), "--no-progress"]
     assert main([*resume, "model.width=0.5", "train.max_steps=3"]) == 2
     assert "model.width" in capsys.readouterr().err
+    assert main([*resume, "model.pose_coordinates=true", "train.max_steps=3"]) == 2
+    assert "model.pose_coordinates" in capsys.readouterr().err
     assert (run / "config.yaml").read_bytes() == before
     assert main([*resume, "train.max_steps=3"]) == 0
     assert load_checkpoint(run / "last.pt")["step"] == 3

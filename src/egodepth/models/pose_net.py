@@ -34,6 +34,11 @@ and a sub-pixel shift); None flips about the image centre. KITTI's cameras and t
 world have cx 1.8 px left of centre at 208 px, and mirroring about the centre then moves the
 focus of expansion of straight driving by 3.7 px (docs/learning.md section 20).
 
+coordinates (off in SfMLearner and the paper): two more encoder inputs, each pixel's column
+and row from -1 to 1, the columns about the mirror's axis; appended after the mirror, so a
+mirrored image is the mirrored scene seen by the same camera and the mirror stays exact
+(docs/learning.md section 26: not better).
+
 ExpNet (explainability=True) shares the encoder and branches off at conv5 with five x2
 transposed convs (256-128-64-32-16); masks come from upconv4, 3, 2, 1, i.e. at the same
 1/8, 1/4, 1/2, 1/1 sizes as DispNet's disparities. Each mask is sigmoid of one logit per

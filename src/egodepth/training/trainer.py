@@ -67,7 +67,8 @@ _TRAINING_STATE = (
     "best_metric_name",
 )
 # the config fields that shape the networks (models/__init__.py builds them from these)
-_ARCHITECTURE = ("variant", "model.width", "model.rotation", "data.snippet_length")
+_ARCHITECTURE = ("variant", "model.width", "model.pose_width", "model.pose_coordinates",
+                 "model.rotation", "data.snippet_length")
 
 
 def _dotted(cfg: Config, key: str):
