@@ -89,6 +89,8 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "train.log_every=0",
         "train.minutes=-1",
         "train.seed=-1",
+        "train.ema_decay=1",  # an average that never moves
+        "train.ema_decay=-0.5",
     ],
 )
 def test_out_of_range_values_name_the_override(override):

@@ -228,6 +228,11 @@ class TrainConfig:
     precision: str = "32"  # 32 | bf16 | 16 (16 needs CUDA); networks only, losses in fp32
     device: str = "auto"  # auto (cuda if present) | cpu | cuda | cuda:N
     seed: int = 0  # seeds torch, numpy and the data order
+    # An exponential moving average of the weights (torch.optim.swa_utils), updated after
+    # every step with this decay (0 = none): validation and the checkpoints' networks are
+    # the average, the optimizer goes on with the weights it trains. 0.995 averages about
+    # the last 200 steps.
+    ema_decay: float = 0.0
 
 
 @dataclass
@@ -333,6 +338,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("train.checkpoint_every", _at_least(0), "an integer >= 0 (0 = only when the run stops)"),
     ("train.precision", lambda v: v in ("32", "bf16", "16"), "32, bf16 or 16"),
     ("train.seed", _at_least(0), "an integer >= 0"),
+    ("train.ema_decay", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1) (0 = none)"),
 )
 
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from egodepth.checkpoint import (
     checkpoint_config,
@@ -363,6 +364,13 @@ class _Trainer:
             self.optimizer, partial(lr_factor, cfg.optim)
         )
         self.scaler = torch.amp.GradScaler(device.type, enabled=self.dtype == torch.float16)
+        # the weights' moving average (train.ema_decay): what validation and the checkpoints'
+        # networks are; no buffers to average (the networks have none, BatchNorm's are copied)
+        self.ema: AveragedModel | None = None
+        if cfg.train.ema_decay > 0:
+            self.ema = AveragedModel(
+                self.system, multi_avg_fn=get_ema_multi_avg_fn(cfg.train.ema_decay)
+            )
         self.model: nn.Module = self.system
         if info.enabled:
             self.model = nn.parallel.DistributedDataParallel(
@@ -388,11 +396,26 @@ class _Trainer:
         }
         return {k: v for k, v in self.system.state_dict().items() if v.data_ptr() not in owned}
 
+    def _evaluated_system(self) -> nn.Module:
+        """The system validation scores and the checkpoints' networks come from."""
+        return self.system if self.ema is None else self.ema.module
+
     def payload(self) -> dict:
+        evaluated = self._evaluated_system()
+        extra = {}
+        if self.ema is not None:  # resume needs the trained weights besides their average
+            extra = {
+                "trained_nets": {
+                    "disp_net": self.disp_net.state_dict(),
+                    "pose_net": self.pose_net.state_dict(),
+                },
+                "ema_updates": int(self.ema.n_averaged),
+            }
         return {
             "config": self.cfg.to_dict(),
-            "disp_net": self.disp_net.state_dict(),
-            "pose_net": self.pose_net.state_dict(),
+            "disp_net": evaluated.disp_net.state_dict(),
+            "pose_net": evaluated.pose_net.state_dict(),
+            **extra,
             "system_extra": self._extra_state(),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
@@ -428,8 +451,7 @@ class _Trainer:
                 f"{path}: no {missing[0]!r} entry (expected a last.pt written by egodepth train)"
             )
         self._check_architecture(checkpoint_config(p, path))
-        load_state(self.disp_net, p, "disp_net", path)
-        load_state(self.pose_net, p, "pose_net", path)
+        self._load_networks(p, path)
         try:
             self._load_training_state(p)
             rng = self._saved_rng(p)
@@ -444,6 +466,19 @@ class _Trainer:
             )
         self.saved_last = True
         return rng
+
+    def _load_networks(self, p: dict, path: Path) -> None:
+        """The trained weights into the networks, their average (if any) into the EMA's. A
+        run saved without averaging resumes with it from its weights, and the other way round."""
+        trained = p.get("trained_nets", p)
+        if not isinstance(trained, dict):
+            raise InputError(f"{path}: 'trained_nets' is not a mapping of network weights")
+        load_state(self.disp_net, trained, "disp_net", path)
+        load_state(self.pose_net, trained, "pose_net", path)
+        if self.ema is not None:
+            load_state(self.ema.module.disp_net, p, "disp_net", path)
+            load_state(self.ema.module.pose_net, p, "pose_net", path)
+            self.ema.n_averaged.fill_(int(p.get("ema_updates", 0)))  # 0: the next update copies
 
     def _check_architecture(self, saved: Config) -> None:
         """The networks are built from the run's config plus the command line's overrides;
@@ -529,7 +564,8 @@ class _Trainer:
         from egodepth.data.batch import collate
         from egodepth.evaluation.motion import axis_gains, cap_fraction, motion_vectors
 
-        self.system.eval()
+        system = self._evaluated_system()
+        system.eval()
         loader = DataLoader(
             self.val_ds,
             batch_size=self.cfg.optim.batch_size,
@@ -544,13 +580,13 @@ class _Trainer:
         pose_rows: dict[str, list[Tensor]] = defaultdict(list)
         motions: dict[str, list[np.ndarray]] = defaultdict(list)  # pred / gt motion vectors
         at_cap: list[float] = []
-        cap = self.system.disp_net.alpha + self.system.disp_net.beta
+        cap = system.disp_net.alpha + system.disp_net.beta
         for i, batch in enumerate(_batches(loader)):
             if i >= self.cfg.train.val_batches:
                 break
             batch = batch.to(self.device)
             with autocast(self.device, self.dtype):
-                out = self.system(batch)
+                out = system(batch)
             sums["total"] += float(out.total)
             for k, v in out.terms.items():
                 sums[k] += float(v)
@@ -567,7 +603,7 @@ class _Trainer:
                     pose_rows[k].append(v)
                 for key, T in (("pred", out.T_src_from_tgt), ("gt", batch.gt_T_src_from_tgt)):
                     motions[key].append(motion_vectors(T.double().flatten(0, 1).cpu().numpy()))
-        self.system.train()
+        system.train()
         metrics = {f"val/{k}": v / max(n_batches, 1) for k, v in sums.items()}
         if depth_rows:
             for k in depth_rows[0]:
@@ -759,6 +795,8 @@ class _Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.system)
         reason = "interrupt" if flags[0] > 0 else "minutes" if flags[1] > 0 else None
         return out, loss, reason
 
