@@ -191,7 +191,12 @@ class AugmentConfig:
     # section 23): relight=0.5 leaves it, -0.21 / -0.22 deg a frame against -0.20 / -0.21
     # (attention seeds 0 / 1), so no preset turns it on.
     relight: float = 0.0
-
+    # Movers: with this probability a snippet comes to PoseNet with a patch that slides across
+    # it on its own (`transforms.paste_mover`), the loss still the frames as recorded. On
+    # world 2 the held-out drive's yaw error follows the cars that move by themselves (an
+    # oncoming car filling the left of the view: +0.18 deg a frame), which the loss's masks
+    # leave out; the patches teach PoseNet that motion of its own is not the camera's.
+    mover_probability: float = 0.0
 
 @dataclass
 class DataConfig:
@@ -320,6 +325,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("data.augment.reverse_probability", _within(0, 1), "a probability in [0, 1]"),
     ("data.augment.yaw_rate_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("data.augment.relight", _within(0, 1.5), "a log-gain bound in [0, 1.5]"),
+    ("data.augment.mover_probability", _within(0, 1), "a probability in [0, 1]"),
     ("optim.lr", _above(0), "a number > 0"),
     ("optim.beta1", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),
     ("optim.beta2", lambda v: _finite(v) and 0 <= v < 1, "a number in [0, 1)"),

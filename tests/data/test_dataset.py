@@ -376,3 +376,70 @@ def test_relight_changes_only_the_networks_view_and_draws_nothing_else(tmp_path)
     assert "net_gain" not in SnippetDataset(root, height=H, width=W)[0]  # no augmentation
     batch = collate(b)
     assert batch.net_gain.shape == (3, 1, H, W)
+
+
+def test_a_mover_slides_across_the_snippet_on_its_own():
+    # the target a ramp of distinct values, the sources black: wherever the patch is, its
+    # first pixel's value says which target pixel it came from
+    h, w = 32, 96
+    ramp = torch.arange(1, h * w + 1, dtype=torch.float32).reshape(h, w) / (h * w)
+    images = torch.zeros(5, 3, h, w)
+    images[0] = ramp
+    offsets = [-2, -1, 1, 2]
+    moved = 0
+    for seed in range(30):
+        out = transforms.paste_mover(images, offsets, np.random.default_rng(seed))
+        assert out.shape == images.shape and torch.equal(images[0], ramp.expand(3, h, w))
+        corners = {}
+        for i, o in enumerate(offsets, start=1):
+            changed = (out[i] != 0).any(0)
+            if not changed.any():
+                continue  # out of view
+            rows, cols = changed.nonzero(as_tuple=True)
+            top, left = int(rows.min()), int(cols.min())
+            bottom, right = int(rows.max()) + 1, int(cols.max()) + 1
+            assert bool(changed[top:bottom, left:right].all())  # one rectangle
+            block = out[i, 0, top:bottom, left:right]
+            y, x = divmod(int(round(float(block[0, 0]) * h * w)) - 1, w)
+            # the same pixels as a block of the target, in every channel
+            torch.testing.assert_close(block, ramp[y:y + bottom - top, x:x + right - left])
+            assert torch.equal(out[i, 1], out[i, 0]) and torch.equal(out[i, 2], out[i, 0])
+            if top > 0 and left > 0:  # the patch's corner in view: where it sits at offset o
+                corners[o] = (top, left)
+        if len(corners) >= 3:  # it moves at a constant velocity: position linear in o
+            o = np.array(sorted(corners))
+            for axis in (0, 1):
+                pos = np.array([corners[k][axis] for k in o], dtype=float)
+                fit = np.polyval(np.polyfit(o, pos, 1), o)
+                assert np.abs(pos - fit).max() <= 1.0
+                speed = abs(np.polyfit(o, pos, 1)[0])
+                assert speed <= transforms.MOVER_SPEED * w * (0.25 if axis == 0 else 1) + 1
+            moved += 1
+    assert moved >= 10
+
+
+def test_movers_change_only_posenets_view_and_draw_nothing_else(tmp_path):
+    root = make_prepared(tmp_path)
+    plain = SnippetDataset(root, height=H, width=W, augment=AugmentConfig())
+    movers = SnippetDataset(root, height=H, width=W,
+                            augment=AugmentConfig(mover_probability=1.0))
+    torch.manual_seed(4)
+    a = [plain[i] for i in range(3)]
+    torch.manual_seed(4)
+    b = [movers[i] for i in range(3)]
+    for x, y in zip(a, b, strict=True):
+        assert "pose_frames" not in x
+        for key in x:
+            assert torch.equal(x[key], y[key])  # the loss's frames and every other draw
+        frames = torch.cat([y["tgt"][None], y["srcs"]])
+        assert y["pose_frames"].shape == frames.shape
+        assert not torch.equal(y["pose_frames"], frames)
+    none = SnippetDataset(root, height=H, width=W, augment=AugmentConfig(mover_probability=0.0))
+    assert "pose_frames" not in none[0]
+    # at a probability below 1 every sample still carries the field, so that batches keep it
+    some = SnippetDataset(root, height=H, width=W, augment=AugmentConfig(mover_probability=0.5))
+    samples = [some[i] for i in range(len(some))]
+    same = [torch.equal(s["pose_frames"], torch.cat([s["tgt"][None], s["srcs"]]))
+            for s in samples]
+    assert any(same) and not all(same)
+    assert collate(samples).pose_frames.shape[:2] == (len(samples), 1 + samples[0]["srcs"].shape[0])

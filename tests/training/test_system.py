@@ -471,3 +471,19 @@ def test_relight_gain_reaches_the_networks_only():
     assert torch.equal(plain.total, lit.total) and torch.equal(plain.warped, lit.warped)
     ones = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, net_gain=torch.ones(2, 1, H, W))
     assert torch.equal(DepthPoseSystem(disp, pose, cfg)(ones).total, plain.total)
+
+
+def test_posenets_view_with_a_mover_reaches_posenet_only():
+    batch = plane_scene()
+    cfg = Config(variant="baseline")
+    disp, pose = SeenBy(FixedDisp(PLANE_Z)), SeenBy(FixedPose(TRUE_POSES))
+    plain = DepthPoseSystem(disp, pose, cfg)(batch)
+    frames = torch.cat([batch.tgt[:, None], batch.srcs], 1)
+    view = frames.clone()
+    view[..., 2:6, 3:9] = 0.5  # a patch in every frame
+    moved = DepthPoseSystem(disp, pose, cfg)(
+        Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, pose_frames=view))
+    assert torch.equal(pose.seen[1][0], view[:, 0]) and torch.equal(pose.seen[1][1], view[:, 1:])
+    assert torch.equal(disp.seen[1][0], batch.tgt)  # DispNet: the target as recorded
+    # the loss compared the frames as recorded (the stand-in PoseNet ignores its input)
+    assert torch.equal(plain.total, moved.total) and torch.equal(plain.warped, moved.warped)

@@ -227,6 +227,13 @@ class SnippetDataset(Dataset):
                 params, images, K, depth=depth, motion=motion, poses=poses
             )
         sample = {"tgt": images[0], "srcs": images[1:], "K": K}
+        if self.augment is not None and self.augment.mover_probability > 0:
+            # every sample has pose_frames (collate keeps a field only if all have it)
+            rng = np.random.default_rng([self.seed, index, draw, 4])
+            moved = rng.random() < self.augment.mover_probability
+            sample["pose_frames"] = (
+                transforms.paste_mover(images, offsets, rng) if moved else images
+            )
         if self.augment is not None and self.augment.relight > 0:
             rng = np.random.default_rng([self.seed, index, draw, 3])
             sample["net_gain"] = transforms.relight_gain(

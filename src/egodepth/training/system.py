@@ -316,11 +316,16 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"batch.K: expected [{b},3,3], got {list(K.shape)}")
         s = srcs.shape[1]
 
-        # what the networks see (augment.relight); the loss below compares tgt and srcs
+        # what the networks see (augment.relight, PoseNet's augment.mover_probability); the
+        # loss below compares tgt and srcs
         tgt_in, srcs_in = _networks_view(tgt, srcs, batch.net_gain)
+        pose_tgt_in, pose_srcs_in = tgt_in, srcs_in
+        if batch.pose_frames is not None:
+            pose_tgt_in, pose_srcs_in = _networks_view(
+                batch.pose_frames[:, 0], batch.pose_frames[:, 1:], batch.net_gain)
         disp_out = self.disp_net(tgt_in)
-        pose_out = self.pose_net(tgt_in, srcs_in)
-        T_bwd = self.backward_poses(tgt_in, srcs_in) if self.cfg.uses_bf else None
+        pose_out = self.pose_net(pose_tgt_in, pose_srcs_in)
+        T_bwd = self.backward_poses(pose_tgt_in, pose_srcs_in) if self.cfg.uses_bf else None
 
         with torch.autocast(device_type=tgt.device.type, enabled=False):
             tgt32, srcs32, K32 = tgt.float(), srcs.float(), K.float()
@@ -342,8 +347,8 @@ class DepthPoseSystem(nn.Module):
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
             if lw.turn_consistency > 0 and self.training:
-                terms["turn"] = self.turn_consistency(tgt_in.float(), srcs_in.float(), K32,
-                                                      T_fwd)
+                terms["turn"] = self.turn_consistency(pose_tgt_in.float(),
+                                                      pose_srcs_in.float(), K32, T_fwd)
                 total = total + lw.turn_consistency * terms["turn"]
             if lw.mirror_consistency > 0:
                 # sum over sources and pose numbers, mean over the batch
