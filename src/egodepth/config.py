@@ -195,7 +195,10 @@ class AugmentConfig:
     # it on its own (`transforms.paste_mover`), the loss still the frames as recorded. On
     # world 2 the held-out drive's yaw error follows the cars that move by themselves (an
     # oncoming car filling the left of the view: +0.18 deg a frame), which the loss's masks
-    # leave out; the patches teach PoseNet that motion of its own is not the camera's.
+    # leave out; the patches are to teach PoseNet that motion of its own is not the camera's.
+    # Measured at 0.5 (docs/learning.md section 27): the noise stops following the cars on
+    # one world-2 seed of two but is no smaller, and grows by two thirds on the demo world
+    # (yaw correlation 0.98 / 0.99 -> 0.95 / 0.97), so no preset turns it on.
     mover_probability: float = 0.0
 
 @dataclass
