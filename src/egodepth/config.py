@@ -239,8 +239,7 @@ class TrainConfig:
     # An exponential moving average of the weights (torch.optim.swa_utils), updated after
     # every step with this decay (0 = none): validation and the checkpoints' networks are
     # the average, the optimizer goes on with the weights it trains. 0.995 averages about
-    # the last 200 steps: depth better on six runs of six, pose as without (docs/learning.md
-    # section 27); off here (the paper's recipe), cpu_small turns it on.
+    # the last 200 steps.
     ema_decay: float = 0.0
 
 

@@ -93,8 +93,3 @@ train:
   log_every: 10
   image_every: 250
   checkpoint_every: 250
-  # the networks saved and validated are an exponential moving average of the weights over
-  # about the last 200 steps: depth better on all six runs of docs/learning.md section 27
-  # (AbsRel -0.002 to -0.023; attention, seeds 0 / 1 on the demo world and worlds 2 and 3),
-  # pose as without (the held-out yaw noise is the input's, not the last step's weights')
-  ema_decay: 0.995
