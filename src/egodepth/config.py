@@ -201,6 +201,7 @@ class AugmentConfig:
     # (yaw correlation 0.98 / 0.99 -> 0.95 / 0.97), so no preset turns it on.
     mover_probability: float = 0.0
 
+
 @dataclass
 class DataConfig:
     root: str = ""  # folder written by `egodepth prepare`

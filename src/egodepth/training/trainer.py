@@ -14,7 +14,9 @@ order is still exact but the workers' augmentation seeds restart with the resume
 
 Run folder:
     config.yaml     the resolved config of the run (rewritten once a resume has loaded)
-    last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position)
+    last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position);
+                    with train.ema_decay, disp_net / pose_net are the weights' average and
+                    trained_nets the weights the optimizer trains
     best.pt         the state with the best validation metric so far
     events.out.*    TensorBoard scalars and images
 """
