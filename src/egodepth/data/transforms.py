@@ -212,7 +212,7 @@ def paste_mover(images: Tensor, offsets: list[int], rng: np.random.Generator) ->
     widths a frame across and a quarter of that up or down. Nothing about the cameras
     changes, so a network that reads the patch's motion as the camera's is wrong: what the
     loss, which never sees the patch, teaches PoseNet (`data.augment.mover_probability`)."""
-    n, _, H, W = images.shape
+    H, W = images.shape[-2:]
     h = max(1, round(rng.uniform(*MOVER_SIZE) * H))
     w = max(1, round(rng.uniform(*MOVER_SIZE) * W))
     y_from, x_from = int(rng.integers(0, H - h + 1)), int(rng.integers(0, W - w + 1))
