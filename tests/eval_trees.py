@@ -92,14 +92,16 @@ def build_kitti_odometry(tmp_path: Path):
     return root, G
 
 
-def make_checkpoint(path, snippet_length=3, variant="bf_attention"):
-    """A tiny untrained checkpoint (64x128 input, quarter-width networks) at path."""
+def make_checkpoint(path, snippet_length=3, variant="bf_attention", *overrides):
+    """A tiny untrained checkpoint (64x128 input, quarter-width networks) at path; overrides
+    are key=value config overrides."""
     from egodepth.checkpoint import save_checkpoint
     from egodepth.config import load_config
     from egodepth.models import build_disp_net, build_pose_net
 
     cfg = load_config(None, ["data.height=64", "data.width=128", f"variant={variant}",
-                             f"data.snippet_length={snippet_length}", "model.width=0.25"])
+                             f"data.snippet_length={snippet_length}", "model.width=0.25",
+                             *overrides])
     save_checkpoint(path, {
         "config": cfg.to_dict(),
         "disp_net": build_disp_net(cfg).state_dict(),

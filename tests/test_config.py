@@ -77,6 +77,8 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "model.pose_rotation_scale=-0.2",
         "model.pose_contrast_window=8",  # even: the window would not be symmetric
         "model.pose_contrast_window=1",
+        "model.pose_passes=0",
+        "loss.pose_passes=0",
         "loss.bf_weight=-0.1",
         "loss.ssim_weight=1.5",
         "loss.num_scales=5",

@@ -27,8 +27,9 @@ NET_H, NET_W = 32, 64
 IMG_H, IMG_W = 40, 88  # deliberately not the network size: inputs get resized
 
 
-def make_checkpoint(path, variant="bf_attention", snippet_length=3):
+def make_checkpoint(path, variant="bf_attention", snippet_length=3, pose_passes=1):
     cfg = Config(variant=variant)
+    cfg.model.pose_passes = pose_passes
     cfg.model.width = 0.25
     cfg.data.height, cfg.data.width = NET_H, NET_W
     cfg.data.snippet_length = snippet_length
@@ -299,3 +300,41 @@ def test_cli_infer_and_one_line_errors(ckpt, frames, tmp_path, capsys):
                  "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.pt" in err[0]
+
+
+def test_predict_snippet_poses_in_passes_is_the_derotated_reading(ckpt):
+    from egodepth.evaluation.derotate import derotated_poses
+
+    _, pose_net, cfg = load_models(ckpt, "cpu")
+    snippets = torch.rand(2, 3, 3, NET_H, NET_W)
+    K = torch.tensor([[0.58 * NET_W, 0, NET_W / 2 - 0.5], [0, 1.92 * NET_H, NET_H / 2 - 0.5],
+                      [0, 0, 1]])
+    T = predict_snippet_poses(pose_net, snippets, cfg.model.rotation, passes=2, K=K)
+    with torch.no_grad():
+        tgt, srcs = snippets[:, 1], snippets[:, [0, 2]]
+        first = pose_net(tgt, srcs).pose_vec
+        vec = derotated_poses(pose_net, tgt, srcs, K.expand(2, 3, 3), first, passes=2)
+    torch.testing.assert_close(T, pose_vec_to_mat(vec, cfg.model.rotation))
+    assert not torch.allclose(T, predict_snippet_poses(pose_net, snippets, cfg.model.rotation))
+    with pytest.raises(ValueError, match="needs K"):
+        predict_snippet_poses(pose_net, snippets, cfg.model.rotation, passes=2)
+
+
+def test_infer_reads_in_the_checkpoints_passes_only_with_intrinsics(frames, tmp_path, capsys):
+    path = make_checkpoint(tmp_path / "model.pt", pose_passes=2)
+    once = infer(path, frames, tmp_path / "once", save_color=False, progress=False)
+    camera = ["--intrinsics", "51", "77", "43.5", "19.5"]
+    assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "two"),
+                 "--no-progress", *camera]) == 0
+    assert "checkpoint's" not in capsys.readouterr().out
+    two = json.loads((tmp_path / "two" / "frames.json").read_text())
+    assert (once.pose_passes, once.model_pose_passes, two["pose_passes"]) == (1, 2, 2)
+    assert json.loads((tmp_path / "once" / "frames.json").read_text())["pose_passes"] == 1
+    assert not np.allclose(np.loadtxt(tmp_path / "two" / "trajectory_kitti.txt"),
+                           np.loadtxt(once.trajectory_kitti))
+    assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "o2"),
+                 "--no-progress"]) == 0
+    assert "give --intrinsics" in capsys.readouterr().out
+    assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "x"),
+                 "--intrinsics", "0", "77", "43.5", "19.5"]) == 2
+    assert "--intrinsics 0 77 43.5 19.5: expected" in capsys.readouterr().err

@@ -42,6 +42,14 @@ def test_single_seed_has_no_std_and_html_has_the_tables():
     assert "| bf | 0.0042 |" in doc.markdown()
     html = doc.html()
     assert "<td>bf</td><td>0.123</td>" in html and "<th>Variant</th>" in html
+    assert "as each model reads it" not in doc.markdown()  # one reading: the paper's
+
+
+def test_a_model_that_reads_in_passes_says_so_under_table_2():
+    two = run("attention", 0, 0.2, 0.02, 10, 5.0, 10)
+    two.reading = 2
+    md = report([two], WORLD).markdown()
+    assert "as each model reads it: 2 passes (model.pose_passes)" in md
 
 
 def test_trivial_baselines_and_collapse_and_turning_rows():
@@ -144,6 +152,12 @@ def test_pose_passes_are_scored_once_and_only_when_asked(tmp_path, monkeypatch):
     assert len(calls) == 3  # reused
     pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", pose_passes=3)
     assert calls[-1][-2:] == ("--pose-passes", "3") and len(calls) == 4
+    # the model's own reading (model.pose_passes) is the pose row, scored again when it changes
+    metrics = pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", reading=2)
+    assert calls[-1][-3:] == (tmp_path / "pose", "--pose-passes", "2") and len(calls) == 5
+    assert metrics["pose"]["protocol"]["pose_passes"] == 2
+    pipeline.evaluate_checkpoint(Path("m.pt"), WORLD, tmp_path, name="a", reading=2)
+    assert len(calls) == 5
 
 
 def test_passes_are_scored_by_default_for_a_mirrored_posenet_only():

@@ -96,6 +96,13 @@ class ModelConfig:
     # (2 seeds each), not adopted: PoseNet already finds the place through its padding
     # (docs/learning.md section 26)
     pose_coordinates: bool = False
+    # how the trained model reads a snippet's pose, in passes: each after the first reads the
+    # sources turned back by the rotation read so far (a homography, exact for any depth) and
+    # adds what it finds; the translations stay the first pass's (evaluation.derotate). Every
+    # command that reads a checkpoint's poses uses it (eval-pose, demo, reproduce; infer with
+    # the camera's intrinsics). 1 = the paper's single reading. Training sees
+    # loss.pose_passes (docs/learning.md section 28)
+    pose_passes: int = 1
 
 
 @dataclass
@@ -157,6 +164,9 @@ class LossConfig:
     # its traffic side and adds +-1.8 deg a frame of yaw to each reading, which cancel on the
     # training drives and not quite on a new one (docs/learning.md section 20); cpu_small: 0.3
     mirror_consistency: float = 0.0
+    # the passes of PoseNet's reading (model.pose_passes) that the photometric loss sees, with
+    # gradients into every pass (the turned-back view held fixed); 1: the single reading
+    pose_passes: int = 1
     # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
@@ -305,6 +315,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_contrast_floor", _above(0), "a number > 0"),
     ("model.pose_contrast_window", lambda v: _at_least(3)(v) and v % 2 == 1,
      "an odd integer >= 3"),
+    ("model.pose_passes", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
+    ("loss.pose_passes", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),

@@ -86,7 +86,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     checkpoint = run_dir / "last.pt"
     model = pipeline.evaluate_checkpoint(checkpoint, world, out / "eval" / "model",
                                          name=cfg.variant, refine_steps=s.refine_steps,
-                                         pose_passes=pipeline.pose_passes(s.pose_passes, cfg))
+                                         pose_passes=pipeline.pose_passes(s.pose_passes, cfg),
+                                         reading=cfg.model.pose_passes)
     baselines = pipeline.evaluate_trivial_baselines(world, out / "eval")
     timings["evaluate"] = time.perf_counter() - t0
 
@@ -98,7 +99,8 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
 
 def _verdict(model: dict, baselines: dict) -> tuple[str, bool]:
     """Clearly better = at least 10 % lower AbsRel and 10 % lower mean snippet ATE, the ATE
-    of PoseNet's raw output (the paper's protocol); the refined one is said beside it."""
+    of PoseNet's output as the model reads it (model.pose_passes; one reading is the paper's
+    protocol); the refined one is said beside it."""
     abs_rel = model["depth"]["mean"]["abs_rel"]
     abs_rel_const = baselines["constant depth"]["depth"]["mean"]["abs_rel"]
     ate = pipeline.mean_ate(model)
@@ -184,7 +186,7 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
                          "true." + _heading_split_sentence(h))
     for part, name in readouts[1:]:
         doc.text(f"{name[0].upper()}{name[1:]}: {model[part]['protocol']['refinement']}; the "
-                 "first row is the paper's protocol, PoseNet's raw output.")
+                 f"first row is {model['pose']['protocol']['refinement']}.")
     cap = model["depth"].get("disparity_at_cap")
     if cap is not None:
         doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "

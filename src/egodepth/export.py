@@ -10,6 +10,11 @@
                     length - 1, the frames before then after the target, in time order)
                     outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]
 
+pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
+(model.pose_passes > 1, recorded as metadata "pose_passes") reads again on the sources turned
+back by the rotation read so far, a homography with the camera's K; a caller does that
+between calls (egodepth.evaluation.derotate is the reference).
+
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for
 the same reason. The batch axis N is dynamic; H and W are fixed at export (default: the
@@ -188,7 +193,8 @@ def export_onnx(
                               "outputs": ",".join(disp_outputs)})
     _add_metadata(pose_path, {**common, "rotation": cfg.model.rotation,
                               "snippet_length": str(cfg.data.snippet_length),
-                              "pose": "T_src_from_tgt per source; sources in time order"})
+                              "pose": "T_src_from_tgt per source; sources in time order",
+                              "pose_passes": str(cfg.model.pose_passes)})
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
     if check:

@@ -86,6 +86,8 @@ class InferResult:
     trajectory_tum: Path | None = None
     poses: np.ndarray | None = None  # [N,4,4] float64 T_world_from_cam, depth_scale applied
     timestamps: np.ndarray | None = None  # [N] float64
+    pose_passes: int = 1  # PoseNet's readings a snippet (the checkpoint's with intrinsics)
+    model_pose_passes: int = 1  # the checkpoint's model.pose_passes
 
 
 def resolve_device(device: str | torch.device | None) -> torch.device:
@@ -200,13 +202,17 @@ def predict_depth(disp_net: torch.nn.Module, images: Tensor) -> Tensor:
 
 @torch.inference_mode()
 def predict_snippet_poses(
-    pose_net: torch.nn.Module, snippets: Tensor, rotation: str
+    pose_net: torch.nn.Module, snippets: Tensor, rotation: str, *, passes: int = 1,
+    K: Tensor | None = None,
 ) -> Tensor:
     """T_src_from_tgt [B,L-1,4,4] for snippets [B,L,3,H,W] of L consecutive frames.
 
     The target is the middle frame (index L // 2); the sources are the others in temporal
-    order, as in training (SfMLearner's snippet layout).
+    order, as in training (SfMLearner's snippet layout). passes > 1 reads PoseNet again on
+    the sources turned back by the rotation so far (model.pose_passes), which needs K [3,3],
+    the camera at the snippets' size.
     """
+    from egodepth.evaluation.derotate import derotated_poses
     from egodepth.geometry import pose_vec_to_mat
 
     if not isinstance(snippets, Tensor) or snippets.dim() != 5 or snippets.shape[2] != 3:
@@ -216,7 +222,22 @@ def predict_snippet_poses(
     tgt = snippets[:, c]
     srcs = torch.cat([snippets[:, :c], snippets[:, c + 1 :]], 1)
     vec = pose_net(tgt, srcs, with_masks=False).pose_vec.float()
+    if passes > 1:
+        if K is None:
+            raise ValueError(f"passes={passes}: needs K, the camera at the snippets' size")
+        Kb = K.to(tgt).expand(len(tgt), 3, 3)
+        vec = derotated_poses(pose_net, tgt, srcs, Kb, vec, passes=passes)
     return pose_vec_to_mat(vec, rotation)
+
+
+def _network_camera(intrinsics: Sequence[float], size: tuple[int, int], width: int,
+                    height: int) -> Tensor:
+    """K [3,3] at the network's width x height from fx, fy, cx, cy at an input of `size`."""
+    from egodepth.geometry import scale_intrinsics
+
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    K = torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    return scale_intrinsics(K, width / size[0], height / size[1])
 
 
 def chain_snippet_poses(rel: Tensor | np.ndarray, num_frames: int) -> np.ndarray:
@@ -454,6 +475,7 @@ def infer(
     trajectory: bool | None = None,
     full_resolution: bool = False,
     depth_scale: float = 1.0,
+    intrinsics: Sequence[float] | None = None,
     device: str | torch.device | None = "auto",
     progress: bool = True,
 ) -> InferResult:
@@ -462,6 +484,9 @@ def infer(
     See the module docstring for the files and their units. `trajectory=None` chains poses
     for sequences (a folder, a video) only; True forces it for a list of images (taken in
     the given order), False turns it off. `depth_scale` multiplies depth and translations.
+    `intrinsics` (fx, fy, cx, cy in pixels of the input frames) lets PoseNet read in the
+    checkpoint's model.pose_passes, which turn the sources back with the camera; without
+    them it reads once, and frames.json says which.
     """
     from tqdm import tqdm
 
@@ -484,15 +509,18 @@ def infer(
         )
 
     out = output_dir(out_dir, "out_dir")
-    result = InferResult(out_dir=out)
+    result = InferResult(out_dir=out, model_pose_passes=cfg.model.pose_passes)
     records: list[dict] = []
     stamps: list[float] = []
     window: list[Tensor] = []  # frames not yet consumed by every snippet that needs them
     rel: list[Tensor] = []  # per snippet: T_src_from_tgt [L-1,4,4]
 
+    passes, K = 1, None
+
     def run_snippets(n: int) -> None:
         snippets = torch.stack([torch.stack(window[i : i + length]) for i in range(n)])
-        T = predict_snippet_poses(pose_net, snippets.to(dev), cfg.model.rotation)
+        T = predict_snippet_poses(pose_net, snippets.to(dev), cfg.model.rotation,
+                                  passes=passes, K=K)
         rel.extend(T.double().cpu().unbind(0))
         del window[:n]
 
@@ -530,6 +558,9 @@ def infer(
                             "size": list(frame.size), "timestamp": frame.timestamp})
             stamps.append(frame.timestamp)
         if with_poses:
+            if K is None and intrinsics is not None:  # the first frame's size sets the scale
+                passes, K = cfg.model.pose_passes, _network_camera(intrinsics, chunk[0].size,
+                                                                   width, height)
             window.extend(f.image for f in chunk)
             while len(window) >= length - 1 + batch_size:
                 run_snippets(batch_size)
@@ -543,6 +574,7 @@ def infer(
         poses = chain_snippet_poses(torch.stack(rel), num_frames)
         poses[:, :3, 3] *= depth_scale
         result.poses, result.timestamps = poses, np.asarray(stamps, dtype=np.float64)
+        result.pose_passes = passes
         result.trajectory_kitti, result.trajectory_tum = _write_trajectory(
             out, poses, result.timestamps
         )
@@ -551,6 +583,8 @@ def infer(
         "depth_scale": depth_scale, "full_resolution": full_resolution,
         "png16_scale": PNG16_SCALE,
         "trajectory": result.trajectory_kitti is not None,
+        # PoseNet's readings a snippet: the checkpoint's model.pose_passes with --intrinsics
+        "pose_passes": result.pose_passes if result.trajectory_kitti is not None else None,
         "frames": records,
     }, indent=1))
     return result

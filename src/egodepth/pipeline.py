@@ -108,18 +108,19 @@ def _cli(*argv: str) -> None:
 
 def evaluate_checkpoint(checkpoint: Path, world: World, out: Path, *, name: str,
                         refine_steps: int = 0, motion_prior: str = "none",
-                        pose_passes: int = 1) -> dict:
-    """eval-depth and eval-pose of a checkpoint on the world's test drives; with
-    refine_steps also eval-pose --refine-steps [--motion-prior] into out/pose_refined
-    (read_metrics's "pose_refined"), with pose_passes > 1 also eval-pose --pose-passes into
-    out/pose_passes ("pose_passes")."""
+                        pose_passes: int = 1, reading: int = 1) -> dict:
+    """eval-depth and eval-pose of a checkpoint on the world's test drives, PoseNet read in
+    `reading` passes (the config's model.pose_passes); with refine_steps also eval-pose
+    --refine-steps [--motion-prior] into out/pose_refined (read_metrics's "pose_refined"),
+    with pose_passes > 1 also eval-pose --pose-passes into out/pose_passes ("pose_passes").
+    Results already in out are reused where they were scored the same way."""
     if not (out / "depth" / "metrics.json").is_file():
         _cli("eval-depth", "--checkpoint", checkpoint, "--kitti-raw", world.raw_root,
              "--files", world.test_files, "--out", out / "depth", "--name", name)
     pose = ["eval-pose", "--checkpoint", checkpoint, "--kitti-odometry", world.odometry_root,
             "--sequences", *world.test_sequences, "--name", name]
-    if not (out / "pose" / "metrics.json").is_file():
-        _cli(*pose, "--out", out / "pose")
+    if _protocol(out / "pose").get("pose_passes") != reading:
+        _cli(*pose, "--out", out / "pose", "--pose-passes", str(reading))
     if refine_steps and not _refined_with(out / "pose_refined", refine_steps, motion_prior):
         _cli(*pose, "--out", out / "pose_refined", "--refine-steps", str(refine_steps),
              "--motion-prior", motion_prior)

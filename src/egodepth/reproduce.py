@@ -5,7 +5,8 @@ and step budget on one rendered world; each is scored by eval-depth (Table 1 lay
 and eval-pose (Table 2 layout) on the held-out drives, with model size and training time
 per variant (the paper's Section IV-C claims) and the attention-vs-motion numbers. With
 several seeds every number is reported as mean ± std over seeds. Pose is scored as
-PoseNet's raw output (the paper's protocol) and, unless refine_steps is 0, with its rotations
+PoseNet's output as the model reads it (model.pose_passes; a single reading is the paper's
+protocol) and, unless refine_steps is 0, with its rotations
 refined at test time (`evaluation.refine`), each in rows of its own; with pose_passes > 1 also
 PoseNet read that many times on turned-back sources (`evaluation.derotate`).
 """
@@ -66,6 +67,7 @@ class VariantRun:
     ate_passes: dict[str, float] | None = None  # PoseNet read pose_passes times
     motion_passes: dict | None = None
     pose_passes: int = 1
+    reading: int = 1  # the passes of the main rows: the model's own (model.pose_passes)
 
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
@@ -107,7 +109,8 @@ def _train_and_score(cfg, world, folder: Path, progress: bool, refine_steps: int
     info = json.loads(done.read_text())
     metrics = pipeline.evaluate_checkpoint(folder / "run" / "last.pt", world, folder / "eval",
                                            name=cfg.variant, refine_steps=refine_steps,
-                                           motion_prior=motion_prior, pose_passes=pose_passes)
+                                           motion_prior=motion_prior, pose_passes=pose_passes,
+                                           reading=cfg.model.pose_passes)
     nets = (build_disp_net(cfg), build_pose_net(cfg))
     refined, passes = metrics.get("pose_refined"), metrics.get("pose_passes")
     params = sum(p.numel() for m in nets for p in m.parameters())
@@ -124,6 +127,7 @@ def _train_and_score(cfg, world, folder: Path, progress: bool, refine_steps: int
         ate_passes=passes and _ate_means(metrics, "pose_passes"),
         motion_passes=passes and pipeline.first_motion(passes),
         pose_passes=passes["protocol"]["pose_passes"] if passes else 1,
+        reading=metrics["pose"]["protocol"].get("pose_passes", 1),
     )
 
 
@@ -210,6 +214,12 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         ate = pipeline.snippet_ate(baselines[name])
         lines.append(f"| {name} | " + " | ".join(f"{ate[q][0]:.4f}" for q in seqs) + " |")
     doc.table("\n".join(lines))
+    readings = sorted({r.reading for r in runs})
+    if readings != [1]:
+        doc.text("The variants' rows are PoseNet's output as each model reads it: "
+                 f"{' / '.join(map(str, readings))} passes (model.pose_passes), each after the "
+                 "first on the sources turned back by the rotation read so far, translations "
+                 "from the first; the paper's protocol reads once (eval-pose --pose-passes 1).")
 
     doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
     lines = ["| Variant | disparities at the cap | yaw gain | yaw correlation | tx gain | "
@@ -234,7 +244,7 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         doc.text(f"Rows \"{REFINED}\": PoseNet's rotations refined at test time on each "
                  "snippet's photometric loss with the checkpoint's depth, translations "
                  "PoseNet's (eval-pose --refine-steps; not the paper's protocol, which scores "
-                 "the raw output in the rows above them)."
+                 "PoseNet's output as in the rows above them)."
                  + (" Their sideways steps follow from their turns, tx = tz tan(yaw/2), as for "
                     "a camera moving along its heading on an arc (eval-pose --motion-prior "
                     "circular)." if any(r.motion_prior == "circular" for r in runs) else ""))

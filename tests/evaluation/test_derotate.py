@@ -66,3 +66,19 @@ def test_a_net_that_reads_the_whole_turn_needs_no_second_pass():
     assert math.isclose(float(out[0, 0, 4]), 0.025, abs_tol=2e-4)
     with pytest.raises(ValueError, match="passes"):
         derotated_poses(net, tgt, srcs, K, first, passes=0)
+
+
+def test_every_pass_passes_its_gradient_and_the_turned_view_is_a_given():
+    """Training with model.pose_passes: the composed yaw g t + g (t - g t) of a net with gain
+    g has the gradient t + (1 - g) t in g when the view turned by the first reading is held
+    fixed (detached) and both readings keep theirs."""
+    turn = torch.tensor([[0.03]])
+    R = pose_vec_to_mat(torch.nn.functional.pad(turn[..., None], (4, 1)))[..., :3, :3]
+    tgt = _ramp()
+    srcs = rotate_views(tgt, R[0], K)[None]
+    net = UnderReadingPoseNet(gain=0.5)
+    net.gain = torch.tensor(0.5, requires_grad=True)
+    out = derotated_poses(net, tgt, srcs, K, net(tgt, srcs).pose_vec, passes=2)
+    assert math.isclose(out[0, 0, 4].item(), 0.75 * 0.03, abs_tol=2e-4)
+    (grad,) = torch.autograd.grad(out[0, 0, 4], net.gain)
+    assert math.isclose(float(grad), (1 + 0.5) * 0.03, abs_tol=3e-4)

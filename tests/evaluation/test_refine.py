@@ -160,6 +160,30 @@ def test_eval_pose_refines_only_when_asked(kitti_odometry, tmp_path, make_checkp
     assert read["sequences"]["09"]["motion"]["axes"]["yaw"]["gain"] != yaw[0]
 
 
+def test_eval_pose_reads_a_checkpoint_in_its_own_passes(kitti_odometry, tmp_path,
+                                                        make_checkpoint):
+    one = make_checkpoint(tmp_path / "one.pt", 5)
+    two = make_checkpoint(tmp_path / "two.pt", 5, "bf_attention", "model.pose_passes=2")
+    root, _ = kitti_odometry
+    common = ["--kitti-odometry", str(root), "--sequences", "09", "--device", "cpu"]
+
+    def protocol(ckpt, out, *extra):
+        assert main(["eval-pose", "--checkpoint", str(ckpt), *common, "--out",
+                     str(tmp_path / out), *extra]) == 0
+        return json.loads((tmp_path / out / "metrics.json").read_text())["protocol"]
+
+    default, asked = protocol(two, "default"), protocol(two, "asked", "--pose-passes", "2")
+    assert (default["pose_passes"], default["model_pose_passes"]) == (2, 2)
+    assert "as the model reads it" in default["refinement"]
+    assert default["refinement"] == asked["refinement"]  # asked or not, the same reading
+    single = protocol(two, "single", "--pose-passes", "1")
+    assert single["pose_passes"] == 1 and "the paper's protocol" in single["refinement"]
+    assert protocol(one, "plain")["pose_passes"] == 1
+    same = [json.loads((tmp_path / d / "metrics.json").read_text())["sequences"]["09"]["snippet"]
+            for d in ("default", "asked", "single")]
+    assert same[0] == same[1] and same[0] != same[2]
+
+
 def test_circular_refinement_keeps_the_sideways_step_tied_to_the_turn():
     from egodepth.geometry import circular_sideways
 

@@ -6,6 +6,7 @@ from torch import nn
 
 from egodepth.config import Config
 from egodepth.data.batch import Batch
+from egodepth.evaluation.derotate import derotated_poses
 from egodepth.geometry import pose_vec_to_mat, scale_intrinsics
 from egodepth.models import DispOutput, PoseOutput, build_disp_net, build_pose_net
 from egodepth.training.system import DepthPoseSystem
@@ -195,6 +196,21 @@ def test_gradients_reach_both_networks(variant):
         assert p.grad is not None and p.grad.abs().sum() > 0, name
     if variant == "bf_attention":
         assert any("gates" in n for n, _ in system.named_parameters())
+
+
+def test_pose_passes_feed_the_loss_the_composed_reading_and_train_through_it():
+    system = tiny_system("attention")
+    system.cfg.loss.pose_passes = 2
+    batch = plane_scene(1, scale=2)
+    out = system(batch)
+    with torch.no_grad():
+        first = system.pose_net(batch.tgt, batch.srcs).pose_vec
+        read = derotated_poses(system.pose_net, batch.tgt, batch.srcs, batch.K, first, passes=2)
+    assert not torch.allclose(read, first, atol=1e-6)  # the second pass adds something
+    torch.testing.assert_close(out.T_src_from_tgt, pose_vec_to_mat(read))
+    out.total.backward()
+    for name, p in system.pose_net.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
 def test_lateral_term_is_the_sideways_share_and_pulls_only_sideways():

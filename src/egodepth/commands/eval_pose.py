@@ -48,9 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what refinement moves: the rotations (PoseNet's translations "
                         "kept) or the whole pose")
     parser.add_argument(
-        "--pose-passes", type=int, default=1,
+        "--pose-passes", type=int, default=None,
         help="read PoseNet N times, each time on the sources turned back by the rotation read "
-        "so far (translations from the first reading; default 1, the paper's protocol)")
+        "so far (translations from the first reading; default: the checkpoint's "
+        "model.pose_passes, 1 for the paper's presets and protocol)")
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="circular: each step's sideways translation from its turn, "
                         "tx = tz tan(yaw/2), as for a camera moving along its heading on an arc "
@@ -74,9 +75,9 @@ def run(args) -> int:
                          "expected steps >= 0 and a rate > 0")
     if args.refine_steps and not args.checkpoint:
         raise InputError("--refine-steps: needs --checkpoint (the depth comes from its DispNet)")
-    if args.pose_passes < 1:
+    if args.pose_passes is not None and args.pose_passes < 1:
         raise InputError(f"--pose-passes {args.pose_passes}: expected >= 1")
-    if args.pose_passes > 1 and not args.checkpoint:
+    if (args.pose_passes or 1) > 1 and not args.checkpoint:
         raise InputError("--pose-passes: needs --checkpoint (PoseNet reads again)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
     out = output_dir(args.out)
@@ -88,6 +89,9 @@ def run(args) -> int:
         device = resolve_device(args.device)
         disp_net, pose_net, cfg = load_networks(args.checkpoint, device)
         nets = (pose_net, cfg, device, disp_net)
+    args.model_passes = nets[1].model.pose_passes if nets else 1
+    if args.pose_passes is None:
+        args.pose_passes = args.model_passes
 
     # Every sequence is read and scored before anything is written, so a bad file in the
     # last sequence leaves an earlier run's results in --out as they were.
@@ -103,6 +107,7 @@ def run(args) -> int:
         "refinement": _refinement(args),
         "refine_steps": args.refine_steps,
         "pose_passes": args.pose_passes,
+        "model_pose_passes": args.model_passes,
         "motion_prior": args.motion_prior,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
@@ -214,8 +219,12 @@ def _refinement(args) -> str:
     if not args.refine_steps and passes == 1:
         source = "the predictions" if args.predictions else "PoseNet's raw output"
         return source + (prior or " (the paper's protocol)")
-    read = (f"PoseNet read {passes} times, the sources turned back by the rotation read so far "
-            "(translations from the first reading)" if passes > 1 else "")
+    turned = ("the sources turned back by the rotation read so far (translations from the "
+              "first reading)")
+    if not args.refine_steps and passes == args.model_passes:
+        return (f"PoseNet's output as the model reads it (model.pose_passes): {passes} passes, "
+                f"{turned}; the paper's protocol reads once" + prior)
+    read = f"PoseNet read {passes} times, {turned}" if passes > 1 else ""
     if not args.refine_steps:
         return read + " (not the paper's protocol)" + prior
     moved = "rotations" if args.refine_what == "rotation" else "poses"

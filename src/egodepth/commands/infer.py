@@ -12,6 +12,7 @@ network resolution (the checkpoint's data.height x data.width) unless --full-res
 from __future__ import annotations
 
 import argparse
+import math
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="resize depth back to each input's size (default: network size)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="multiply depth and translations by this (monocular scale)")
+    parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
+                        help="the camera, in pixels of the input frames: lets PoseNet read "
+                        "in the checkpoint's model.pose_passes (cpu_small: 2), which turn the "
+                        "sources back with it; without, it reads once")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -50,17 +55,25 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
     if not args.scale > 0:
         raise InputError(f"--scale {args.scale}: expected > 0")
+    if args.intrinsics is not None and not (
+            all(math.isfinite(v) for v in args.intrinsics) and min(args.intrinsics[:2]) > 0):
+        raise InputError(f"--intrinsics {' '.join(f'{v:g}' for v in args.intrinsics)}: "
+                         "expected finite FX FY CX CY with FX, FY > 0")
     output_dir(args.out)  # before the checkpoint is loaded: fail fast on a bad --out
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     result = infer(
         args.checkpoint, inputs, args.out,
         batch_size=args.batch_size, save_npy=args.npy, save_png16=args.png16,
         save_color=args.color, save_attention=args.attention, trajectory=args.trajectory,
-        full_resolution=args.full_res, depth_scale=args.scale, device=args.device,
+        full_resolution=args.full_res, depth_scale=args.scale, intrinsics=args.intrinsics,
+        device=args.device,
         progress=not args.no_progress,
     )
     line = f"egodepth infer: {len(result.names)} frame(s) -> {result.out_dir}"
     if result.trajectory_kitti is not None:
         line += f" (trajectory: {result.trajectory_kitti.name}, {result.trajectory_tum.name})"
+        if result.pose_passes < result.model_pose_passes:
+            line += (f"; PoseNet read each snippet once, not in the checkpoint's "
+                     f"{result.model_pose_passes} passes: give --intrinsics for those")
     print(line)
     return 0

@@ -1,4 +1,6 @@
-"""PoseNet read again on its sources turned back by its own answer (eval-pose --pose-passes).
+"""PoseNet read again on its sources turned back by its own answer (model.pose_passes, the
+reading a trained model is scored and used with; eval-pose --pose-passes; loss.pose_passes
+trains through it).
 
 Why: on a drive it never saw, PoseNet reads each turn too small. With the mirror
 (`model.pose_mirrored`, which cancels any bias towards one side) what is left is mostly a
@@ -36,14 +38,17 @@ def derotated_poses(pose_net, tgt: Tensor, srcs: Tensor, K: Tensor, first: Tenso
         return first
     rotation = pose_net.rotation
     b, s = srcs.shape[:2]
-    T = pose_vec_to_mat(first.detach().float(), rotation)
+    T = pose_vec_to_mat(first.float(), rotation)
     R = T[..., :3, :3]
     flat_srcs = srcs.reshape(b * s, *srcs.shape[2:]).float()
     flat_K = K.float().repeat_interleave(s, 0)
     for _ in range(passes - 1):
-        turned = rotate_views(flat_srcs, R.transpose(-1, -2).reshape(b * s, 3, 3), flat_K)
+        # the view is turned by the reading so far as a given (detached); the composition
+        # keeps every pass's gradient, so training (model.pose_passes) can learn through it
+        back = R.detach().transpose(-1, -2).reshape(b * s, 3, 3)
+        turned = rotate_views(flat_srcs, back, flat_K)
         answer = pose_net(tgt, turned.reshape(srcs.shape), with_masks=False).pose_vec
-        R = R @ pose_vec_to_mat(answer.detach().float(), rotation)[..., :3, :3]
+        R = R @ pose_vec_to_mat(answer.float(), rotation)[..., :3, :3]
     T = T.clone()
     T[..., :3, :3] = R
     return mat_to_pose_vec(T, rotation)

@@ -31,7 +31,7 @@ losses run with autocast disabled (DESIGN: warping and losses in float32).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 import torch.nn.functional as F
@@ -39,6 +39,7 @@ from torch import Tensor, nn
 
 from egodepth.config import Config
 from egodepth.data.batch import Batch
+from egodepth.evaluation.derotate import derotated_poses
 from egodepth.geometry import inverse_warp, pose_vec_to_mat, rotate_views, scale_intrinsics
 from egodepth.losses import (
     backward_forward_loss,
@@ -325,6 +326,10 @@ class DepthPoseSystem(nn.Module):
                 batch.pose_frames[:, 0], batch.pose_frames[:, 1:], batch.net_gain)
         disp_out = self.disp_net(tgt_in)
         pose_out = self.pose_net(pose_tgt_in, pose_srcs_in)
+        if self.cfg.loss.pose_passes > 1:
+            vec = derotated_poses(self.pose_net, pose_tgt_in, pose_srcs_in, K,
+                                  pose_out.pose_vec, passes=self.cfg.loss.pose_passes)
+            pose_out = replace(pose_out, pose_vec=vec)
         T_bwd = self.backward_poses(pose_tgt_in, pose_srcs_in) if self.cfg.uses_bf else None
 
         with torch.autocast(device_type=tgt.device.type, enabled=False):
