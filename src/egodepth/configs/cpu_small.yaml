@@ -53,6 +53,16 @@ model:
   # halves the bias but adds noise (section 23).
   pose_input_norm: local_contrast
   pose_contrast_window: 25
+  # PoseNet reads every snippet in two passes, the second on the sources turned back by the
+  # rotation of the first (a homography, exact for any depth), and the loss trains through
+  # both (loss.pose_passes below). A single reading left the held-out drive's turns short by
+  # a bias and a slope below 1; the second pass reads what is left. Attention, seeds 0 / 1,
+  # one pass -> two (docs/learning.md section 28): demo world raw snippet ATE 0.0245 / 0.0194
+  # -> 0.0212 / 0.0182, heading 34.6 / 41.5 -> 43.8 / 55.0 deg of 51.4, yaw bias -0.11 /
+  # -0.12 -> -0.02 / -0.00 deg a frame; world 3 ATE 0.97x / 1.15x -> 0.87x / 1.00x constant
+  # velocity, yaw correlation 0.47 / 0.44 -> 0.69 / 0.81. Costs 1.2-1.3x a training step.
+  # eval-pose --pose-passes 1 scores the single reading (the paper's protocol).
+  pose_passes: 2
 loss:
   smooth_weight: 0.1
   mask_reg_weight: 0.1
@@ -72,6 +82,10 @@ loss:
   # image by its traffic side and cancels on the training drives only. 0.3 rather than 1:
   # depth AbsRel 0.242 / 0.267 / 0.284 at 1 -> 0.245 / 0.216 / 0.237 (docs/learning.md s. 21).
   mirror_consistency: 0.3
+  # the loss sees PoseNet's two-pass reading (model.pose_passes) and trains both passes; read
+  # twice but trained on one, the demo drive's heading still comes to 46.9-48.2 deg on seeds
+  # 0-2, and the bias stays (-0.06 to -0.11 deg a frame; section 28)
+  pose_passes: 2
 data:
   height: 64
   width: 208
