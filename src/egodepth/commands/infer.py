@@ -6,7 +6,10 @@ of disparity), attention/*_aK.png (attention models: gate K's alpha x 255, 0 = f
 for a folder or a video, trajectory_kitti.txt (T_world_from_cam, 12 floats a row) and
 trajectory_tum.txt (timestamp tx ty tz qx qy qz qw). Depth and trajectory of a monocular
 network are up to one scale factor: "metres" are network units x --scale. Maps are at the
-network resolution (the checkpoint's data.height x data.width) unless --full-res.
+network resolution (the checkpoint's data.height x data.width) unless --full-res. A
+checkpoint whose PoseNet reads in passes (model.pose_passes, cpu_small: 2) needs the camera
+for them (--intrinsics); without it PoseNet reads once, and frames.json and the printed line
+say so.
 """
 
 from __future__ import annotations
