@@ -44,7 +44,7 @@ def derotated_poses(pose_net, tgt: Tensor, srcs: Tensor, K: Tensor, first: Tenso
     flat_K = K.float().repeat_interleave(s, 0)
     for _ in range(passes - 1):
         # the view is turned by the reading so far as a given (detached); the composition
-        # keeps every pass's gradient, so training (model.pose_passes) can learn through it
+        # keeps every pass's gradient, so training (loss.pose_passes) can learn through it
         back = R.detach().transpose(-1, -2).reshape(b * s, 3, 3)
         turned = rotate_views(flat_srcs, back, flat_K)
         answer = pose_net(tgt, turned.reshape(srcs.shape), with_masks=False).pose_vec
