@@ -250,7 +250,9 @@ class TrainConfig:
     # An exponential moving average of the weights (torch.optim.swa_utils), updated after
     # every step with this decay (0 = none): validation and the checkpoints' networks are
     # the average, the optimizer goes on with the weights it trains. 0.995 averages about
-    # the last 200 steps.
+    # the last 200 steps; measured there, the attention variant's depth gains and the demo
+    # drive's heading moves away from its target, so no preset turns it on (docs/learning.md
+    # section 27).
     ema_decay: float = 0.0
 
 
@@ -315,8 +317,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_contrast_floor", _above(0), "a number > 0"),
     ("model.pose_contrast_window", lambda v: _at_least(3)(v) and v % 2 == 1,
      "an odd integer >= 3"),
-    ("model.pose_passes", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
-    ("loss.pose_passes", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1"),
+    ("model.pose_passes", _at_least(1), "an integer >= 1"),
+    ("loss.pose_passes", _at_least(1), "an integer >= 1"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),

@@ -69,7 +69,7 @@ def test_a_net_that_reads_the_whole_turn_needs_no_second_pass():
 
 
 def test_every_pass_passes_its_gradient_and_the_turned_view_is_a_given():
-    """Training with model.pose_passes: the composed yaw g t + g (t - g t) of a net with gain
+    """Training with loss.pose_passes: the composed yaw g t + g (t - g t) of a net with gain
     g has the gradient t + (1 - g) t in g when the view turned by the first reading is held
     fixed (detached) and both readings keep theirs."""
     turn = torch.tensor([[0.03]])
