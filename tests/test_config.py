@@ -79,6 +79,7 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "model.pose_contrast_window=1",
         "model.pose_passes=0",
         "loss.pose_passes=0",
+        "model.pose_pass_translation=mean",
         "loss.bf_weight=-0.1",
         "loss.ssim_weight=1.5",
         "loss.num_scales=5",
@@ -98,6 +99,15 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
 def test_out_of_range_values_name_the_override(override):
     with pytest.raises(InputError, match=rf"^override {re.escape(override)}: expected "):
         load_config(None, [override])
+
+
+def test_the_last_pass_translation_refuses_the_circular_rule():
+    """The circular rule ties tx to a pass's own turn, on a turned-back view the remainder."""
+    assert load_config(None, ["model.pose_pass_translation=last"]).model.pose_pass_translation \
+        == "last"
+    with pytest.raises(InputError, match=r"^override model.pose_pass_translation=last: expected "
+                                         r"first with model.pose_sideways=circular"):
+        load_config(None, ["model.pose_sideways=circular", "model.pose_pass_translation=last"])
 
 
 def test_edges_of_the_ranges_are_accepted():

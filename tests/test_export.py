@@ -71,6 +71,7 @@ def test_onnx_files_carry_their_conventions(exported):
     meta = {p.key: p.value for p in onnx.load(str(result.pose_net)).metadata_props}
     assert meta["rotation"] == "euler" and meta["height"] == str(H) and meta["width"] == str(W)
     assert meta["pose_passes"] == "1"  # one reading a call; the checkpoint's passes recorded
+    assert meta["pose_pass_translation"] == "first"
     names = [o.name for o in _session(result.disp_net).get_outputs()]
     assert names == ["disp"] + [f"alpha_{k}" for k in range(6)]
 

@@ -22,6 +22,7 @@ BF_INPUTS = ("swap", "mirror")
 MULTISCALES = ("downsample", "upsample")
 ZERO_REFERENCES = ("none", "rotation", "all")
 SIDEWAYS = ("free", "circular")
+PASS_TRANSLATIONS = ("first", "last")  # model.pose_pass_translation (evaluation.derotate)
 POSE_INPUT_NORMS = ("none", "local_contrast")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
@@ -103,6 +104,11 @@ class ModelConfig:
     # the camera's intrinsics). 1 = the paper's single reading. Training sees
     # loss.pose_passes (docs/learning.md section 28)
     pose_passes: int = 1
+    # which pass's translation a multi-pass reading keeps: first (the snippet as it is) |
+    # last (read on the sources turned back, where no rotation is left to explain it; turned
+    # into the source's frame). last needs pose_sideways=free: the circular rule ties tx to
+    # the pass's own turn, which on a turned-back source is the remainder, not the turn
+    pose_pass_translation: str = "first"
 
 
 @dataclass
@@ -319,6 +325,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
      "an odd integer >= 3"),
     ("model.pose_passes", _at_least(1), "an integer >= 1"),
     ("loss.pose_passes", _at_least(1), "an integer >= 1"),
+    ("model.pose_pass_translation", lambda v: v in PASS_TRANSLATIONS,
+     f"one of {', '.join(PASS_TRANSLATIONS)}"),
     ("model.pose_mirror_cx", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "null or a fraction of the width in (0, 1)"),
     ("loss.smooth_weight", _at_least(0), "a number >= 0"),
@@ -378,6 +386,8 @@ def _problem(cfg: Config) -> tuple[str, str] | None:
     for key, ok, expected in _CHECKS:
         if not ok(_get(cfg, key)):
             return key, expected
+    if cfg.model.pose_pass_translation == "last" and cfg.model.pose_sideways != "free":
+        return "model.pose_pass_translation", "first with model.pose_sideways=circular"
     # Every loss scale halves the input (rounding up); a 1-pixel coarsest scale has no
     # neighbours for the smoothness term and its loss is NaN.
     coarsest = 2 ** (cfg.loss.num_scales - 1)

@@ -12,8 +12,9 @@
 
 pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
 (model.pose_passes > 1, recorded as metadata "pose_passes") reads again on the sources turned
-back by the rotation read so far, a homography with the camera's K; a caller does that
-between calls (egodepth.evaluation.derotate is the reference).
+back by the rotation read so far, a homography with the camera's K, and keeps the first or
+the last pass's translation (metadata "pose_pass_translation"); a caller does that between
+calls (egodepth.evaluation.derotate is the reference).
 
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for
@@ -194,7 +195,8 @@ def export_onnx(
     _add_metadata(pose_path, {**common, "rotation": cfg.model.rotation,
                               "snippet_length": str(cfg.data.snippet_length),
                               "pose": "T_src_from_tgt per source; sources in time order",
-                              "pose_passes": str(cfg.model.pose_passes)})
+                              "pose_passes": str(cfg.model.pose_passes),
+                              "pose_pass_translation": cfg.model.pose_pass_translation})
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
     if check:

@@ -251,8 +251,9 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
     passes = [label for label, *_ in _readouts(runs)[1:]]
     if passes:
         doc.text(f"Rows \"{passes[0]}\": PoseNet read again on its sources turned back by the "
-                 "rotation read so far, translations from the first reading (eval-pose "
-                 "--pose-passes; not the paper's protocol).")
+                 "rotation read so far, translations from the first reading (the last with "
+                 "model.pose_pass_translation=last; eval-pose --pose-passes; not the paper's "
+                 "protocol).")
 
     doc.heading("Model size and training speed (paper Section IV-C)")
     base = by.get("baseline")

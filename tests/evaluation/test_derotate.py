@@ -82,3 +82,46 @@ def test_every_pass_passes_its_gradient_and_the_turned_view_is_a_given():
     assert math.isclose(out[0, 0, 4].item(), 0.75 * 0.03, abs_tol=2e-4)
     (grad,) = torch.autograd.grad(out[0, 0, 4], net.gain)
     assert math.isclose(float(grad), (1 + 0.5) * 0.03, abs_tol=3e-4)
+
+
+class TranslationReadingPoseNet(UnderReadingPoseNet):
+    """Reads each view's yaw psi as UnderReadingPoseNet does (rotation: gain * psi) and its
+    translation as a right one would: the sources' true translation t, seen from a camera
+    turned to psi of a source whose true turn was `turn`, is R_y(psi) R_y(turn)^T t."""
+
+    def __init__(self, gain: float, turn: float, t: torch.Tensor):
+        super().__init__(gain)
+        self.turn, self.t = turn, t
+
+    def forward(self, tgt, srcs, *, with_masks=True):
+        out = super().forward(tgt, srcs, with_masks=with_masks)
+        psi = out.pose_vec[..., 4] / self.gain
+        undo = _yaw(torch.full_like(psi, -self.turn))
+        vec = out.pose_vec.clone()
+        vec[..., :3] = (_yaw(psi) @ undo @ self.t[:, None])[..., 0]
+        return PoseOutput(pose_vec=vec, exp_masks=None, rotation="euler")
+
+
+def _yaw(angle):
+    return pose_vec_to_mat(torch.nn.functional.pad(angle[..., None], (4, 1)))[..., :3, :3]
+
+
+def test_the_last_pass_translation_turned_back_is_the_true_one_whatever_the_gain():
+    """translation="last" keeps what the last pass read, turned into the source's frame: a
+    PoseNet that reads each view's translation right gives the true one back, although its
+    rotations fall short, while the first reading's stays what it read."""
+    turn, t = 0.04, torch.tensor([0.3, -0.1, 1.0])
+    tgt = _ramp()
+    srcs = rotate_views(tgt, _yaw(torch.tensor([turn])), K)[None]
+    net = TranslationReadingPoseNet(gain=0.5, turn=turn, t=t)
+    first = net(tgt, srcs).pose_vec
+    torch.testing.assert_close(first[0, 0, :3], t, atol=1e-5, rtol=0)  # no turn seen yet
+    for passes in (2, 3):
+        out = derotated_poses(net, tgt, srcs, K, first, passes=passes, translation="last")
+        torch.testing.assert_close(out[0, 0, 4], torch.tensor((1 - 0.5**passes) * turn),
+                                   atol=2e-4, rtol=0)
+        torch.testing.assert_close(out[0, 0, :3], t, atol=2e-5, rtol=0)
+    kept = derotated_poses(net, tgt, srcs, K, first, passes=2)
+    torch.testing.assert_close(kept[..., :3], first[..., :3])
+    with pytest.raises(ValueError, match="translation"):
+        derotated_poses(net, tgt, srcs, K, first, passes=2, translation="mean")

@@ -198,16 +198,24 @@ def test_gradients_reach_both_networks(variant):
         assert any("gates" in n for n, _ in system.named_parameters())
 
 
-def test_pose_passes_feed_the_loss_the_composed_reading_and_train_through_it():
+@pytest.mark.parametrize("translation", ["first", "last"])
+def test_pose_passes_feed_the_loss_the_composed_reading_and_train_through_it(translation):
     system = tiny_system("attention")
     system.cfg.loss.pose_passes = 2
+    system.cfg.model.pose_pass_translation = translation
     batch = plane_scene(1, scale=2)
     out = system(batch)
     with torch.no_grad():
         first = system.pose_net(batch.tgt, batch.srcs).pose_vec
-        read = derotated_poses(system.pose_net, batch.tgt, batch.srcs, batch.K, first, passes=2)
+        read, other = (derotated_poses(system.pose_net, batch.tgt, batch.srcs, batch.K, first,
+                                       passes=2, translation=t)
+                       for t in (translation, {"first": "last", "last": "first"}[translation]))
     assert not torch.allclose(read, first, atol=1e-6)  # the second pass adds something
     torch.testing.assert_close(out.T_src_from_tgt, pose_vec_to_mat(read))
+    # the untrained translations are ~1e-5: told apart at a tolerance below their difference
+    t_out = out.T_src_from_tgt[..., :3, 3].detach()
+    torch.testing.assert_close(t_out, read[..., :3], atol=1e-12, rtol=1e-4)
+    assert not torch.allclose(t_out, other[..., :3], atol=1e-12, rtol=1e-4)
     out.total.backward()
     for name, p in system.pose_net.named_parameters():
         assert p.grad is not None and p.grad.abs().sum() > 0, name

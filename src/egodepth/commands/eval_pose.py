@@ -90,6 +90,7 @@ def run(args) -> int:
         disp_net, pose_net, cfg = load_networks(args.checkpoint, device)
         nets = (pose_net, cfg, device, disp_net)
     args.model_passes = nets[1].model.pose_passes if nets else 1
+    args.pass_translation = nets[1].model.pose_pass_translation if nets else "first"
     if args.pose_passes is None:
         args.pose_passes = args.model_passes
 
@@ -108,6 +109,7 @@ def run(args) -> int:
         "refine_steps": args.refine_steps,
         "pose_passes": args.pose_passes,
         "model_pose_passes": args.model_passes,
+        "pose_pass_translation": args.pass_translation,
         "motion_prior": args.motion_prior,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
@@ -219,8 +221,9 @@ def _refinement(args) -> str:
     if not args.refine_steps and passes == 1:
         source = "the predictions" if args.predictions else "PoseNet's raw output"
         return source + (prior or " (the paper's protocol)")
-    turned = ("the sources turned back by the rotation read so far (translations from the "
-              "first reading)")
+    kept = ("the first reading" if args.pass_translation == "first" else
+            "the last reading, turned into the source's frame")
+    turned = f"the sources turned back by the rotation read so far (translations from {kept})"
     if not args.refine_steps and passes == args.model_passes:
         return (f"PoseNet's output as the model reads it (model.pose_passes): {passes} passes, "
                 f"{turned}; the paper's protocol reads once" + prior)
@@ -262,7 +265,8 @@ def _refiner(root: Path, seq: str, first_image: Path, nets, args):
     def refine(tgt, srcs, pose_out):
         Kb = K.expand(len(tgt), 3, 3)
         vec = derotated_poses(pose_net, tgt, srcs, Kb, pose_out.pose_vec,
-                              passes=args.pose_passes)
+                              passes=args.pose_passes,
+                              translation=cfg.model.pose_pass_translation)
         return refine_poses(system, tgt, srcs, Kb, replace(pose_out, pose_vec=vec),
                             steps=args.refine_steps, lr=args.refine_lr, what=args.refine_what,
                             sideways=sideways)

@@ -328,7 +328,8 @@ class DepthPoseSystem(nn.Module):
         pose_out = self.pose_net(pose_tgt_in, pose_srcs_in)
         if self.cfg.loss.pose_passes > 1:
             vec = derotated_poses(self.pose_net, pose_tgt_in, pose_srcs_in, K,
-                                  pose_out.pose_vec, passes=self.cfg.loss.pose_passes)
+                                  pose_out.pose_vec, passes=self.cfg.loss.pose_passes,
+                                  translation=self.cfg.model.pose_pass_translation)
             pose_out = replace(pose_out, pose_vec=vec)
         T_bwd = self.backward_poses(pose_tgt_in, pose_srcs_in) if self.cfg.uses_bf else None
 
