@@ -1,8 +1,8 @@
 # cpu_small: the recommended preset, sized for a 2-core CPU: the attention variant with a
 # mirrored PoseNet that reads local contrast in two passes (`egodepth reproduce --seeds 0 1
-# 2`, 1500 steps, reading once: AbsRel 0.230 +- 0.007, the best depth of the four, snippet ATE
-# 0.022 +- 0.002; bf_attention 0.235 and 0.020, bf 0.247 and 0.019, at twice the PoseNet
-# passes a step; in two passes, attention: 0.239 +- 0.013 and 0.019 +- 0.001),
+# 2`, 1500 steps: AbsRel 0.239 +- 0.013, the best depth of the four, snippet ATE 0.019 +-
+# 0.001; bf_attention 0.242 and 0.017, bf 0.259 and 0.017, at 1.5-1.6x the time a step,
+# baseline 0.247 and 0.021; reading once, attention 0.230 and 0.022),
 # half-width networks, 64x208 inputs (half the
 # paper's 128x416), a short schedule. Same losses as the paper; override the variant with
 # variant=bf_attention etc. Measured on the
