@@ -107,7 +107,10 @@ class ModelConfig:
     # which pass's translation a multi-pass reading keeps: first (the snippet as it is) |
     # last (read on the sources turned back, where no rotation is left to explain it; turned
     # into the source's frame). last needs pose_sideways=free: the circular rule ties tx to
-    # the pass's own turn, which on a turned-back source is the remainder, not the turn
+    # the pass's own turn, which on a turned-back source is the remainder, not the turn.
+    # Trained with last (cpu_small, 3 runs): world 3's speed profile followed better, its
+    # ATE both ways, and world 2 seed 0 traded its turn for a sideways step (yaw correlation
+    # -0.71); not adopted (docs/learning.md section 29)
     pose_pass_translation: str = "first"
 
 
