@@ -17,7 +17,9 @@ on single readings loses them on a turned-back source (held-out drive, three mir
 checkpoints: tx correlation 0.88-0.91 -> 0.16-0.60 after 3-5 passes), since the forward motion
 then no longer points along the source's optical axis. translation="last" takes the last
 pass's instead, turned back into the source's frame (model.pose_pass_translation): for a
-PoseNet trained through its passes, which reads it where no rotation is left to explain.
+PoseNet trained through its passes, which reads it where no rotation is left to explain
+(trained so, it followed world 3's speed profile better and lost a turn to a sideways step on
+world 2; docs/learning.md section 29).
 """
 
 from __future__ import annotations
