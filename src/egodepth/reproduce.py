@@ -219,7 +219,8 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         doc.text("The variants' rows are PoseNet's output as each model reads it: "
                  f"{' / '.join(map(str, readings))} passes (model.pose_passes), each after the "
                  "first on the sources turned back by the rotation read so far, translations "
-                 "from the first; the paper's protocol reads once (eval-pose --pose-passes 1).")
+                 "from the first unless model.pose_pass_translation=last; the paper's "
+                 "protocol reads once (eval-pose --pose-passes 1).")
 
     doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
     lines = ["| Variant | disparities at the cap | yaw gain | yaw correlation | tx gain | "

@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--pose-passes", type=int, default=None,
         help="read PoseNet N times, each time on the sources turned back by the rotation read "
-        "so far (translations from the first reading; default: the checkpoint's "
+        "so far (translations from the first reading, or the last with the checkpoint's "
+        "model.pose_pass_translation=last; default: the checkpoint's "
         "model.pose_passes, 1 for the paper's presets and protocol)")
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="circular: each step's sideways translation from its turn, "
