@@ -15,6 +15,7 @@ optimum nearest the answer) or straight ahead at the snippet's true mean speed (
 whether gradient descent finds it from where a network knows nothing). The result is scored
 as eval-pose scores a network (SfMLearner's snippet ATE against poses/NN.txt, the chained
 drive's heading, the per-frame yaw correlation), beside constant velocity and the truth.
+Images and depth come at the preset's data.height x data.width (overridable).
 
 Why: a PoseNet trained by this loss converges towards the loss's optimum on the frames it
 sees; on a held-out drive it does well to come near it. If the optimum with perfect depth and
