@@ -69,8 +69,7 @@ def load_sequence(root: Path, seq: str, height: int, width: int) -> dict:
     K = scale_intrinsics(torch.from_numpy(P2[:, :3]).float(), width / w0, height / h0)
     return {"images": images, "depth": depth, "static": 1.0 - moving, "K": K,
             "cam2": read_poses(gt_dir / "poses_2.txt"),
-            "cam0": read_poses(root / "poses" / f"{seq}.txt"),
-            "times": np.loadtxt(root / "sequences" / seq / "times.txt", ndmin=1)}
+            "cam0": read_poses(root / "poses" / f"{seq}.txt")}
 
 
 def network_depth(checkpoint: str, data: dict) -> torch.Tensor:
