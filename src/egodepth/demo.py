@@ -16,7 +16,11 @@ from pathlib import Path
 
 from egodepth import pipeline
 
-DEFAULT_STEPS = 1500
+DEFAULT_STEPS = 2500
+# The held-out drive by default: drive 3, the last of a 4-drive world. A drive renders the
+# same in any world of its seed, so the demo's figures stay comparable with every 4-drive
+# run of docs/learning.md.
+DEFAULT_TEST_DRIVE = 3
 
 
 @dataclass
@@ -26,7 +30,12 @@ class DemoSettings:
     # any machine; the default fits ~10 minutes of training on a 2-core CPU.
     steps: int = DEFAULT_STEPS
     minutes: float = 0.0  # optional wall-time cap on training (0 = none; machine-dependent)
-    drives: int = 4  # rendered drives; the last one is held out for evaluation
+    # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps,
+    # depth AbsRel on the held-out drive is better on every seed of three worlds
+    # (docs/learning.md section 31).
+    drives: int = 8
+    # held-out drives; None: DEFAULT_TEST_DRIVE, or the last drive of a smaller world
+    test_drives: list[int] | None = None
     frames: int = 100  # frames per drive (10 Hz)
     render_size: tuple[int, int] = (416, 128)  # (W, H) of the rendered world
     velo_azimuth_step: float = 0.16  # degrees; KITTI's 0.08 doubles the render time
@@ -47,6 +56,13 @@ class DemoResult:
     verdict: str
 
 
+def held_out(s: DemoSettings) -> list[int]:
+    """The demo world's held-out drive indices."""
+    if s.test_drives is not None:
+        return list(s.test_drives)
+    return [min(DEFAULT_TEST_DRIVE, s.drives - 1)]
+
+
 def _relpath(path: Path, start: Path) -> str:
     return os.path.relpath(path, start)
 
@@ -62,7 +78,7 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
                                 size=s.render_size, seed=s.seed,
                                 velo_azimuth_step=s.velo_azimuth_step,
-                                progress=progress)
+                                progress=progress, test_drives=held_out(s))
     timings["render"] = time.perf_counter() - t0
 
     cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,

@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from egodepth.demo import DEFAULT_STEPS
+from egodepth.demo import DEFAULT_STEPS, DEFAULT_TEST_DRIVE
 from egodepth.pipeline import POSE_PASSES, REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from egodepth.commands.synth import drive_indices
+
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     parser.add_argument("--steps", type=int, default=None,
                         help=f"training steps (default {DEFAULT_STEPS}, ~10 min on a 2-core CPU; "
@@ -21,7 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=0.0,
                         help="optional wall-time cap on training (default none; a cap makes the "
                         "result depend on the machine)")
-    parser.add_argument("--drives", type=int, default=4, help="drives to render (last = test)")
+    parser.add_argument("--drives", type=int, default=8, help="drives to render (default 8)")
+    parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
+                        help=f"held-out drives, 0-based (default {DEFAULT_TEST_DRIVE}, or the "
+                        "last of fewer drives)")
     parser.add_argument("--frames", type=int, default=100, help="frames per drive")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
@@ -51,7 +56,8 @@ def run(args) -> int:
     if args.fresh:
         clean(out)
     result = run_demo(DemoSettings(out=out, steps=steps, minutes=args.minutes, drives=args.drives,
-                                   frames=args.frames, seed=args.seed, config=args.config,
+                                   test_drives=args.test_drives, frames=args.frames,
+                                   seed=args.seed, config=args.config,
                                    overrides=list(args.overrides),
                                    refine_steps=args.refine_steps,
                                    pose_passes=args.pose_passes))
