@@ -30,8 +30,10 @@ class DemoSettings:
     # any machine; the default fits ~10 minutes of training on a 2-core CPU.
     steps: int = DEFAULT_STEPS
     minutes: float = 0.0  # optional wall-time cap on training (0 = none; machine-dependent)
-    # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps,
-    # depth AbsRel on the held-out drive is better on every seed of three worlds
+    # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps
+    # (attention, 3 worlds x 3 seeds): mean AbsRel 0.238 -> 0.223 (demo world), 0.176 ->
+    # 0.156, 0.207 -> 0.190; yaw correlation as good or better on all nine runs; the demo
+    # world and world 2 then meet every target of issue #11 on every seed
     # (docs/learning.md section 31).
     drives: int = 8
     # held-out drives; None: DEFAULT_TEST_DRIVE, or the last drive of a smaller world
