@@ -22,6 +22,7 @@ import numpy as np
 
 from egodepth import pipeline
 from egodepth.config import VARIANTS
+from egodepth.demo import DEFAULT_STEPS
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 
@@ -29,7 +30,7 @@ DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 @dataclass
 class ReproduceSettings:
     out: Path
-    steps: int = 1500  # optimizer steps per variant and seed (the demo's budget)
+    steps: int = DEFAULT_STEPS  # optimizer steps per variant and seed (the demo's budget)
     minutes: float = 0.0  # optional wall-time cap per run (0 = none; machine-dependent)
     seeds: list[int] = field(default_factory=lambda: [0])
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
