@@ -27,7 +27,8 @@ DEFAULT_TEST_DRIVE = 3
 class DemoSettings:
     out: Path
     # Training budget in optimizer steps, so that the same seed gives the same numbers on
-    # any machine; the default fits ~10 minutes of training on a 2-core CPU.
+    # any machine; the default is 8-14 minutes of training on a 2-core CPU (0.18-0.33 s a
+    # step on the two measured; docs/learning.md section 31).
     steps: int = DEFAULT_STEPS
     minutes: float = 0.0  # optional wall-time cap on training (0 = none; machine-dependent)
     # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps
