@@ -88,7 +88,7 @@ def test_an_interrupted_demo_resumes_instead_of_scoring_the_cut_short_run(
 def test_the_demo_holds_out_drive_3_or_the_last_of_a_smaller_world(tmp_path):
     from egodepth.demo import held_out
 
-    assert held_out(DemoSettings(out=tmp_path)) == [3]  # 8 drives: 7 to train on
-    assert held_out(DemoSettings(out=tmp_path, drives=4)) == [3]
-    assert held_out(DemoSettings(out=tmp_path, drives=2)) == [1]
-    assert held_out(DemoSettings(out=tmp_path, drives=8, test_drives=[5, 6])) == [5, 6]
+    assert held_out(DemoSettings(out=tmp_path).drives) == [3]  # 8 drives: 7 to train on
+    assert held_out(4) == [3]
+    assert held_out(2) == [1]
+    assert held_out(8, [5, 6]) == [5, 6]

@@ -169,3 +169,13 @@ def test_passes_are_scored_by_default_for_a_mirrored_posenet_only():
     cfg.model.pose_mirrored = True
     assert pipeline.pose_passes(None, cfg) == pipeline.POSE_PASSES
     assert pipeline.pose_passes(1, cfg) == 1
+
+
+def test_reproduce_renders_the_demos_world_by_default(tmp_path):
+    from egodepth.demo import DemoSettings, held_out
+    from egodepth.reproduce import ReproduceSettings
+
+    r, d = ReproduceSettings(out=tmp_path), DemoSettings(out=tmp_path)
+    assert (r.drives, r.frames, r.render_size, r.world_seed, r.steps) == \
+        (d.drives, d.frames, d.render_size, d.seed, d.steps)
+    assert held_out(r.drives, r.test_drives) == held_out(d.drives, d.test_drives) == [3]

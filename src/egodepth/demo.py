@@ -59,11 +59,12 @@ class DemoResult:
     verdict: str
 
 
-def held_out(s: DemoSettings) -> list[int]:
-    """The demo world's held-out drive indices."""
-    if s.test_drives is not None:
-        return list(s.test_drives)
-    return [min(DEFAULT_TEST_DRIVE, s.drives - 1)]
+def held_out(drives: int, test_drives: list[int] | None = None) -> list[int]:
+    """The held-out drive indices of a demo-style world: test_drives if given, else
+    DEFAULT_TEST_DRIVE, or the last drive of a smaller world."""
+    if test_drives is not None:
+        return list(test_drives)
+    return [min(DEFAULT_TEST_DRIVE, drives - 1)]
 
 
 def _relpath(path: Path, start: Path) -> str:
@@ -81,7 +82,7 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
                                 size=s.render_size, seed=s.seed,
                                 velo_azimuth_step=s.velo_azimuth_step,
-                                progress=progress, test_drives=held_out(s))
+                                progress=progress, test_drives=held_out(s.drives, s.test_drives))
     timings["render"] = time.perf_counter() - t0
 
     cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,

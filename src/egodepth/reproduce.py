@@ -22,7 +22,7 @@ import numpy as np
 
 from egodepth import pipeline
 from egodepth.config import VARIANTS
-from egodepth.demo import DEFAULT_STEPS
+from egodepth.demo import DEFAULT_STEPS, held_out
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 
@@ -34,9 +34,11 @@ class ReproduceSettings:
     minutes: float = 0.0  # optional wall-time cap per run (0 = none; machine-dependent)
     seeds: list[int] = field(default_factory=lambda: [0])
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
-    drives: int = 6  # rendered drives; the last quarter is held out unless test_drives
-    test_drives: list[int] | None = None  # held-out drive indices (synthesize's test_drives)
-    frames: int = 150
+    # The demo's world by default (8 drives of 100 frames, drive 3 held out), so that
+    # `egodepth reproduce --seeds 0 1 2` is the README's ablation on `make demo`'s world.
+    drives: int = 8
+    test_drives: list[int] | None = None  # held-out drives; None: demo.held_out's choice
+    frames: int = 100
     render_size: tuple[int, int] = (416, 128)
     world_seed: int = 0  # one world for every variant and training seed
     config: str = "cpu_small"
@@ -77,7 +79,8 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
     out = Path(s.out)
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
                                 size=s.render_size, seed=s.world_seed, velo_azimuth_step=0.16,
-                                progress=progress, test_drives=s.test_drives)
+                                progress=progress,
+                                test_drives=held_out(s.drives, s.test_drives))
     runs = []
     for seed in s.seeds:
         for variant in s.variants:

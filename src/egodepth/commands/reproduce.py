@@ -24,13 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
     parser.add_argument("--variants", nargs="+", default=None,
                         help="subset of baseline bf attention bf_attention")
-    parser.add_argument("--drives", type=int, default=6)
-    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--drives", type=int, default=8,
+                        help="drives to render (default 8, the demo's world)")
+    parser.add_argument("--frames", type=int, default=100, help="frames per drive (default 100)")
     parser.add_argument("--world-seed", type=int, default=0, help="seed of the rendered world")
     parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
-                        help="held-out drives, 0-based (default: the last quarter), e.g. "
-                        "--drives 8 --test-drives 3: the 4-drive world's test drive, 7 to "
-                        "train on")
+                        help="held-out drives, 0-based (default 3, the demo's, or the last "
+                        "of fewer drives)")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
     parser.add_argument("--refine-steps", type=int, default=REFINE_STEPS,
                         help="also score pose with its rotations refined at test time by this "
