@@ -179,3 +179,23 @@ def test_reproduce_renders_the_demos_world_by_default(tmp_path):
     assert (r.drives, r.frames, r.render_size, r.world_seed, r.steps) == \
         (d.drives, d.frames, d.render_size, d.seed, d.steps)
     assert held_out(r.drives, r.test_drives) == held_out(d.drives, d.test_drives) == [3]
+
+
+def test_reproduce_end_to_end_at_a_tiny_size_and_a_rerun_reuses_the_runs(tmp_path, one_thread):
+    from egodepth.reproduce import ReproduceSettings, run_reproduce
+
+    s = ReproduceSettings(
+        out=tmp_path / "r", steps=3, seeds=[0], variants=["attention"], drives=2, frames=12,
+        render_size=(104, 32), refine_steps=0, pose_passes=1,
+        overrides=["data.height=32", "data.width=104", "model.width=0.25",
+                   "data.num_workers=0", "train.val_every=0", "train.image_every=0"])
+    md, _ = run_reproduce(s, progress=False)
+    text = md.read_text()
+    assert "| Seq. 01 |" in text  # 2 drives: the last one is held out
+    assert "| attention | 0." in text and "| constant velocity |" in text
+    runs = json.loads((s.out / "runs.json").read_text())
+    assert [(r["variant"], r["seed"], r["steps"]) for r in runs] == [("attention", 0, 3)]
+    last = s.out / "attention_seed0" / "run" / "last.pt"
+    stamp = last.stat().st_mtime_ns
+    run_reproduce(s, progress=False)
+    assert last.stat().st_mtime_ns == stamp  # trained once; the rerun only reports
