@@ -176,8 +176,8 @@ def test_reproduce_renders_the_demos_world_by_default(tmp_path):
     from egodepth.reproduce import ReproduceSettings
 
     r, d = ReproduceSettings(out=tmp_path), DemoSettings(out=tmp_path)
-    assert (r.drives, r.frames, r.render_size, r.world_seed, r.steps) == \
-        (d.drives, d.frames, d.render_size, d.seed, d.steps)
+    assert (r.drives, r.frames, r.render_size, r.velo_azimuth_step, r.world_seed, r.steps) == \
+        (d.drives, d.frames, d.render_size, d.velo_azimuth_step, d.seed, d.steps)
     assert held_out(r.drives, r.test_drives) == held_out(d.drives, d.test_drives) == [3]
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from egodepth import pipeline
 from egodepth.config import VARIANTS
-from egodepth.demo import DEFAULT_STEPS, held_out
+from egodepth.demo import DEFAULT_STEPS, DemoSettings, held_out
 
 DEPTH_KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 
@@ -40,6 +40,7 @@ class ReproduceSettings:
     test_drives: list[int] | None = None  # held-out drives; None: demo.held_out's choice
     frames: int = 100
     render_size: tuple[int, int] = (416, 128)
+    velo_azimuth_step: float = DemoSettings.velo_azimuth_step  # degrees, as the demo renders
     world_seed: int = 0  # one world for every variant and training seed
     config: str = "cpu_small"
     overrides: list[str] = field(default_factory=list)
@@ -78,7 +79,8 @@ def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
 
     out = Path(s.out)
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
-                                size=s.render_size, seed=s.world_seed, velo_azimuth_step=0.16,
+                                size=s.render_size, seed=s.world_seed,
+                                velo_azimuth_step=s.velo_azimuth_step,
                                 progress=progress,
                                 test_drives=held_out(s.drives, s.test_drives))
     runs = []
