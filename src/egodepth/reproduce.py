@@ -36,11 +36,11 @@ class ReproduceSettings:
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
     # The demo's world by default (8 drives of 100 frames, drive 3 held out), so that
     # `egodepth reproduce --seeds 0 1 2` is the README's ablation on `make demo`'s world.
-    drives: int = 8
+    drives: int = DemoSettings.drives
     test_drives: list[int] | None = None  # held-out drives; None: demo.held_out's choice
-    frames: int = 100
-    render_size: tuple[int, int] = (416, 128)
-    velo_azimuth_step: float = DemoSettings.velo_azimuth_step  # degrees, as the demo renders
+    frames: int = DemoSettings.frames
+    render_size: tuple[int, int] = DemoSettings.render_size
+    velo_azimuth_step: float = DemoSettings.velo_azimuth_step  # degrees
     world_seed: int = 0  # one world for every variant and training seed
     config: str = "cpu_small"
     overrides: list[str] = field(default_factory=list)

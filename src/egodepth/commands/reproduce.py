@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from egodepth.demo import DEFAULT_STEPS
+from egodepth.demo import DEFAULT_STEPS, DemoSettings
 from egodepth.pipeline import POSE_PASSES, REFINE_STEPS
 
 
@@ -24,9 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
     parser.add_argument("--variants", nargs="+", default=None,
                         help="subset of baseline bf attention bf_attention")
-    parser.add_argument("--drives", type=int, default=8,
-                        help="drives to render (default 8, the demo's world)")
-    parser.add_argument("--frames", type=int, default=100, help="frames per drive (default 100)")
+    parser.add_argument("--drives", type=int, default=DemoSettings.drives,
+                        help=f"drives to render (default {DemoSettings.drives}, the demo's world)")
+    parser.add_argument("--frames", type=int, default=DemoSettings.frames,
+                        help=f"frames per drive (default {DemoSettings.frames})")
     parser.add_argument("--world-seed", type=int, default=0, help="seed of the rendered world")
     parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
                         help="held-out drives, 0-based (default 3, the demo's, or the last "
