@@ -197,6 +197,13 @@ class AugmentConfig:
     # sign of its motion, but the direction of travel must then be read from the images too,
     # and in a sharp turn it can be read wrong (docs/learning.md, section 16).
     reverse_probability: float = 0.5
+    # Uneven gaps: with this probability each gap between neighbouring frames of a snippet
+    # (target to the inner sources, inner to the outer ones) is 1 or 2 frames, drawn on its
+    # own, so the sources' displacements no longer come in the ratios of a constant speed
+    # (1 : 2 outwards, equal on both sides). On world 3 PoseNet reads a snippet's speed
+    # profile at a slope of 0.05-0.11 (docs/learning.md section 33): it predicts the
+    # constant speed of almost every training snippet instead of measuring each source.
+    gap_jitter: float = 0.0
     # An extra turn: each source re-rendered as if the camera had turned at a rate drawn in
     # [-yaw_rate_deg, yaw_rate_deg] degrees a frame (a homography, exact for any depth), so
     # the same place comes with many yaw rates and only comparing the frames gives the turn.
@@ -352,6 +359,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),
     ("data.augment.reverse_probability", _within(0, 1), "a probability in [0, 1]"),
+    ("data.augment.gap_jitter", _within(0, 1), "a probability in [0, 1]"),
     ("data.augment.yaw_rate_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("data.augment.relight", _within(0, 1.5), "a log-gain bound in [0, 1.5]"),
     ("data.augment.mover_probability", _within(0, 1), "a probability in [0, 1]"),

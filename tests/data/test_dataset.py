@@ -249,6 +249,37 @@ def test_temporal_augmentation_gaps_and_order_keep_the_warp_aligned(tmp_path):
     assert gaps == {1, 2}
 
 
+def test_uneven_gaps_draw_each_gap_on_its_own_and_the_poses_follow(tmp_path):
+    """gap_jitter: every gap of a 5-frame snippet is 1 or 2 frames, drawn on its own (so
+    uneven snippets come up), the sources are those frames and their poses warp them."""
+    ds = SnippetDataset(make_prepared(tmp_path, n=11), height=H, width=W, snippet_length=5,
+                        augment=AugmentConfig(scale_crop=False, flip=False, color_jitter=False,
+                                              gap_jitter=1.0))
+    torch.manual_seed(0)
+    seen = set()
+    for _ in range(40):
+        s = ds[3]  # target frame 5: up to 4 frames on either side fit in the 11
+        offsets = tuple(round(-float(z) / 0.4) for z in s["gt_T_src_from_tgt"][:, 2, 3])
+        seen.add(offsets)
+        for o, src in zip(offsets, s["srcs"], strict=True):
+            assert torch.equal(src, load_image(ds.root / "seq" / f"{5 + o:06d}.png"))
+        assert _warp_error(s) < 0.01
+    gaps = {(a - b, b - c) for a, b, c in (o[:2] + (0,) for o in seen)}  # the left side's
+    assert gaps == {(-1, -1), (-1, -2), (-2, -1), (-2, -2)}
+    assert all(o[0] < o[1] < 0 < o[2] < o[3] for o in seen)  # time order kept
+    assert (-2, -1, 1, 3) in seen and (-3, -1, 1, 2) in seen  # sides drawn apart
+    # near the sequence's start a side with no room keeps its even gaps
+    edge = [tuple(round(-float(z) / 0.4) for z in ds[0]["gt_T_src_from_tgt"][:, 2, 3])
+            for _ in range(20)]
+    assert all(o[:2] in {(-2, -1)} for o in edge)  # target frame 2: 2 frames of room
+    # probability 0 leaves every snippet even, and the draws of the other augmentations
+    even = SnippetDataset(ds.root, height=H, width=W, snippet_length=5,
+                          augment=AugmentConfig(gap_jitter=0.0))
+    torch.manual_seed(1)
+    assert {tuple(round(-float(z) / 0.4) for z in even[3]["gt_T_src_from_tgt"][:, 2, 3])
+            for _ in range(10)} == {(-2, -1, 1, 2)}
+
+
 @pytest.mark.parametrize("probability", [0.0, 0.25, 1.0])
 def test_reverse_probability_sets_how_often_a_snippet_plays_backwards(tmp_path, probability):
     ds = SnippetDataset(make_prepared(tmp_path), height=H, width=W,

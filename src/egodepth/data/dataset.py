@@ -105,7 +105,7 @@ class SnippetDataset(Dataset):
 
     Sample i is a dict keyed by egodepth.data.batch.Batch field names:
       tgt [3,H,W], srcs [S,3,H,W] (t-1, t+1 or t-2, t-1, t+1, t+2: time order without t,
-      S = snippet_length - 1; with augment.max_stride / augment.reverse the gap between
+      S = snippet_length - 1; with augment.max_stride / gap_jitter / reverse the gaps between
       frames and the order of the sources are drawn too), K [3,3], and where the prepared
       data have them:
       gt_depth [1,H,W] (metres, 0 = none), gt_T_src_from_tgt [S,4,4] =
@@ -167,12 +167,13 @@ class SnippetDataset(Dataset):
         return [o for o in range(-self.radius, self.radius + 1) if o != 0]
 
     def _temporal_offsets(self, index: int, offsets: list[int], draw: int) -> list[int]:
-        """The source offsets after augment.max_stride / augment.reverse: a frame gap drawn
-        among those that fit inside the sequence, and with augment.reverse_probability the
-        reverse order. A stream of its own (the 1 in the seed), so the spatial draws stay
-        what they were."""
+        """The source offsets after augment.max_stride / gap_jitter / reverse: a frame gap
+        drawn among those that fit inside the sequence, with augment.gap_jitter uneven gaps
+        (`_uneven_offsets`), and with augment.reverse_probability the reverse order. A stream
+        of its own (the 1 in the seed; the uneven gaps a 5), so the spatial draws stay what
+        they were."""
         aug = self.augment
-        if aug.max_stride <= 1 and not aug.reverse:
+        if aug.max_stride <= 1 and not aug.reverse and aug.gap_jitter == 0:
             return offsets
         name, t = self.samples[index]
         frames = self.sequences[name].frames
@@ -181,9 +182,25 @@ class SnippetDataset(Dataset):
                 if t - self.radius * k >= 0 and t + self.radius * k < frames]
         stride = int(rng.choice(fits))
         offsets = [o * stride for o in offsets]
+        if aug.gap_jitter > 0:
+            jitter = np.random.default_rng([self.seed, index, draw, 5])
+            if jitter.random() < aug.gap_jitter:
+                offsets = self._uneven_offsets(t, frames, stride, jitter)
         if aug.reverse and rng.random() < aug.reverse_probability:
             offsets = offsets[::-1]
         return offsets
+
+    def _uneven_offsets(self, t: int, frames: int, stride: int, rng) -> list[int]:
+        """Source offsets in time order whose gaps, from the target outwards on either side,
+        are each `stride` or 2 x `stride` frames, drawn on their own; a side that would leave
+        the sequence keeps its even gaps."""
+        sides = []
+        for sign, room in ((-1, t), (1, frames - 1 - t)):
+            gaps = stride * rng.integers(1, 3, size=self.radius)
+            if gaps.sum() > room:
+                gaps = np.full(self.radius, stride)
+            sides.append([sign * int(g) for g in np.cumsum(gaps)])
+        return sides[0][::-1] + sides[1]
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         name, t = self.samples[index]
