@@ -7,12 +7,14 @@ EVAL_POSE_OUT is an `egodepth eval-pose` output folder (its snippets/NN/ files).
 snippet is taken apart into its four steps T_{k from k+1}; one part of every step is
 replaced by the truth's (the translation's direction, its x/y/z component scaled to the
 prediction's length, its length, the rotation), the snippet is chained again and scored by
-the same snippet ATE. The truth itself with one part removed (tx = 0, ty = 0, or tx from the
-circular-motion rule of `evaluation.motion_prior`) says what a method blind to that part
-can reach at best; "constant speed" gives every step the snippet's mean length. Then the
-share of each camera axis in the squared position error (after the protocol's scale), and
-how much of the true sideways step the turn explains (least-squares fit of tx on tz*ry, ry
-and the roll; R^2). docs/learning.md, section 18.
+the same snippet ATE; then how much of the speed profile within a snippet the prediction
+reads (`speed_profile`: slope and correlation of each step's length over its snippet's
+mean, docs/learning.md section 33). The truth itself with one part removed (tx = 0, ty = 0,
+or tx from the circular-motion rule of `evaluation.motion_prior`) says what a method blind
+to that part can reach at best; "constant speed" gives every step the snippet's mean
+length. Then the share of each camera axis in the squared position error (after the
+protocol's scale), and how much of the true sideways step the turn explains (least-squares
+fit of tx on tz*ry, ry and the roll; R^2). docs/learning.md, section 18.
 
 --truth-only takes no prediction: the truth's rows alone, each as a fraction of constant
 velocity's (straight ahead at constant speed), for any pose file in KITTI's format (a real
@@ -94,9 +96,32 @@ def split(pred: dict[int, np.ndarray], gt: np.ndarray) -> dict:
     r2 = 1 - np.sum((A @ coef - m[:, 0]) ** 2) / np.sum((m[:, 0] - m[:, 0].mean()) ** 2)
     return {"snippet_ate": {k: float(np.mean(v)) for k, v in ate.items()},
             "error_share_xyz": (sq / sq.sum()).round(3).tolist(),
+            "speed_profile": speed_profile(pred, gt),
             "true_tx_fit": {"tz*yaw, yaw, roll": coef.round(3).tolist(), "r2": round(r2, 3)},
             "true_step_std_m": dict(zip(("tx", "ty", "tz"), m[:, :3].std(0).round(4).tolist(),
                                         strict=True))}
+
+
+def speed_profile(pred: dict[int, np.ndarray], gt: np.ndarray, *,
+                  min_step_m: float = 0.05) -> dict:
+    """How much of the speed profile within a snippet the prediction reads: each step's
+    length over its snippet's mean length, minus 1, predicted against true, over the
+    snippets whose true mean step is at least min_step_m (a standing car has no profile).
+    slope 1 = read in full, 0 = every snippet at constant speed; the two spreads say how
+    uneven the true and the predicted snippets are."""
+    p_all, g_all = [], []
+    for first, P in sorted(pred.items()):
+        lp = np.linalg.norm(_steps(P)[:, :3, 3], axis=1)
+        lg = np.linalg.norm(_steps(gt_snippet(gt, first, len(P)))[:, :3, 3], axis=1)
+        if lg.mean() >= min_step_m and lp.mean() > 0:
+            p_all.append(lp / lp.mean() - 1)
+            g_all.append(lg / lg.mean() - 1)
+    if not g_all:
+        return {"snippets": 0}
+    p, g = np.concatenate(p_all), np.concatenate(g_all)
+    return {"snippets": len(g_all), "slope": round(float(p @ g / max(g @ g, 1e-12)), 3),
+            "correlation": round(float(np.corrcoef(p, g)[0, 1]), 3),
+            "true_spread": round(float(g.std()), 4), "predicted_spread": round(float(p.std()), 4)}
 
 
 def truth_split(gt: np.ndarray) -> dict:
