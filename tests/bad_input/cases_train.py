@@ -119,6 +119,7 @@ CASES: list[Case] = [
     Case("train-override-reverse-probability",
          _with_override("data.augment.reverse_probability=1.5")),
     Case("train-override-stride-0", _with_override("data.augment.max_stride=0")),
+    Case("train-override-gap-jitter", _with_override("data.augment.gap_jitter=-0.5")),
     Case("train-override-bf-input-unknown", _with_override("loss.bf_input=reverse")),
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),
     Case("train-override-multiscale-unknown", _with_override("loss.multiscale=full")),
