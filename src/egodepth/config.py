@@ -203,6 +203,9 @@ class AugmentConfig:
     # (1 : 2 outwards, equal on both sides). On world 3 PoseNet reads a snippet's speed
     # profile at a slope of 0.05-0.11 (docs/learning.md section 33): it predicts the
     # constant speed of almost every training snippet instead of measuring each source.
+    # Measured at 0.5 there (two seeds): the profile is read on one seed (slope 0.46) but the
+    # steps come with twice the noise, and the snippet ATE gets worse on both (0.97x / 0.97x
+    # constant velocity against 0.91x / 0.95x), so no preset turns it on.
     gap_jitter: float = 0.0
     # An extra turn: each source re-rendered as if the camera had turned at a rate drawn in
     # [-yaw_rate_deg, yaw_rate_deg] degrees a frame (a homography, exact for any depth), so
