@@ -264,14 +264,14 @@ def test_uneven_gaps_draw_each_gap_on_its_own_and_the_poses_follow(tmp_path):
         for o, src in zip(offsets, s["srcs"], strict=True):
             assert torch.equal(src, load_image(ds.root / "seq" / f"{5 + o:06d}.png"))
         assert _warp_error(s) < 0.01
-    gaps = {(a - b, b - c) for a, b, c in (o[:2] + (0,) for o in seen)}  # the left side's
-    assert gaps == {(-1, -1), (-1, -2), (-2, -1), (-2, -2)}
+    left_gaps = {(o[1] - o[0], -o[1]) for o in seen}  # outer and inner gap, left of t
+    assert left_gaps == {(1, 1), (1, 2), (2, 1), (2, 2)}
     assert all(o[0] < o[1] < 0 < o[2] < o[3] for o in seen)  # time order kept
     assert (-2, -1, 1, 3) in seen and (-3, -1, 1, 2) in seen  # sides drawn apart
     # near the sequence's start a side with no room keeps its even gaps
     edge = [tuple(round(-float(z) / 0.4) for z in ds[0]["gt_T_src_from_tgt"][:, 2, 3])
             for _ in range(20)]
-    assert all(o[:2] in {(-2, -1)} for o in edge)  # target frame 2: 2 frames of room
+    assert all(o[:2] == (-2, -1) for o in edge)  # target frame 2: 2 frames of room
     # probability 0 leaves every snippet even, and the draws of the other augmentations
     even = SnippetDataset(ds.root, height=H, width=W, snippet_length=5,
                           augment=AugmentConfig(gap_jitter=0.0))
