@@ -249,6 +249,11 @@ def test_temporal_augmentation_gaps_and_order_keep_the_warp_aligned(tmp_path):
     assert gaps == {1, 2}
 
 
+def _offsets(sample) -> tuple[int, ...]:
+    """The sources' frame offsets, read from their poses (make_prepared: 0.4 m a frame)."""
+    return tuple(round(-float(z) / 0.4) for z in sample["gt_T_src_from_tgt"][:, 2, 3])
+
+
 def test_uneven_gaps_draw_each_gap_on_its_own_and_the_poses_follow(tmp_path):
     """gap_jitter: every gap of a 5-frame snippet is 1 or 2 frames, drawn on its own (so
     uneven snippets come up), the sources are those frames and their poses warp them."""
@@ -259,7 +264,7 @@ def test_uneven_gaps_draw_each_gap_on_its_own_and_the_poses_follow(tmp_path):
     seen = set()
     for _ in range(40):
         s = ds[3]  # target frame 5: up to 4 frames on either side fit in the 11
-        offsets = tuple(round(-float(z) / 0.4) for z in s["gt_T_src_from_tgt"][:, 2, 3])
+        offsets = _offsets(s)
         seen.add(offsets)
         for o, src in zip(offsets, s["srcs"], strict=True):
             assert torch.equal(src, load_image(ds.root / "seq" / f"{5 + o:06d}.png"))
@@ -269,15 +274,13 @@ def test_uneven_gaps_draw_each_gap_on_its_own_and_the_poses_follow(tmp_path):
     assert all(o[0] < o[1] < 0 < o[2] < o[3] for o in seen)  # time order kept
     assert (-2, -1, 1, 3) in seen and (-3, -1, 1, 2) in seen  # sides drawn apart
     # near the sequence's start a side with no room keeps its even gaps
-    edge = [tuple(round(-float(z) / 0.4) for z in ds[0]["gt_T_src_from_tgt"][:, 2, 3])
-            for _ in range(20)]
+    edge = [_offsets(ds[0]) for _ in range(20)]
     assert all(o[:2] == (-2, -1) for o in edge)  # target frame 2: 2 frames of room
-    # probability 0 leaves every snippet even, and the draws of the other augmentations
+    # probability 0 leaves every snippet even
     even = SnippetDataset(ds.root, height=H, width=W, snippet_length=5,
                           augment=AugmentConfig(gap_jitter=0.0))
     torch.manual_seed(1)
-    assert {tuple(round(-float(z) / 0.4) for z in even[3]["gt_T_src_from_tgt"][:, 2, 3])
-            for _ in range(10)} == {(-2, -1, 1, 2)}
+    assert {_offsets(even[3]) for _ in range(10)} == {(-2, -1, 1, 2)}
 
 
 @pytest.mark.parametrize("probability", [0.0, 0.25, 1.0])
