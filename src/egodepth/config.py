@@ -42,6 +42,12 @@ class ModelConfig:
     pose_translation_scale: float = 0.01
     pose_rotation_scale: float = 0.01
     pose_zero_init: bool = False  # PoseNet's pose head starts at zero: every pose the identity
+    # where DispNet's disparity starts, as a fraction of its range: the heads' bias is
+    # logit(level), so disp = alpha level + beta at zero features. None: zero biases
+    # (SfMLearner), the sigmoid's middle, 1/2. Under loss.normalize_depth no loss term sees
+    # the level, and it stays about where it starts: the paper presets at 64x208 end 1200
+    # steps at 0.46-0.50 with the nearest pixels (~2x the mean) at the cap
+    disp_init_level: float | None = None
     pose_batch_norm: bool = False  # BatchNorm in PoseNet's encoder (SfMLearner has none)
     # subtract PoseNet's answer to the snippet with every source replaced by the target (the
     # identity's input): none (SfMLearner) | rotation | all. On a new drive PoseNet adds a
@@ -153,6 +159,11 @@ class LossConfig:
     # so a level of 1/4 leaves them room below the cap and 1/2 does not
     disparity_anchor: float = 0.0
     disparity_anchor_level: float = 0.5
+    # which mean the anchor holds: arithmetic (the mean disparity; its gradient moves every
+    # disparity by the same amount, the far ones most relative to their size) | geometric
+    # (exp of the mean log disparity; its gradient scales every disparity by the same
+    # factor, which under normalize_depth no other term sees: it moves the level only)
+    disparity_anchor_mean: str = "arithmetic"
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
     # exactly as a turn does, and a PoseNet can take one for the other)
@@ -325,6 +336,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("variant", lambda v: v in VARIANTS, f"one of {', '.join(VARIANTS)}"),
     ("model.rotation", lambda v: v in ROTATIONS, f"one of {', '.join(ROTATIONS)}"),
     ("model.width", _above(0), "a number > 0"),
+    ("model.disp_init_level", lambda v: v is None or (_finite(v) and 0 < v < 1),
+     "a number in (0, 1) or null"),
     ("model.pose_width", lambda v: v is None or _above(0)(v), "a number > 0 or null"),
     ("model.pose_translation_scale", _above(0), "a number > 0"),
     ("model.pose_rotation_scale", _above(0), "a number > 0"),
@@ -358,6 +371,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.turn_consistency_deg", _within(0, 10), "degrees a frame in [0, 10]"),
     ("loss.mirror_consistency", _at_least(0), "a number >= 0"),
     ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
+    ("loss.disparity_anchor_mean", lambda v: v in ("arithmetic", "geometric"),
+     "arithmetic or geometric"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),

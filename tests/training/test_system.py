@@ -372,6 +372,32 @@ def test_disparity_anchor_is_zero_in_the_sigmoids_middle_and_grows_towards_the_c
     assert float(at_mid.terms["disparity_anchor"]) == pytest.approx(4 * math.log(5.01 / 2.51) ** 2)
 
 
+def test_geometric_anchor_moves_the_level_only():
+    """loss.disparity_anchor_mean: on a map of disparities 1 and 4 the arithmetic anchor holds
+    the mean 2.5 and the geometric one exp(mean log) = 2. Per unit of log disparity the
+    geometric anchor's gradient is the same at every pixel (it scales the map, which
+    normalize_depth does not see); the arithmetic one's grows with the disparity."""
+    cfg = Config(variant="baseline")
+    cfg.loss.disparity_anchor = 1.0
+    cfg.loss.disparity_anchor_level = 0.25  # 0.01 + 10 / 4 = 2.51
+    disp = FixedDisp(1.0)
+    disp.alpha, disp.beta = 10.0, 0.01
+    log_d = torch.tensor([0.0, math.log(4.0)]).repeat(2, 1, 4, 8).requires_grad_()
+    value, grad = {}, {}
+    for mean in ("arithmetic", "geometric"):
+        cfg.loss.disparity_anchor_mean = mean
+        system = DepthPoseSystem(disp, FixedPose(TRUE_POSES), cfg)
+        term = system._disparity_anchor([log_d.exp()])
+        value[mean] = term.item()
+        grad[mean] = torch.autograd.grad(term, log_d)[0]
+    assert value["arithmetic"] == pytest.approx(math.log(2.5 / 2.51) ** 2)
+    assert value["geometric"] == pytest.approx(math.log(2.0 / 2.51) ** 2)
+    g = grad["geometric"]
+    assert torch.allclose(g, g.flatten()[0].expand_as(g)) and float(g.flatten()[0]) < 0
+    a = grad["arithmetic"][..., 1] / grad["arithmetic"][..., 0]
+    assert torch.allclose(a, torch.full_like(a, 4.0))
+
+
 def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
     """The batched turn is the dataset's `rotate_sources`, and both are the view of a camera
     turned by that yaw, rendered exactly (the plane: exact ray-plane intersection)."""

@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 
 
 def build_disp_net(cfg: Config) -> DispNet:
-    return DispNet(width=cfg.model.width, attention=cfg.uses_attention)
+    return DispNet(width=cfg.model.width, attention=cfg.uses_attention,
+                   init_level=cfg.model.disp_init_level)
 
 
 def build_pose_net(cfg: Config) -> PoseNet:

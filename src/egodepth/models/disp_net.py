@@ -26,6 +26,7 @@ Which alpha masks the photometric loss at each disparity scale (`DispOutput.alph
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -84,7 +85,7 @@ class DispNet(nn.Module):
     """img [B,3,H,W] in [0,1], any H, W >= 1 -> DispOutput."""
 
     def __init__(self, *, width: float = 1.0, attention: bool = False,
-                 alpha: float = 10.0, beta: float = 0.01):
+                 alpha: float = 10.0, beta: float = 0.01, init_level: float | None = None):
         super().__init__()
         if width <= 0:
             raise ValueError(f"width: expected > 0, got {width}")
@@ -120,6 +121,11 @@ class DispNet(nn.Module):
         else:
             self.gates = None
         init_weights(self)
+        if init_level is not None:
+            if not 0 < init_level < 1:
+                raise ValueError(f"init_level: expected a number in (0, 1), got {init_level}")
+            for head in self.predict_disp:
+                nn.init.constant_(head.bias, math.log(init_level / (1 - init_level)))
 
     def forward(self, img: Tensor) -> DispOutput:
         check_image(img, "img")

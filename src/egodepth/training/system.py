@@ -210,11 +210,15 @@ class DepthPoseSystem(nn.Module):
 
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
         """(log mean disparity - log of the anchor level)^2, averaged over images and
-        summed over scales. With loss.normalize_depth every other term ignores the disparity's
-        overall level, so this moves only that level, away from the cap where DispNet's
-        sigmoid has no gradient left."""
+        summed over scales; the mean arithmetic or geometric (loss.disparity_anchor_mean).
+        With loss.normalize_depth every other term ignores the disparity's overall level;
+        the anchor holds it away from the cap, where DispNet's sigmoid has no gradient left."""
         level = self.disp_net.beta + self.disp_net.alpha * self.cfg.loss.disparity_anchor_level
-        return sum(((d.mean((1, 2, 3)).log() - math.log(level)) ** 2).mean() for d in disps)
+        if self.cfg.loss.disparity_anchor_mean == "geometric":
+            log_means = [d.log().mean((1, 2, 3)) for d in disps]
+        else:
+            log_means = [d.mean((1, 2, 3)).log() for d in disps]
+        return sum(((m - math.log(level)) ** 2).mean() for m in log_means)
 
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
