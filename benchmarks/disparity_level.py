@@ -1,0 +1,68 @@
+"""Where a checkpoint's disparity level sits in DispNet's sigmoid (docs/learning.md, section 34)
+
+  .venv/bin/python benchmarks/disparity_level.py CHECKPOINT IMAGE_DIR [--every 10]
+  .venv/bin/python benchmarks/disparity_level.py --fresh PRESET IMAGE_DIR [--seed 0] [key=value]
+
+DispNet's disparity is alpha sigmoid + beta (10 and 0.01). Under loss.normalize_depth no
+loss term sees the map's overall level, so where it sits is the network's start and drift,
+and the nearest pixels of a scene, at about twice the mean, reach the cap first. Runs the
+checkpoint's DispNet, at its own input size, on every --every-th PNG of IMAGE_DIR (a held-out
+drive's image_02/data) and prints JSON: the sigmoid's mean (disp - beta) / alpha and that of
+the geometric mean, the largest disparity of each image over its mean, and the fraction of
+pixels within 1 % of the cap (eval-depth's collapse detector). With --fresh the first
+argument is a preset, and its DispNet is scored as training would start it (seed --seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from egodepth.config import load_config, preset_path
+from egodepth.evaluation.motion import cap_fraction
+from egodepth.inference import load_image, load_networks, predict
+from egodepth.models import build_disp_net
+
+
+def level(disp: torch.Tensor, alpha: float, beta: float) -> dict:
+    """disp [B,1,H,W] -> the level figures, averaged over the images."""
+    mean = disp.mean((1, 2, 3))
+    geometric = disp.log().mean((1, 2, 3)).exp()
+    return {
+        "sigmoid_mean": round(float(((mean - beta) / alpha).mean()), 3),
+        "sigmoid_of_geometric_mean": round(float(((geometric - beta) / alpha).mean()), 3),
+        "largest_over_mean": round(float((disp.amax((1, 2, 3)) / mean).mean()), 2),
+        "at_cap": round(cap_fraction(disp.numpy(), alpha + beta), 4),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint", help="a checkpoint, or with --fresh a preset")
+    ap.add_argument("images", type=Path)
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("overrides", nargs="*", metavar="key=value")
+    a = ap.parse_intermixed_args()
+    if a.fresh:
+        cfg = load_config(preset_path(a.checkpoint), a.overrides)
+        torch.manual_seed(a.seed)
+        disp_net = build_disp_net(cfg).eval()
+    else:
+        disp_net, _, cfg = load_networks(a.checkpoint)
+    paths = sorted(a.images.glob("*.png"))[:: a.every]
+    if not paths:
+        raise SystemExit(f"{a.images}: no PNG frames")
+    images = torch.stack([load_image(p, cfg.data.height, cfg.data.width)[0] for p in paths])
+    with torch.no_grad():
+        depth, _ = predict(disp_net, images)
+    out = level(1.0 / depth, disp_net.alpha, disp_net.beta)
+    print(json.dumps({"frames": len(paths), **out}))
+
+
+if __name__ == "__main__":
+    main()
