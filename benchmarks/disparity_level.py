@@ -7,9 +7,10 @@ DispNet's disparity is alpha sigmoid + beta (10 and 0.01). Under loss.normalize_
 loss term sees the map's overall level, so where it sits is the network's start and drift,
 and the nearest pixels of a scene, at about twice the mean, reach the cap first. Runs the
 checkpoint's DispNet, at its own input size, on every --every-th PNG of IMAGE_DIR (a held-out
-drive's image_02/data) and prints JSON: the sigmoid's mean (disp - beta) / alpha and that of
-the geometric mean, the largest disparity of each image over its mean, and the fraction of
-pixels within 1 % of the cap (eval-depth's collapse detector). With --fresh the first
+drive's image_02/data) and prints JSON: the sigmoid's value of the mean disparity and of
+the geometric mean (DispNet's activation inverted: (disp - beta) / alpha if linear), the
+largest disparity of each image over its mean, and the fraction of pixels within 1 % of
+the cap (eval-depth's collapse detector). With --fresh the first
 argument is a preset, and its DispNet is scored as training would start it (seed --seed).
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 import torch
@@ -27,13 +29,19 @@ from egodepth.inference import load_image, load_networks, predict
 from egodepth.models import build_disp_net
 
 
-def level(disp: torch.Tensor, alpha: float, beta: float) -> dict:
-    """disp [B,1,H,W] -> the level figures, averaged over the images."""
+def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "linear") -> dict:
+    """disp [B,1,H,W] -> the level figures, averaged over the images; the sigmoid's value of
+    a disparity inverts DispNet's activation (linear or log)."""
+    def sigmoid_of(d: torch.Tensor) -> float:
+        if activation == "log":
+            return float((torch.log(d / beta) / math.log((alpha + beta) / beta)).mean())
+        return float(((d - beta) / alpha).mean())
+
     mean = disp.mean((1, 2, 3))
     geometric = disp.log().mean((1, 2, 3)).exp()
     return {
-        "sigmoid_mean": round(float(((mean - beta) / alpha).mean()), 3),
-        "sigmoid_of_geometric_mean": round(float(((geometric - beta) / alpha).mean()), 3),
+        "sigmoid_mean": round(sigmoid_of(mean), 3),
+        "sigmoid_of_geometric_mean": round(sigmoid_of(geometric), 3),
         "largest_over_mean": round(float((disp.amax((1, 2, 3)) / mean).mean()), 2),
         "at_cap": round(cap_fraction(disp.numpy(), alpha + beta), 4),
     }
@@ -60,7 +68,7 @@ def main() -> None:
     images = torch.stack([load_image(p, cfg.data.height, cfg.data.width)[0] for p in paths])
     with torch.no_grad():
         depth, _ = predict(disp_net, images)
-    out = level(1.0 / depth, disp_net.alpha, disp_net.beta)
+    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation)
     print(json.dumps({"frames": len(paths), **out}))
 
 

@@ -48,6 +48,9 @@ class ModelConfig:
     # the level, and it stays about where it starts: the paper presets at 64x208 end 1200
     # steps at 0.46-0.50 with the nearest pixels (~2x the mean) at the cap
     disp_init_level: float | None = None
+    # DispNet's map from sigmoid to disparity: linear (SfMLearner: 10 s + 0.01) | log
+    # (0.01 x 1001^s: the same range, a disparity ratio the same step in s at any level)
+    disp_activation: str = "linear"
     pose_batch_norm: bool = False  # BatchNorm in PoseNet's encoder (SfMLearner has none)
     # subtract PoseNet's answer to the snippet with every source replaced by the target (the
     # identity's input): none (SfMLearner) | rotation | all. On a new drive PoseNet adds a
@@ -338,6 +341,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.width", _above(0), "a number > 0"),
     ("model.disp_init_level", lambda v: v is None or (_finite(v) and 0 < v < 1),
      "a number in (0, 1) or null"),
+    ("model.disp_activation", lambda v: v in ("linear", "log"), "linear or log"),
     ("model.pose_width", lambda v: v is None or _above(0)(v), "a number > 0 or null"),
     ("model.pose_translation_scale", _above(0), "a number > 0"),
     ("model.pose_rotation_scale", _above(0), "a number > 0"),

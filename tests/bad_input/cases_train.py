@@ -124,6 +124,7 @@ CASES: list[Case] = [
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),
     Case("train-override-anchor-mean-unknown", _with_override("loss.disparity_anchor_mean=median")),
     Case("train-override-disp-init-level-0", _with_override("model.disp_init_level=0")),
+    Case("train-override-disp-activation-unknown", _with_override("model.disp_activation=exp")),
     Case("train-override-multiscale-unknown", _with_override("loss.multiscale=full")),
     Case("train-override-lateral-negative", _with_override("loss.lateral_weight=-1")),
     Case("train-override-zero-reference-unknown",

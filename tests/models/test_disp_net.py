@@ -99,6 +99,21 @@ def test_init_level_sets_where_the_disparity_starts():
         DispNet(width=0.25, init_level=1.0)
 
 
+def test_log_activation_spans_the_same_range_geometrically():
+    """model.disp_activation=log: sigmoid 0, 1/2 and 1 give beta, sqrt(beta (alpha + beta))
+    and alpha + beta, and a disparity ratio is the same step of the sigmoid at any level."""
+    net = DispNet(width=0.25, activation="log")
+    s = torch.tensor([0.0, 0.5, 1.0, 0.2, 0.3, 0.7, 0.8])
+    d = net._disparity(s)
+    assert torch.allclose(d[:3], torch.tensor([0.01, math.sqrt(0.01 * 10.01), 10.01]))
+    assert torch.allclose(d[4] / d[3], d[6] / d[5])
+    torch.manual_seed(0)
+    out = net(torch.rand(1, 3, 64, 208))
+    assert all(x.min() >= 0.01 and x.max() <= 10.01 for x in out.disps)
+    with pytest.raises(ValueError, match="activation"):
+        DispNet(width=0.25, activation="exp")
+
+
 def test_builder_maps_the_init_level():
     cfg = Config(variant="baseline")
     cfg.model.width = 0.25

@@ -19,7 +19,8 @@ if TYPE_CHECKING:
 
 def build_disp_net(cfg: Config) -> DispNet:
     return DispNet(width=cfg.model.width, attention=cfg.uses_attention,
-                   init_level=cfg.model.disp_init_level)
+                   init_level=cfg.model.disp_init_level,
+                   activation=cfg.model.disp_activation)
 
 
 def build_pose_net(cfg: Config) -> PoseNet:

@@ -85,8 +85,12 @@ class DispNet(nn.Module):
     """img [B,3,H,W] in [0,1], any H, W >= 1 -> DispOutput."""
 
     def __init__(self, *, width: float = 1.0, attention: bool = False,
-                 alpha: float = 10.0, beta: float = 0.01, init_level: float | None = None):
+                 alpha: float = 10.0, beta: float = 0.01, init_level: float | None = None,
+                 activation: str = "linear"):
         super().__init__()
+        if activation not in ("linear", "log"):
+            raise ValueError(f"activation: expected linear or log, got {activation!r}")
+        self.activation = activation
         if width <= 0:
             raise ValueError(f"width: expected > 0, got {width}")
         self.width = width
@@ -127,6 +131,15 @@ class DispNet(nn.Module):
             for head in self.predict_disp:
                 nn.init.constant_(head.bias, math.log(init_level / (1 - init_level)))
 
+    def _disparity(self, s: Tensor) -> Tensor:
+        """Sigmoid s in [0, 1] -> disparity in [beta, alpha + beta]: linearly (SfMLearner), or
+        geometrically (log): beta ((alpha + beta) / beta)^s, where a ratio of disparities is a
+        step in s the same size at any level, so the nearest pixels of a map whose level sits
+        at the sigmoid's middle are nowhere near the cap."""
+        if self.activation == "log":
+            return self.beta * ((self.alpha + self.beta) / self.beta) ** s
+        return self.alpha * s + self.beta
+
     def forward(self, img: Tensor) -> DispOutput:
         check_image(img, "img")
         x = normalize_image(img)
@@ -156,5 +169,5 @@ class DispNet(nn.Module):
             h = self.iconvs[j](torch.cat(parts, 1))
             if j >= 3:
                 head = self.predict_disp[j - 3]
-                disps.append(self.alpha * torch.sigmoid(head(h)) + self.beta)
+                disps.append(self._disparity(torch.sigmoid(head(h))))
         return DispOutput(disps=disps[::-1], attention=alphas[::-1])
