@@ -44,9 +44,11 @@ class ModelConfig:
     pose_zero_init: bool = False  # PoseNet's pose head starts at zero: every pose the identity
     # where DispNet's disparity starts, as a fraction of its range: the heads' bias is
     # logit(level), so disp = alpha level + beta at zero features. None: zero biases
-    # (SfMLearner), the sigmoid's middle, 1/2. Under loss.normalize_depth no loss term sees
-    # the level, and it stays about where it starts: the paper presets at 64x208 end 1200
-    # steps at 0.46-0.50 with the nearest pixels (~2x the mean) at the cap
+    # (SfMLearner), about the sigmoid's middle. Under loss.normalize_depth no loss term sees
+    # the level: the paper presets at 64x208 end 1200 steps where they start, at 0.46-0.50,
+    # with the nearest pixels (~2x the mean) at the cap. Started at 1/4 alone the level
+    # drifts back up (0.43 by step 1200); with the anchor it spares the anchor's first pull
+    # (docs/learning.md section 34). Off in every preset
     disp_init_level: float | None = None
     # DispNet's map from sigmoid to disparity: linear (SfMLearner: 10 s + 0.01) | log
     # (0.01 x 1001^s: the same range, a disparity ratio the same step in s at any level)
@@ -165,7 +167,9 @@ class LossConfig:
     # which mean the anchor holds: arithmetic (the mean disparity; its gradient moves every
     # disparity by the same amount, the far ones most relative to their size) | geometric
     # (exp of the mean log disparity; its gradient scales every disparity by the same
-    # factor, which under normalize_depth no other term sees: it moves the level only)
+    # factor, which under normalize_depth no other term sees: it moves the level only).
+    # Measured on the baseline preset at 64x208, three seeds: the same cost as arithmetic
+    # (AbsRel 0.256 against 0.264; 0.228 without an anchor; docs/learning.md section 34)
     disparity_anchor_mean: str = "arithmetic"
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
