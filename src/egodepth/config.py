@@ -53,7 +53,8 @@ class ModelConfig:
     # DispNet's map from sigmoid to disparity: linear (SfMLearner: 10 s + 0.01) | log
     # (0.01 x 1001^s: the same range, a disparity ratio the same step in s at any level).
     # log on the baseline preset at 64x208: a flat depth on two seeds of two (AbsRel 0.438,
-    # constant depth's; docs/learning.md section 34). The anchor's level stays linear
+    # constant depth's; docs/learning.md section 34). disparity_anchor_level stays a
+    # fraction of the linear range
     disp_activation: str = "linear"
     pose_batch_norm: bool = False  # BatchNorm in PoseNet's encoder (SfMLearner has none)
     # subtract PoseNet's answer to the snippet with every source replaced by the target (the
