@@ -10,8 +10,8 @@ checkpoint's DispNet, at its own input size, on every --every-th PNG of IMAGE_DI
 drive's image_02/data) and prints JSON: the sigmoid's value of the mean disparity and of
 the geometric mean (DispNet's activation inverted: (disp - beta) / alpha if linear), the
 largest disparity of each image over its mean, and the fraction of pixels within 1 % of
-the cap (eval-depth's collapse detector). With --fresh the first
-argument is a preset, and its DispNet is scored as training would start it (seed --seed).
+the cap (eval-depth's collapse detector). With --fresh the first argument is a preset, and
+its DispNet is scored as training would start it (seed --seed).
 """
 
 from __future__ import annotations
