@@ -174,6 +174,14 @@ class LossConfig:
     # Measured on the baseline preset at 64x208, three seeds: the same cost as arithmetic
     # (AbsRel 0.256 against 0.264; 0.228 without an anchor; docs/learning.md section 34)
     disparity_anchor_mean: str = "arithmetic"
+    # weight of a one-sided anchor: relu(log q - log ceiling)^2 per image, q the image's
+    # disparity_ceiling_quantile disparity, ceiling beta + disparity_ceiling_level * alpha;
+    # its gradient scales the whole map (through the geometric mean, as the geometric
+    # anchor's does) and only while the nearest pixels near the cap, so a level with room
+    # is left where it is (the anchors hold it everywhere, and cost the peer comparison)
+    disparity_ceiling: float = 0.0
+    disparity_ceiling_level: float = 0.9
+    disparity_ceiling_quantile: float = 0.99
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
     # exactly as a turn does, and a PoseNet can take one for the other)
@@ -384,6 +392,9 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.disparity_anchor_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("loss.disparity_anchor_mean", lambda v: v in ("arithmetic", "geometric"),
      "arithmetic or geometric"),
+    ("loss.disparity_ceiling", _at_least(0), "a number >= 0"),
+    ("loss.disparity_ceiling_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
+    ("loss.disparity_ceiling_quantile", _within(0, 1), "a number in [0, 1]"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),

@@ -398,6 +398,32 @@ def test_geometric_anchor_moves_the_level_only():
     assert torch.allclose(a, torch.full_like(a, 4.0))
 
 
+def test_disparity_ceiling_acts_only_near_the_cap_and_scales_the_whole_map():
+    """loss.disparity_ceiling: an image whose top pixels are under the ceiling feels nothing;
+    one whose top pixels are over it gets (log top - log ceiling)^2 and a gradient that is
+    the same at every pixel per unit of log disparity (it scales the map), pointing down."""
+    cfg = Config(variant="baseline")
+    cfg.loss.disparity_ceiling = 1.0
+    cfg.loss.disparity_ceiling_level = 0.5  # 0.01 + 10 / 2 = 5.01
+    cfg.loss.disparity_ceiling_quantile = 1.0  # the largest pixel
+    disp = FixedDisp(1.0)
+    disp.alpha, disp.beta = 10.0, 0.01
+    system = DepthPoseSystem(disp, FixedPose(TRUE_POSES), cfg)
+    ratios = torch.tensor([1.0, 2.0]).repeat(1, 1, 4, 8)  # half the pixels 2x the others
+    room = (2.0 * ratios).log().requires_grad_()  # top 4 < 5.01
+    over = torch.cat([(2.0 * ratios), (4.0 * ratios)]).log().requires_grad_()  # top 4 and 8
+    term = system._disparity_ceiling([room.exp()])
+    assert term.item() == 0.0
+    assert float(torch.autograd.grad(term, room)[0].abs().max()) == 0.0
+    term = system._disparity_ceiling([over.exp()])
+    assert term.item() == pytest.approx(math.log(8.0 / 5.01) ** 2 / 2)
+    g = torch.autograd.grad(term, over)[0]
+    assert float(g[0].abs().max()) == 0.0  # the first image has room
+    assert torch.allclose(g[1], g[1].flatten()[0].expand_as(g[1])) and float(g[1, 0, 0, 0]) > 0
+    assert "disparity_ceiling" not in DepthPoseSystem(
+        disp, FixedPose(TRUE_POSES), Config(variant="baseline"))(plane_scene()).terms
+
+
 def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
     """The batched turn is the dataset's `rotate_sources`, and both are the view of a camera
     turned by that yaw, rendered exactly (the plane: exact ray-plane intersection)."""

@@ -20,7 +20,8 @@ SfMLearner does:
 - L_bf (eq. BF, bf variants): PoseNet run a second time with the roles swapped, see
   `DepthPoseSystem.backward_poses`.
 - Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
-  loss.normalize_depth), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
+  loss.normalize_depth), loss.disparity_ceiling (the same level, held only where a scene's
+  nearest pixels near the cap), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
   loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources) and
   loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
 
@@ -220,6 +221,24 @@ class DepthPoseSystem(nn.Module):
             log_means = [d.mean((1, 2, 3)).log() for d in disps]
         return sum(((m - math.log(level)) ** 2).mean() for m in log_means)
 
+    def _disparity_ceiling(self, disps: list[Tensor]) -> Tensor:
+        """A one-sided anchor: relu(log q - log ceiling)^2 per image, q its
+        loss.disparity_ceiling_quantile disparity and ceiling beta + level * alpha; averaged
+        over images, summed over scales. Its value is the top pixels' excess but its gradient
+        goes through the geometric mean only (q / geometric mean is detached), so it scales
+        the whole map, which normalize_depth does not see, and only while the nearest pixels
+        have no room left: an image with room feels nothing."""
+        lw = self.cfg.loss
+        ceiling = self.disp_net.beta + self.disp_net.alpha * lw.disparity_ceiling_level
+        total = disps[0].new_zeros(())
+        for d in disps:
+            log_d = d.flatten(1).log()
+            level = log_d.mean(1)
+            top = torch.quantile(log_d.detach(), lw.disparity_ceiling_quantile, dim=1)
+            excess = level + (top - level.detach()) - math.log(ceiling)
+            total = total + F.relu(excess).pow(2).mean()
+        return total
+
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
         if lw.smooth_normalize:
@@ -353,6 +372,9 @@ class DepthPoseSystem(nn.Module):
             if lw.disparity_anchor > 0:
                 terms["disparity_anchor"] = self._disparity_anchor(disps)
                 total = total + lw.disparity_anchor * terms["disparity_anchor"]
+            if lw.disparity_ceiling > 0:
+                terms["disparity_ceiling"] = self._disparity_ceiling(disps)
+                total = total + lw.disparity_ceiling * terms["disparity_ceiling"]
             if lw.lateral_weight > 0:
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
