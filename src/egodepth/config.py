@@ -178,7 +178,11 @@ class LossConfig:
     # disparity_ceiling_quantile disparity, ceiling beta + disparity_ceiling_level * alpha;
     # its gradient scales the whole map (through the geometric mean, as the geometric
     # anchor's does) and only while the nearest pixels near the cap, so a level with room
-    # is left where it is (the anchors hold it everywhere, and cost the peer comparison)
+    # is left where it is. Measured (docs/learning.md section 35): at 128x416 (0.9) no
+    # pixel at the cap through step 3000; at 64x208 the training images' top pixels still
+    # bring the level down (to 0.25-0.37 at 0.9, 0.33-0.42 at 0.97) and the baseline
+    # preset's pose costs as with the anchors (five seeds: ATE 0.0371 at 0.9, 0.0351 at
+    # 0.97, 0.0333 without). Off in every preset
     disparity_ceiling: float = 0.0
     disparity_ceiling_level: float = 0.9
     disparity_ceiling_quantile: float = 0.99
