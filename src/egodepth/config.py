@@ -182,7 +182,9 @@ class LossConfig:
     # pixel at the cap through step 3000; at 64x208 the training images' top pixels still
     # bring the level down (to 0.25-0.37 at 0.9, 0.33-0.42 at 0.97) and the baseline
     # preset's pose costs as with the anchors (five seeds: ATE 0.0371 at 0.9, 0.0351 at
-    # 0.97, 0.0333 without). Off in every preset
+    # 0.97, 0.0333 without). With the extra turn in place of flip and scale-crop it costs
+    # about nothing (seeds 0-3: ATE 0.0285 with it at 0.97, 0.0281 without; five seeds
+    # 0.0275, section 36), so the paper presets carry it, 1.0 at 0.97
     disparity_ceiling: float = 0.0
     disparity_ceiling_level: float = 0.9
     disparity_ceiling_quantile: float = 0.99

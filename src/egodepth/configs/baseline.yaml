@@ -19,11 +19,29 @@ loss:
   bf_weight: 0.1
   ssim_weight: 0.0
   num_scales: 4
+  # Not the paper's either (it leaves the level of the disparity open): under normalize_depth
+  # that level is free, and at 128x416 it drifts until the nearest road rows sit at the cap
+  # (4.3 % of the pixels by step 3000). A hinge on each image's 99th-percentile disparity
+  # over 0.97 of the range scales the map down only then (docs/learning.md sections 35-36)
+  disparity_ceiling: 1.0
+  disparity_ceiling_level: 0.97
 data:
   height: 128
   width: 416
   snippet_length: 3
   num_workers: 4
+  # The paper names no augmentation; SfMLearner's flip and scale-crop let PoseNet recall the
+  # training drives' turns instead of measuring them (docs/learning.md section 6). Instead
+  # each source is re-rendered as if the camera had turned at up to 1.5 deg a frame more
+  # (exact for any depth). With the ceiling, at 64x208 over five seeds: AbsRel 0.222 ->
+  # 0.212, snippet ATE 0.0333 -> 0.0275 (SfmLearner-Pytorch 0.277 / 0.041); at 128x416 no
+  # pixel at the cap through step 3000, but a yaw bias without the flip (section 36).
+  # SfMLearner's: data.augment.flip=true data.augment.scale_crop=true
+  # data.augment.yaw_rate_deg=0 loss.disparity_ceiling=0
+  augment:
+    flip: false
+    scale_crop: false
+    yaw_rate_deg: 1.5
 optim:
   lr: 2.0e-4
   beta1: 0.9
