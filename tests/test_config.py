@@ -72,6 +72,7 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "optim.lr=nan",
         "optim.lr=inf",
         "optim.beta2=1",
+        "optim.grad_clip=-1",
         "model.width=0",
         "model.pose_width=0",
         "model.pose_rotation_scale=-0.2",

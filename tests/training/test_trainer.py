@@ -97,7 +97,7 @@ def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
         assert tag in events["images"], tag
     assert mask in events["images"]
     terms = ["photometric", "smoothness", "mask_reg"] + (["bf"] if cfg.uses_bf else [])
-    for tag in ["total", "lr", "samples_per_s", *terms]:
+    for tag in ["total", "lr", "samples_per_s", "grad_norm_disp", "grad_norm_pose", *terms]:
         assert f"train/{tag}" in events["scalars"], tag
     assert "val/abs_rel" in events["scalars"]
     assert "val/gain_yaw" in events["scalars"] and "val/disp_at_cap" in events["scalars"]
@@ -258,6 +258,32 @@ def test_interrupt_and_resume_equals_an_uninterrupted_run(
     pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
     assert {"disp_net", "pose_net", "optimizer", "scheduler", "rng"} <= pa.keys()
     assert _differences(pa, pb) == []
+
+
+@pytest.mark.parametrize("clip", [0.0, 1e-3])
+def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monkeypatch, clip):
+    # what the optimizer steps with: each network's gradient at most optim.grad_clip (the
+    # two apart), untouched with 0; the norms reported are those before the clip
+    seen = []
+    clip_gradients = trainer._Trainer._clip_gradients
+
+    def record(self):
+        before = {k: float(v) for k, v in clip_gradients(self).items()}
+        after = {k: float(torch.stack([p.grad.norm() for p in net.parameters()
+                                       if p.grad is not None]).norm())
+                 for k, net in (("disp", self.disp_net), ("pose", self.pose_net))}
+        seen.append((before, after))
+        return before
+
+    monkeypatch.setattr(trainer._Trainer, "_clip_gradients", record)
+    train(tiny_config("bf", "train.max_steps=2", f"optim.grad_clip={clip}"), tmp_path,
+          progress=False)
+    assert len(seen) == 2
+    for before, after in seen:
+        for net in ("disp", "pose"):
+            assert before[net] > 1e-2, net  # so that 1e-3 has something to clip
+            expected = before[net] if clip == 0 else clip
+            assert after[net] == pytest.approx(expected, rel=1e-4), net
 
 
 def test_weight_average_is_what_the_checkpoint_holds(fake_data, tmp_path):

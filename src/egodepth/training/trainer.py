@@ -342,6 +342,7 @@ class _Trainer:
         seed_everything(cfg.train.seed)  # identical initial weights on every rank
         self.system, self.disp_net, self.pose_net = build_system(cfg)
         self.system.to(device)
+        self.grad_norms: dict[str, Tensor] = {}  # the last step's, before clipping
         self.train_ds, self.val_ds = build_datasets(cfg)
         self.sampler = EpochBatchSampler(
             len(self.train_ds),
@@ -726,6 +727,9 @@ class _Trainer:
                             self.writer.add_scalar("train/total", loss, self.step)
                             for k, v in out.terms.items():
                                 self.writer.add_scalar(f"train/{k}", float(v.detach()), self.step)
+                            for k, v in self.grad_norms.items():
+                                self.writer.add_scalar(f"train/grad_norm_{k}", float(v),
+                                                       self.step)
                             lr = self.optimizer.param_groups[0]["lr"]
                             self.writer.add_scalar("train/lr", lr, self.step)
                             self.writer.add_scalar("train/samples_per_s", sps, self.step)
@@ -762,6 +766,19 @@ class _Trainer:
             stopped_by=stopped_by,
         )
 
+    def _clip_gradients(self) -> dict[str, Tensor]:
+        """Each network's gradient norm before optim.grad_clip (logged as train/grad_norm_*),
+        each clipped apart: PoseNet's gradient is usually several times DispNet's, so one
+        norm for both would let a spike in DispNet's through."""
+        clip = self.cfg.optim.grad_clip
+        norms = {}
+        for name, net in (("disp", self.disp_net), ("pose", self.pose_net)):
+            params = [p for p in net.parameters() if p.grad is not None]
+            if params:
+                norms[name] = torch.nn.utils.clip_grad_norm_(
+                    params, clip if clip > 0 else math.inf)
+        return norms  # tensors: read only when logged, no device sync every step
+
     def _train_step(self, batch, stop: _StopSignals, t0: float):
         """One optimizer step on `batch`: (out, loss, why to stop after it or None).
 
@@ -794,6 +811,8 @@ class _Trainer:
             )
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
+        self.scaler.unscale_(self.optimizer)  # true gradients for the norms and the clip
+        self.grad_norms = self._clip_gradients()
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
