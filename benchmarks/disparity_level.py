@@ -9,9 +9,9 @@ and the nearest pixels of a scene, at about twice the mean, reach the cap first.
 checkpoint's DispNet, at its own input size, on every --every-th PNG of IMAGE_DIR (a held-out
 drive's image_02/data) and prints JSON: the sigmoid's value of the mean disparity and of
 the geometric mean (DispNet's activation inverted: (disp - beta) / alpha if linear), the
-largest disparity of each image over its mean, and the fraction of pixels within 1 % of
-the cap (eval-depth's collapse detector). With --fresh the first argument is a preset, and
-its DispNet is scored as training would start it (seed --seed).
+largest disparity of each image over its mean, and the fractions of pixels within 1 % of
+the cap and of the floor (eval-depth's collapse detectors). With --fresh the first argument
+is a preset, and its DispNet is scored as training would start it (seed --seed).
 """
 
 from __future__ import annotations
@@ -24,14 +24,16 @@ from pathlib import Path
 import torch
 
 from egodepth.config import load_config, preset_path
-from egodepth.evaluation.motion import cap_fraction
+from egodepth.evaluation.motion import cap_fraction, floor_fraction
 from egodepth.inference import load_image, load_networks, predict
 from egodepth.models import build_disp_net
 
 
-def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "linear") -> dict:
+def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "linear",
+          floor: float | None = None) -> dict:
     """disp [B,1,H,W] -> the level figures, averaged over the images; the sigmoid's value of
-    a disparity inverts DispNet's activation (linear or log)."""
+    a disparity inverts DispNet's activation (linear or log); floor: DispNet.floor_level()
+    (None: beta + alpha / 100, the linear activation's)."""
     def sigmoid_of(d: torch.Tensor) -> float:
         if activation == "log":
             return float((torch.log(d / beta) / math.log((alpha + beta) / beta)).mean())
@@ -44,6 +46,8 @@ def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "line
         "sigmoid_of_geometric_mean": round(sigmoid_of(geometric), 3),
         "largest_over_mean": round(float((disp.amax((1, 2, 3)) / mean).mean()), 2),
         "at_cap": round(cap_fraction(disp.numpy(), alpha + beta), 4),
+        "at_floor": round(floor_fraction(disp.numpy(), beta + alpha / 100 if floor is None
+                                         else floor), 4),
     }
 
 
@@ -68,7 +72,8 @@ def main() -> None:
     images = torch.stack([load_image(p, cfg.data.height, cfg.data.width)[0] for p in paths])
     with torch.no_grad():
         depth, _ = predict(disp_net, images)
-    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation)
+    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation,
+                disp_net.floor_level())
     print(json.dumps({"frames": len(paths), **out}))
 
 

@@ -69,6 +69,7 @@ def main() -> None:
         row = {
             "preset": a.preset, "steps": steps, "abs_rel": m["depth"]["mean"]["abs_rel"],
             "disparity_at_cap": m["depth"].get("disparity_at_cap"),
+            "disparity_at_floor": m["depth"].get("disparity_at_floor"),
             "constant_depth_abs_rel": base["constant depth"]["depth"]["mean"]["abs_rel"],
             "zero_motion_ate": pipeline.mean_ate(base["zero motion"]),
             "constant_velocity_ate": pipeline.mean_ate(base["constant velocity"]),

@@ -61,6 +61,10 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     runs = [run("baseline", s, 0.3, 0.02, 10, 5.0, 10) for s in (0, 1)]
     for r, cap, yaw, head in zip(runs, (0.01, 0.03), (0.4, 0.6), (20.0, 30.0), strict=True):
         r.disparity_at_cap, r.motion = cap, motion(yaw, head)
+    # a run scored before the floor detector existed has no floor figure
+    assert "| baseline | 2.0 ± 1.0 / n/a % |" in report(runs, WORLD).markdown()
+    for r, floor in zip(runs, (0.5, 0.7), strict=True):
+        r.disparity_at_floor = floor
     depth = {k: 0.45 for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
     pose = {"pose": {"sequences": {"05": {"snippet": {"ate_mean": 0.04, "ate_std": 0.01}}}}}
     baselines = {"constant depth": {"depth": {"mean": depth}}, "zero motion": pose,
@@ -68,7 +72,8 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
     md = report(runs, WORLD, baselines).markdown()
     assert "| constant depth (median-scaled) | 0.450 |" in md
     assert "| constant velocity | 0.0400 |" in md
-    row = "| baseline | 2.0 ± 1.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | 25.0 ± 5.0° |"
+    row = ("| baseline | 2.0 ± 1.0 / 60.0 ± 10.0 % | 0.50 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 "
+           "| 25.0 ± 5.0° |")
     assert row + " - |" in md  # evaluations from before the yaw fit have no bias
     assert "true 50.0°" in md
     for r, bias in zip(runs, (-0.1, -0.3), strict=True):
@@ -80,8 +85,8 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
         r.ate_refined, r.motion_refined = {"05": r.ate["05"] / 2}, motion(yaw, head)
     md = report(runs, WORLD, baselines).markdown()
     assert "| baseline, refined | 0.0100 ± 0.0000 |" in md
-    assert "| baseline, refined | 2.0 ± 1.0 % | 1.00 ± 0.10 | 0.90 ± 0.00 | 1.00 ± 0.00 | " \
-        "50.0 ± 5.0° |" in md
+    assert "| baseline, refined | 2.0 ± 1.0 / 60.0 ± 10.0 % | 1.00 ± 0.10 | 0.90 ± 0.00 | " \
+        "1.00 ± 0.00 | 50.0 ± 5.0° |" in md
     assert "not the paper's protocol" in md
     assert "motion-prior" not in md
     for r in runs:
@@ -94,8 +99,8 @@ def test_trivial_baselines_and_collapse_and_turning_rows():
         r.pose_passes = 5
     md = report(runs, WORLD, baselines).markdown()
     assert "| baseline, read 5 times | 0.0150 ± 0.0000 |" in md
-    assert "| baseline, read 5 times | 2.0 ± 1.0 % | 1.00 ± 0.05 | 0.90 ± 0.00 | 1.00 ± 0.00 | " \
-        "50.0 ± 2.0° |" in md
+    assert "| baseline, read 5 times | 2.0 ± 1.0 / 60.0 ± 10.0 % | 1.00 ± 0.05 | 0.90 ± 0.00 " \
+        "| 1.00 ± 0.00 | 50.0 ± 2.0° |" in md
     assert "--pose-passes" in md
 
 

@@ -208,9 +208,10 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         doc.text(f"{name[0].upper()}{name[1:]}: {model[part]['protocol']['refinement']}; the "
                  f"first row is {model['pose']['protocol']['refinement']}.")
     cap = model["depth"].get("disparity_at_cap")
-    if cap is not None:
-        doc.text(f"Disparities at DispNet's cap (collapse detector): {100 * cap:.1f} % of "
-                 "pixels.")
+    floor = model["depth"].get("disparity_at_floor")
+    if cap is not None and floor is not None:
+        doc.text(f"Disparities at DispNet's cap / floor (collapse detectors): {100 * cap:.1f} "
+                 f"/ {100 * floor:.1f} % of pixels.")
 
     ev = out / "eval" / "model"
     figures = [

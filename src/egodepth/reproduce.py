@@ -63,7 +63,8 @@ class VariantRun:
     train_s: float
     steps: int
     attention: dict | None = None
-    disparity_at_cap: float | None = None  # collapse detector (eval-depth)
+    disparity_at_cap: float | None = None  # collapse detectors (eval-depth)
+    disparity_at_floor: float | None = None
     motion: dict | None = None  # first test sequence's eval-pose motion diagnostics
     ate_refined: dict[str, float] | None = None  # the same with refined rotations
     motion_refined: dict | None = None
@@ -126,6 +127,7 @@ def _train_and_score(cfg, world, folder: Path, progress: bool, refine_steps: int
         parameters=params, train_s=info["train_s"], steps=info["steps"],
         attention=metrics["depth"].get("attention_motion"),
         disparity_at_cap=metrics["depth"].get("disparity_at_cap"),
+        disparity_at_floor=metrics["depth"].get("disparity_at_floor"),
         motion=pipeline.first_motion(metrics["pose"]),
         ate_refined=refined and _ate_means(metrics, "pose_refined"),
         motion_refined=refined and pipeline.first_motion(refined),
@@ -229,14 +231,16 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
                  "protocol reads once (eval-pose --pose-passes 1).")
 
     doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
-    lines = ["| Variant | disparities at the cap | yaw gain | yaw correlation | tx gain | "
+    lines = ["| Variant | disparities at the cap / floor | yaw gain | yaw correlation | tx gain | "
              f"heading, predicted (true {_true_heading(runs):.1f}°) | yaw bias a frame |",
              "|---|" + "---|" * 6]
     for v in variants:
         rs = [r for r in by[v] if r.motion and r.disparity_at_cap is not None]
         if not rs:
             continue
-        cap = f"{cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} %"
+        floors = [r.disparity_at_floor for r in rs]
+        floor = "n/a" if None in floors else cell([100 * f for f in floors], "{:.1f}")
+        cap = f"{cell([100 * r.disparity_at_cap for r in rs], '{:.1f}')} / {floor} %"
         lines.append(f"| {v} | {cap} | " + _turning_cells([r.motion for r in rs], cell))
         for label, _, motion in _readouts(rs):
             if all(getattr(r, motion) for r in rs):

@@ -87,7 +87,7 @@ def test_eval_pose_and_depth_cli_from_checkpoint(kitti_odometry, kitti_raw, tmp_
         assert rc == 0
         m = json.loads((tmp_path / "d" / "metrics.json").read_text())
         assert 0 < m["mean"]["abs_rel"] and m["protocol"]["n_frames"] == 3
-        assert 0.0 <= m["disparity_at_cap"] <= 1.0
+        assert 0.0 <= m["disparity_at_cap"] <= 1.0 and 0.0 <= m["disparity_at_floor"] <= 1.0
         assert (tmp_path / "d" / "figures" / "attention.png").is_file()
 
 

@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 from egodepth.evaluation.motion import (
     cap_fraction,
     diagnostics_table,
+    floor_fraction,
     motion_diagnostics,
     per_frame_motion,
 )
@@ -139,3 +141,21 @@ def test_cap_fraction_counts_disparities_within_one_percent_of_the_cap():
     disp = np.array([10.01, 9.92, 9.90, 5.0, 0.5])
     assert cap_fraction(disp, 10.01) == pytest.approx(2 / 5)
     assert cap_fraction(np.full((4, 4), 10.01), 10.01) == 1.0
+
+
+@pytest.mark.parametrize("activation", ["linear", "log"])
+def test_floor_fraction_counts_disparities_within_one_percent_of_the_sigmoid_above_the_floor(
+        activation):
+    from egodepth.models import DispNet
+
+    net = DispNet(width=0.25, activation=activation)
+    level = net.floor_level()
+    # DispNet's own activation at sigmoid 0.01 and a hair either side of it
+    s = torch.tensor([0.0, 0.005, 0.0099, 0.0101, 0.5, 1.0])
+    disp = net._disparity(s).numpy()
+    assert level == pytest.approx(float(net._disparity(torch.tensor(0.01))))
+    assert floor_fraction(disp, level) == pytest.approx(3 / 6)
+    assert floor_fraction(np.full((4, 4), net.beta), level) == 1.0
+    assert np.isnan(floor_fraction(np.zeros(0), level))
+    if activation == "linear":  # SfMLearner's 10 sigmoid + 0.01: the floor's 1 % is 0.11
+        assert level == pytest.approx(0.11)

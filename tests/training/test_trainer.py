@@ -87,6 +87,7 @@ def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
         assert math.isfinite(result.metrics[key]), key
     assert 0 <= result.metrics["val/a1"] <= 1
     assert 0 <= result.metrics["val/disp_at_cap"] <= 1
+    assert 0 <= result.metrics["val/disp_at_floor"] <= 1
     for axis in ("tx", "tz", "yaw"):
         assert math.isfinite(result.metrics[f"val/gain_{axis}"]), axis
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -101,6 +102,7 @@ def test_each_variant_trains_on_a_tiny_world(tiny_world, tmp_path, variant):
         assert f"train/{tag}" in events["scalars"], tag
     assert "val/abs_rel" in events["scalars"]
     assert "val/gain_yaw" in events["scalars"] and "val/disp_at_cap" in events["scalars"]
+    assert "val/disp_at_floor" in events["scalars"]
 
 
 def test_resume_is_exact_and_needs_the_rng(fake_data, tmp_path, monkeypatch):

@@ -59,6 +59,7 @@ def run(args) -> int:
 
     alphas: list = []
     at_cap: list[float] = []  # per frame, checkpoints only
+    at_floor: list[float] = []
     moving: list = []
     samples: list = []
     if args.predictions:
@@ -75,9 +76,10 @@ def run(args) -> int:
             if not p.is_file():
                 raise InputError(f"{p}: image not found")
 
-        from egodepth.evaluation.motion import cap_fraction
+        from egodepth.evaluation.motion import cap_fraction, floor_fraction
 
         cap = disp_net.alpha + disp_net.beta  # DispNet's largest disparity
+        floor = disp_net.floor_level()
 
         def generate():
             it = predict_depths(
@@ -86,6 +88,7 @@ def run(args) -> int:
             )
             for i, (depth, alpha) in enumerate(it):
                 at_cap.append(cap_fraction(1.0 / depth, cap))
+                at_floor.append(floor_fraction(1.0 / depth, floor))
                 dense = D.read_dense_gt(root, frames[i])
                 if alpha is not None and dense is not None:
                     alphas.append(alpha)
@@ -106,8 +109,9 @@ def run(args) -> int:
     if cfg is not None:
         summary["variant"] = getattr(cfg, "variant", None)
     if at_cap:
-        # collapse detector: a disparity at the sigmoid's cap has no gradient left
+        # collapse detectors: a disparity at either end of the sigmoid has no gradient left
         summary["disparity_at_cap"] = float(np.mean(at_cap))
+        summary["disparity_at_floor"] = float(np.mean(at_floor))
     if alphas:
         from egodepth.evaluation.attention import attention_motion_auc
 
@@ -133,8 +137,9 @@ def run(args) -> int:
         print(f"attention vs moving objects: AUC(1 - alpha) = {a['auc']:.3f}, mean alpha "
               f"moving {a['mean_alpha_moving']:.3f} / static {a['mean_alpha_static']:.3f}")
     if "disparity_at_cap" in summary:
-        print(f"disparity at the cap (collapse detector): "
-              f"{100 * summary['disparity_at_cap']:.2f} % of pixels")
+        print(f"disparity at the cap / floor (collapse detectors): "
+              f"{100 * summary['disparity_at_cap']:.2f} / "
+              f"{100 * summary['disparity_at_floor']:.2f} % of pixels")
     if samples:
         _figures(out / "figures", root, frames, samples)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")

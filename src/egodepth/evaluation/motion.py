@@ -14,8 +14,11 @@ intercept leaves residuals that sum to zero, so the heading error is exactly
 Beside them the true per-frame yaw's own spread: with noise independent of the truth the yaw
 correlation is spread / sqrt(spread^2 + noise^2), so on a drive that hardly turns even a
 small noise leaves the correlation low (a correlation of 0.95 needs noise <= 0.33 x spread).
-For depth, the fraction of pixels at DispNet's sigmoid cap: a collapse detector, since a
-disparity there has no gradient left and the depth never recovers.
+For depth, the fractions of pixels at DispNet's sigmoid cap and at its floor: collapse
+detectors, since a disparity at either end of the sigmoid has no gradient left and the depth
+never recovers. A map can fall either way: to the cap when its free level drifts up (section
+35 of docs/learning.md), to the floor when the decoder's gain blows up and its logits go to
+-inf (section 38); there AbsRel equals constant depth's while almost no pixel is at the cap.
 """
 
 from __future__ import annotations
@@ -118,6 +121,15 @@ def cap_fraction(disp: np.ndarray, cap: float, *, tolerance: float = 0.01) -> fl
     if disp.size == 0:
         return float("nan")
     return float((disp >= (1.0 - tolerance) * cap).mean())
+
+
+def floor_fraction(disp: np.ndarray, level: float) -> float:
+    """Fraction of disparities at or below `level`: DispNet's disparity at 1 % of its sigmoid
+    (`DispNet.floor_level`), the floor's counterpart of `cap_fraction`'s 1 %."""
+    disp = np.asarray(disp)
+    if disp.size == 0:
+        return float("nan")
+    return float((disp <= level).mean())
 
 
 def diagnostics_table(per_sequence: dict[str, dict]) -> str:

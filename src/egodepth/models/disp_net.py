@@ -140,6 +140,12 @@ class DispNet(nn.Module):
             return self.beta * ((self.alpha + self.beta) / self.beta) ** s
         return self.alpha * s + self.beta
 
+    def floor_level(self, tolerance: float = 0.01) -> float:
+        """The disparity at sigmoid value `tolerance`: a disparity at or below it sits within
+        `tolerance` of the range above the floor, where the sigmoid's gradient is gone (the
+        floor collapse detector, `evaluation.motion.floor_fraction`)."""
+        return float(self._disparity(torch.tensor(float(tolerance))))
+
     def forward(self, img: Tensor) -> DispOutput:
         check_image(img, "img")
         x = normalize_image(img)

@@ -565,7 +565,12 @@ class _Trainer:
         from torch.utils.data import DataLoader
 
         from egodepth.data.batch import collate
-        from egodepth.evaluation.motion import axis_gains, cap_fraction, motion_vectors
+        from egodepth.evaluation.motion import (
+            axis_gains,
+            cap_fraction,
+            floor_fraction,
+            motion_vectors,
+        )
 
         system = self._evaluated_system()
         system.eval()
@@ -583,7 +588,9 @@ class _Trainer:
         pose_rows: dict[str, list[Tensor]] = defaultdict(list)
         motions: dict[str, list[np.ndarray]] = defaultdict(list)  # pred / gt motion vectors
         at_cap: list[float] = []
+        at_floor: list[float] = []
         cap = system.disp_net.alpha + system.disp_net.beta
+        floor = system.disp_net.floor_level()
         for i, batch in enumerate(_batches(loader)):
             if i >= self.cfg.train.val_batches:
                 break
@@ -594,7 +601,9 @@ class _Trainer:
             for k, v in out.terms.items():
                 sums[k] += float(v)
             n_batches += 1
-            at_cap.append(cap_fraction(out.disps[0].float().cpu().numpy(), cap))
+            disp = out.disps[0].float().cpu().numpy()
+            at_cap.append(cap_fraction(disp, cap))
+            at_floor.append(floor_fraction(disp, floor))
             if batch.gt_depth is not None:
                 depth_rows += _median_scaled_depth_metrics(
                     batch.gt_depth.float(), out.disps[0].float()
@@ -615,6 +624,7 @@ class _Trainer:
             metrics[f"val/{k}"] = float(torch.cat(vs).mean())
         # collapse and turning diagnostics (evaluation.motion), to see a failure early
         metrics["val/disp_at_cap"] = float(np.mean(at_cap)) if at_cap else math.nan
+        metrics["val/disp_at_floor"] = float(np.mean(at_floor)) if at_floor else math.nan
         if motions:
             gains, _ = axis_gains(np.concatenate(motions["pred"]), np.concatenate(motions["gt"]))
             for axis, g in gains["axes"].items():
