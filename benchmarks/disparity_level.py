@@ -58,6 +58,9 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--largest", type=int, default=0, metavar="N",
+                    help="also list the N frames on which DispNet's deepest encoder stage "
+                         "answers most strongly (section 38's trigger frames)")
     ap.add_argument("overrides", nargs="*", metavar="key=value")
     a = ap.parse_intermixed_args()
     if a.fresh:
@@ -70,11 +73,22 @@ def main() -> None:
     if not paths:
         raise SystemExit(f"{a.images}: no PNG frames")
     images = torch.stack([load_image(p, cfg.data.height, cfg.data.width)[0] for p in paths])
+    deepest: list[torch.Tensor] = []  # per image, the largest activation of the last stage
+    disp_net.encoder[-1].register_forward_hook(
+        lambda _m, _i, o: deepest.append(o.detach().flatten(1).abs().amax(1)))
     with torch.no_grad():
         depth, _ = predict(disp_net, images)
     out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation,
                 disp_net.floor_level())
     print(json.dumps({"frames": len(paths), **out}))
+    if a.largest:
+        act = torch.cat(deepest)
+        print(json.dumps({"deepest_encoder_activation_median": round(float(act.median()), 3)}))
+        floor = disp_net.floor_level()
+        for i in act.argsort(descending=True)[: a.largest].tolist():
+            print(json.dumps({"frame": paths[i].name, "deepest_encoder_activation":
+                              round(float(act[i]), 3), "at_floor": round(
+                                  floor_fraction((1.0 / depth[i]).numpy(), floor), 4)}))
 
 
 if __name__ == "__main__":
