@@ -6,10 +6,10 @@ Training resumes exactly (same batches, same RNG streams), so a run's saved chec
 (`best.pt`, `last.pt`) replays the steps after it as they went. This copies CHECKPOINT and
 RUN_DIR/config.yaml into a scratch run folder (--out, default RUN_DIR/replay; RUN_DIR is
 not touched), resumes there to step --until and prints one JSON line a step: the loss terms,
-each network's gradient norm before optim.grad_clip, the largest activation of every DispNet
+each network's gradient norm before optim.grad_clip_*, the largest activation of every DispNet
 module (before the step's update; `encoder.5`, `iconvs.2`, `predict_disp.3` name the
 modules) and the fractions of the batch's finest disparities at DispNet's floor and cap.
-Overrides ask what the same steps would have done otherwise, e.g. optim.grad_clip=1.
+Overrides ask what the same steps would have done otherwise, e.g. optim.grad_clip_disp=1.
 """
 
 from __future__ import annotations

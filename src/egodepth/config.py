@@ -286,13 +286,14 @@ class OptimConfig:
     warmup_steps: int = 0  # linear learning-rate warm-up over this many steps (0 = none)
     lr_decay_steps: int = 0  # StepLR period in steps; 0 keeps the rate constant
     lr_decay_gamma: float = 0.5  # StepLR factor
-    # Largest L2 norm of each network's gradient (DispNet's and PoseNet's apart); 0 = off.
+    # Largest L2 norm of DispNet's and of PoseNet's gradient, each clipped apart; 0 = off.
     # Why: one batch whose gradient is many times the usual fills Adam's first moment for
     # ~10 steps while the second moment barely moves, so every weight steps ~3 x lr the same
     # way; in DispNet (no normalisation layers) that can multiply the decoder's gain within
     # a few steps and push the disparities into the sigmoid's floor for good (docs/learning.md
-    # section 38)
-    grad_clip: float = 0.0
+    # section 38). A clip above a network's usual norm acts only on such spikes.
+    grad_clip_disp: float = 0.0
+    grad_clip_pose: float = 0.0
 
 
 @dataclass
@@ -424,7 +425,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("optim.warmup_steps", _at_least(0), "an integer >= 0 (0 = no warm-up)"),
     ("optim.lr_decay_steps", _at_least(0), "an integer >= 0 (0 = constant rate)"),
     ("optim.lr_decay_gamma", _above(0), "a number > 0"),
-    ("optim.grad_clip", _at_least(0), "a number >= 0 (0 = no clipping)"),
+    ("optim.grad_clip_disp", _at_least(0), "a number >= 0 (0 = no clipping)"),
+    ("optim.grad_clip_pose", _at_least(0), "a number >= 0 (0 = no clipping)"),
     ("train.max_steps", _at_least(1), "an integer >= 1"),
     ("train.epochs", _at_least(0), "an integer >= 0 (0 = use max_steps)"),
     ("train.minutes", _at_least(0), "a number >= 0 (0 = no time limit)"),

@@ -262,10 +262,11 @@ def test_interrupt_and_resume_equals_an_uninterrupted_run(
     assert _differences(pa, pb) == []
 
 
-@pytest.mark.parametrize("clip", [0.0, 1e-3])
-def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monkeypatch, clip):
-    # what the optimizer steps with: each network's gradient at most optim.grad_clip (the
-    # two apart), untouched with 0; the norms reported are those before the clip
+@pytest.mark.parametrize("clip_disp, clip_pose", [(0.0, 0.0), (1e-3, 0.0), (0.0, 2e-3)])
+def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monkeypatch,
+                                                       clip_disp, clip_pose):
+    # what the optimizer steps with: each network's gradient at most its own clip, untouched
+    # with 0; the norms reported are those before the clip
     seen = []
     clip_gradients = trainer._Trainer._clip_gradients
 
@@ -278,12 +279,12 @@ def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monk
         return before
 
     monkeypatch.setattr(trainer._Trainer, "_clip_gradients", record)
-    train(tiny_config("bf", "train.max_steps=2", f"optim.grad_clip={clip}"), tmp_path,
-          progress=False)
+    train(tiny_config("bf", "train.max_steps=2", f"optim.grad_clip_disp={clip_disp}",
+                      f"optim.grad_clip_pose={clip_pose}"), tmp_path, progress=False)
     assert len(seen) == 2
     for before, after in seen:
-        for net in ("disp", "pose"):
-            assert before[net] > 1e-2, net  # so that 1e-3 has something to clip
+        for net, clip in (("disp", clip_disp), ("pose", clip_pose)):
+            assert before[net] > 1e-2, net  # so that the clips have something to cut
             expected = before[net] if clip == 0 else clip
             assert after[net] == pytest.approx(expected, rel=1e-4), net
 

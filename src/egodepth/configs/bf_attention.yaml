@@ -52,12 +52,13 @@ optim:
   beta1: 0.9
   beta2: 0.999
   batch_size: 4
-  # Not the paper's either (it names no clipping): each network's gradient clipped at norm 1
-  # (DispNet's is usually 0.1-0.4, PoseNet's 1-3). Without it bf_attention's seed 1 at 64x208
+  # Not the paper's either (it names no clipping): DispNet's gradient clipped at norm 1, above
+  # its usual 0.03-0.4, so only spikes are cut. Without it bf_attention's seed 1 at 64x208
   # breaks at step ~1010: batches with a close, uniform car give DispNet gradients 15-50x the
   # usual, Adam steps every weight their way for ~10 steps, the decoder's gain blows up and
-  # the disparities fall to the sigmoid's floor for good (docs/learning.md section 38)
-  grad_clip: 1.0
+  # the disparities fall to the sigmoid's floor for good. PoseNet's (usually 1-3) is left
+  # alone: clipped at 1 too, the baseline lost depth on two seeds (docs/learning.md section 38)
+  grad_clip_disp: 1.0
 train:
   max_steps: 200000
   val_every: 1000

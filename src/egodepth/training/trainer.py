@@ -777,12 +777,14 @@ class _Trainer:
         )
 
     def _clip_gradients(self) -> dict[str, Tensor]:
-        """Each network's gradient norm before optim.grad_clip (logged as train/grad_norm_*),
-        each clipped apart: PoseNet's gradient is usually several times DispNet's, so one
-        norm for both would let a spike in DispNet's through."""
-        clip = self.cfg.optim.grad_clip
+        """Each network's gradient norm before the clip (logged as train/grad_norm_*), each
+        clipped apart (optim.grad_clip_disp, optim.grad_clip_pose): PoseNet's gradient is
+        usually several times DispNet's, so one norm for both would let a spike in DispNet's
+        through, and a clip PoseNet's usual norm reaches would reweigh its batches."""
+        o = self.cfg.optim
         norms = {}
-        for name, net in (("disp", self.disp_net), ("pose", self.pose_net)):
+        for name, net, clip in (("disp", self.disp_net, o.grad_clip_disp),
+                                ("pose", self.pose_net, o.grad_clip_pose)):
             params = [p for p in net.parameters() if p.grad is not None]
             if params:
                 norms[name] = torch.nn.utils.clip_grad_norm_(
