@@ -54,7 +54,7 @@ optim:
   # the disparities fall to the sigmoid's floor for good. PoseNet's (usually 1-3) is left
   # alone: clipped at 1 too, the baseline lost depth on two seeds. The clipped baseline's
   # depth is a little worse on three seeds of four (AbsRel 0.232 against 0.218 on the mean,
-  # docs/learning.md section 38); a run lost to the floor weighs more. Unclipped: 0
+  # docs/learning.md section 38); a lost run weighs more. Unclipped: optim.grad_clip_disp=0
   grad_clip_disp: 1.0
 train:
   max_steps: 200000
