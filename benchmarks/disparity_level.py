@@ -29,11 +29,10 @@ from egodepth.inference import load_image, load_networks, predict
 from egodepth.models import build_disp_net
 
 
-def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "linear",
-          floor: float | None = None) -> dict:
+def level(disp: torch.Tensor, alpha: float, beta: float, activation: str,
+          floor: float) -> dict:
     """disp [B,1,H,W] -> the level figures, averaged over the images; the sigmoid's value of
-    a disparity inverts DispNet's activation (linear or log); floor: DispNet.floor_level()
-    (None: beta + alpha / 100, the linear activation's)."""
+    a disparity inverts DispNet's activation (linear or log); floor: DispNet.floor_level()."""
     def sigmoid_of(d: torch.Tensor) -> float:
         if activation == "log":
             return float((torch.log(d / beta) / math.log((alpha + beta) / beta)).mean())
@@ -46,8 +45,7 @@ def level(disp: torch.Tensor, alpha: float, beta: float, activation: str = "line
         "sigmoid_of_geometric_mean": round(sigmoid_of(geometric), 3),
         "largest_over_mean": round(float((disp.amax((1, 2, 3)) / mean).mean()), 2),
         "at_cap": round(cap_fraction(disp.numpy(), alpha + beta), 4),
-        "at_floor": round(floor_fraction(disp.numpy(), beta + alpha / 100 if floor is None
-                                         else floor), 4),
+        "at_floor": round(floor_fraction(disp.numpy(), floor), 4),
     }
 
 
@@ -78,13 +76,12 @@ def main() -> None:
         lambda _m, _i, o: deepest.append(o.detach().flatten(1).abs().amax(1)))
     with torch.no_grad():
         depth, _ = predict(disp_net, images)
-    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation,
-                disp_net.floor_level())
+    floor = disp_net.floor_level()
+    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation, floor)
     print(json.dumps({"frames": len(paths), **out}))
     if a.largest:
         act = torch.cat(deepest)
         print(json.dumps({"deepest_encoder_activation_median": round(float(act.median()), 3)}))
-        floor = disp_net.floor_level()
         for i in act.argsort(descending=True)[: a.largest].tolist():
             print(json.dumps({"frame": paths[i].name, "deepest_encoder_activation":
                               round(float(act[i]), 3), "at_floor": round(
