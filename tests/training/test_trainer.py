@@ -262,7 +262,8 @@ def test_interrupt_and_resume_equals_an_uninterrupted_run(
     assert _differences(pa, pb) == []
 
 
-@pytest.mark.parametrize("clip_disp, clip_pose", [(0.0, 0.0), (1e-3, 0.0), (0.0, 2e-3)])
+@pytest.mark.parametrize("clip_disp, clip_pose",
+                         [(0.0, 0.0), (1e-3, 0.0), (0.0, 2e-3), (1e3, 1e-3)])
 def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monkeypatch,
                                                        clip_disp, clip_pose):
     # what the optimizer steps with: each network's gradient at most its own clip, untouched
@@ -279,14 +280,27 @@ def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monk
         return before
 
     monkeypatch.setattr(trainer._Trainer, "_clip_gradients", record)
-    train(tiny_config("bf", "train.max_steps=2", f"optim.grad_clip_disp={clip_disp}",
-                      f"optim.grad_clip_pose={clip_pose}"), tmp_path, progress=False)
-    assert len(seen) == 2
+    train(tiny_config("bf", "train.max_steps=3", "train.log_every=2",
+                      f"optim.grad_clip_disp={clip_disp}", f"optim.grad_clip_pose={clip_pose}"),
+          tmp_path, progress=False)
+    assert len(seen) == 3
     for before, after in seen:
         for net, clip in (("disp", clip_disp), ("pose", clip_pose)):
-            assert before[net] > 1e-2, net  # so that the clips have something to cut
-            expected = before[net] if clip == 0 else clip
+            assert 1e-2 < before[net] < 1e3, net  # so that the small clips have work to do
+            expected = before[net] if clip in (0, 1e3) else clip
             assert after[net] == pytest.approx(expected, rel=1e-4), net
+    # the clipped steps are counted per log interval (steps 1-2, logged at 2); none for an
+    # unclipped network
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path)).Reload()
+    for net, clip in (("disp", clip_disp), ("pose", clip_pose)):
+        tag = f"train/clipped_steps_{net}"
+        if clip == 0:
+            assert tag not in events.Tags()["scalars"], tag
+        else:
+            cut = 0.0 if clip == 1e3 else 2.0
+            assert [(e.step, e.value) for e in events.Scalars(tag)] == [(2, cut)], tag
 
 
 def test_weight_average_is_what_the_checkpoint_holds(fake_data, tmp_path):

@@ -343,6 +343,7 @@ class _Trainer:
         self.system, self.disp_net, self.pose_net = build_system(cfg)
         self.system.to(device)
         self.grad_norms: dict[str, Tensor] = {}  # the last step's, before clipping
+        self.clipped_steps: dict[str, Tensor] = {}  # steps clipped since the last log
         self.train_ds, self.val_ds = build_datasets(cfg)
         self.sampler = EpochBatchSampler(
             len(self.train_ds),
@@ -740,6 +741,10 @@ class _Trainer:
                             for k, v in self.grad_norms.items():
                                 self.writer.add_scalar(f"train/grad_norm_{k}", float(v),
                                                        self.step)
+                            for k, v in self.clipped_steps.items():
+                                self.writer.add_scalar(f"train/clipped_steps_{k}", float(v),
+                                                       self.step)
+                            self.clipped_steps = {}
                             lr = self.optimizer.param_groups[0]["lr"]
                             self.writer.add_scalar("train/lr", lr, self.step)
                             self.writer.add_scalar("train/samples_per_s", sps, self.step)
@@ -780,7 +785,9 @@ class _Trainer:
         """Each network's gradient norm before the clip (logged as train/grad_norm_*), each
         clipped apart (optim.grad_clip_disp, optim.grad_clip_pose): PoseNet's gradient is
         usually several times DispNet's, so one norm for both would let a spike in DispNet's
-        through, and a clip PoseNet's usual norm reaches would reweigh its batches."""
+        through, and a clip PoseNet's usual norm reaches would reweigh its batches. The
+        steps each clip cut are counted (train/clipped_steps_*, per log interval): a clip
+        meant for spikes should act on few."""
         o = self.cfg.optim
         norms = {}
         for name, net, clip in (("disp", self.disp_net, o.grad_clip_disp),
@@ -789,6 +796,9 @@ class _Trainer:
             if params:
                 norms[name] = torch.nn.utils.clip_grad_norm_(
                     params, clip if clip > 0 else math.inf)
+                if clip > 0:
+                    cut = (norms[name] > clip).to(torch.int64)
+                    self.clipped_steps[name] = self.clipped_steps.get(name, 0) + cut
         return norms  # tensors: read only when logged, no device sync every step
 
     def _train_step(self, batch, stop: _StopSignals, t0: float):
