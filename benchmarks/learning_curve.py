@@ -25,6 +25,7 @@ from pathlib import Path
 
 from egodepth import pipeline
 from egodepth.config import load_config, preset_path
+from egodepth.training import environment
 from egodepth.training.trainer import train
 
 
@@ -74,6 +75,7 @@ def main() -> None:
             "zero_motion_ate": pipeline.mean_ate(base["zero motion"]),
             "constant_velocity_ate": pipeline.mean_ate(base["constant velocity"]),
             **_pose_figures(m, "pose"),
+            "environment": environment.last(run),  # chaotic: compare runs of one machine
         }
         if a.refine_steps:
             row["refined"] = _pose_figures(m, "pose_refined")

@@ -1,3 +1,4 @@
+import json
 import math
 import os
 import shutil
@@ -12,7 +13,7 @@ from tiny_data import TINY, fake_datasets, tiny_config, write_prepared
 from egodepth.checkpoint import load_checkpoint, load_models
 from egodepth.cli import main
 from egodepth.config import load_config
-from egodepth.training import trainer
+from egodepth.training import environment, trainer
 from egodepth.training.sampler import EpochBatchSampler
 from egodepth.training.system import DepthPoseSystem
 from egodepth.training.trainer import TrainingDiverged, train
@@ -127,6 +128,15 @@ def test_resume_is_exact_and_needs_the_rng(fake_data, tmp_path, monkeypatch):
     pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
     assert pa["scheduler"] == pb["scheduler"] and pa["scheduler"]["last_epoch"] == 4
     assert torch.equal(pa["rng"][0]["torch"], pb["rng"][0]["torch"])
+    # each start says where it ran: the fresh one at step 0, the resume at step 2
+    lines = (tmp_path / "b" / "environment.jsonl").read_text().splitlines()
+    starts = [json.loads(s) for s in lines]
+    assert [s["step"] for s in starts] == [0, 2]
+    assert starts[1] == {**starts[0], "step": 2}
+    assert starts[0]["cpu"] == environment.cpu_model() and starts[0]["device"] == "cpu"
+    assert starts[0]["threads"] == torch.get_num_threads() and starts[0]["world_size"] == 1
+    assert environment.last(tmp_path / "b") == starts[1]
+    assert environment.last(tmp_path / "nowhere") is None
 
     # the check can fail: resume without restoring the RNG and the weights diverge
     monkeypatch.setattr(trainer, "set_rng_state", lambda state: None)

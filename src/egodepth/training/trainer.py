@@ -14,6 +14,8 @@ order is still exact but the workers' augmentation seeds restart with the resume
 
 Run folder:
     config.yaml     the resolved config of the run (rewritten once a resume has loaded)
+    environment.jsonl  one line per start (fresh or resumed): step, torch, CPU, threads,
+                    device; runs compared must share one (training/environment.py)
     last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position);
                     with train.ema_decay, disp_net / pose_net are the weights' average and
                     trained_nets the weights the optimizer trains
@@ -48,6 +50,7 @@ from egodepth.checkpoint import (
 )
 from egodepth.config import Config, OptimConfig, save_config
 from egodepth.errors import InputError
+from egodepth.training import environment
 from egodepth.training.distributed import (
     DistInfo,
     all_gather_objects,
@@ -667,6 +670,7 @@ class _Trainer:
         for path in (self.last_path, self.best_path):
             remove_partial_writes(path)
         save_config(self.cfg, self.out_dir / "config.yaml")
+        environment.record(self.out_dir, self.device, self.step, self.info.world_size)
         self.writer = SummaryWriter(log_dir=str(self.out_dir))
 
     # -- the loop ------------------------------------------------------------------------
