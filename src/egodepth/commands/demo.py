@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     parser.add_argument("--steps", type=int, default=None,
                         help=f"training steps (default {DEFAULT_STEPS}, 8-14 min on a 2-core CPU; "
-                        "the same seed gives the same numbers on any machine)")
+                        "the same schedule on any machine: the same numbers on the same CPU "
+                        "type and thread count, another run within the seed spread elsewhere, "
+                        "as rounding differs)")
     parser.add_argument("--minutes", type=float, default=0.0,
                         help="optional wall-time cap on training (default none; a cap makes the "
                         "result depend on the machine)")
