@@ -27,7 +27,6 @@ is rewritten in place.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from egodepth import atomic
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
 from egodepth.errors import InputError
@@ -281,12 +281,6 @@ def _run_jobs(jobs: list[_Job], num_workers: int, desc: str) -> list[SequenceRes
     return [results[job.name] for job in jobs]
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _held_out(name: str, v: str) -> bool:
     """Whether sequence `name` is `v` or one of its cameras (`v` a drive or sequence id)."""
     return name == v or name.startswith(v + "_")
@@ -369,9 +363,9 @@ def _finish(
         warnings=warnings + [f"{r.name}: {w}" for r in results for w in r.warnings],
         notes=list(notes),
     )
-    _write_atomic(out / "train.txt", "".join(line + "\n" for line in train))
-    _write_atomic(out / "val.txt", "".join(line + "\n" for line in val))
-    _write_atomic(out / "summary.json", json.dumps(summary.to_dict(), indent=2) + "\n")
+    atomic.write_text(out / "train.txt", "".join(line + "\n" for line in train))
+    atomic.write_text(out / "val.txt", "".join(line + "\n" for line in val))
+    atomic.write_text(out / "summary.json", json.dumps(summary.to_dict(), indent=2) + "\n")
     return summary
 
 

@@ -7,13 +7,13 @@ os.replace, so an interrupted run never leaves a half-written frame.
 from __future__ import annotations
 
 import io
-import os
 from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from egodepth.atomic import write_bytes
 from egodepth.synth.calib import CAM_TO_CAM, IMU_TO_VELO, VELO_TO_CAM, Rig
 
 DATE = "2011_09_26"
@@ -55,13 +55,7 @@ orimode:       orientation mode of primary GPS receiver (see gps_mode_to_string)
 """
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write bytes to path via a temporary file in the same folder + os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+atomic_write = write_bytes  # a temporary file in the same folder + os.replace
 
 
 def write_text(path: Path, text: str) -> None:
