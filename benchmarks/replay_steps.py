@@ -10,6 +10,10 @@ each network's gradient norm before optim.grad_clip_*, the largest activation of
 module (before the step's update; `encoder.5`, `iconvs.2`, `predict_disp.3` name the
 modules) and the fractions of the batch's finest disparities at DispNet's floor and cap.
 Overrides ask what the same steps would have done otherwise, e.g. optim.grad_clip_disp=1.
+
+--scale MODULE=FACTOR (repeatable) multiplies that DispNet module's weights and bias in the
+copy first, e.g. `--scale iconvs.2=30`: a constructed blow-up of the decoder's gain like the
+one section 38 measured, to ask whether a run comes back from a saturated sigmoid (section 39).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from pathlib import Path
 
 import torch
 
+from egodepth.checkpoint import load_checkpoint, save_checkpoint
 from egodepth.config import load_config
 from egodepth.evaluation.motion import cap_fraction, floor_fraction
 from egodepth.training import trainer as T
@@ -59,18 +64,39 @@ class _Replay(T._Trainer):
         return out, loss, reason
 
 
+def _scaled_copy(src: Path, dst: Path, scales: list[str]) -> None:
+    """CHECKPOINT into dst with each MODULE=FACTOR's parameters multiplied by FACTOR (the
+    trained weights, which a resume loads)."""
+    if not scales:
+        shutil.copyfile(src, dst)
+        return
+    p = load_checkpoint(src)
+    weights = p.get("trained_nets", p)["disp_net"]
+    for spec in scales:
+        module, _, factor = spec.partition("=")
+        keys = [k for k in weights if k.startswith(module + ".")]
+        if not keys or not factor:
+            raise SystemExit(f"--scale {spec}: expected MODULE=FACTOR, MODULE one of DispNet's "
+                             f"(e.g. iconvs.2), got no parameters named {module}.*")
+        for k in keys:
+            weights[k] = weights[k] * float(factor)
+    save_checkpoint(dst, p)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="the run folder (its config.yaml)")
     ap.add_argument("checkpoint", type=Path, help="a checkpoint of that run to start from")
     ap.add_argument("--until", type=int, required=True, help="the last step to replay")
     ap.add_argument("--out", type=Path, help="scratch run folder (default RUN/replay)")
+    ap.add_argument("--scale", action="append", default=[], metavar="MODULE=FACTOR",
+                    help="multiply a DispNet module's parameters first (repeatable)")
     ap.add_argument("overrides", nargs="*", metavar="key=value")
     a = ap.parse_intermixed_args()
     out = a.out or a.run / "replay"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    shutil.copyfile(a.checkpoint, out / "last.pt")
+    _scaled_copy(a.checkpoint, out / "last.pt", a.scale)
     cfg = load_config(a.run / "config.yaml", [
         f"train.max_steps={a.until}", "train.log_every=1", "train.val_every=0",
         "train.checkpoint_every=0", "train.image_every=0", *a.overrides])

@@ -188,6 +188,15 @@ class LossConfig:
     disparity_ceiling: float = 0.0
     disparity_ceiling_level: float = 0.9
     disparity_ceiling_quantile: float = 0.99
+    # weight of relu(|z| - logit_barrier_level)^2, z DispNet's sigmoid inputs (averaged over
+    # pixels, summed over scales). Zero while the sigmoid has a gradient (level 6: a
+    # disparity within 0.25 % of the range from its floor or cap, beyond the 1 % at which
+    # eval-depth already counts it collapsed). A map whose logits run off to +-thousands
+    # (a decoder's gain blown up by a few spiky steps) has no photometric gradient left and
+    # stays collapsed for good; this term is then the one that pulls it back
+    # (docs/learning.md section 39)
+    logit_barrier: float = 0.0
+    logit_barrier_level: float = 6.0
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
     # exactly as a turn does, and a PoseNet can take one for the other)
@@ -409,6 +418,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("loss.disparity_ceiling", _at_least(0), "a number >= 0"),
     ("loss.disparity_ceiling_level", lambda v: _finite(v) and 0 < v < 1, "a number in (0, 1)"),
     ("loss.disparity_ceiling_quantile", _within(0, 1), "a number in [0, 1]"),
+    ("loss.logit_barrier", _at_least(0), "a number >= 0"),
+    ("loss.logit_barrier_level", _above(0), "a number > 0"),
     ("data.snippet_length", lambda v: v in (3, 5), "3 or 5"),
     ("data.num_workers", _at_least(0), "an integer >= 0"),
     ("data.augment.max_stride", _at_least(1), "an integer >= 1 (1 = consecutive frames)"),

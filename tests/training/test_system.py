@@ -424,6 +424,40 @@ def test_disparity_ceiling_acts_only_near_the_cap_and_scales_the_whole_map():
         disp, FixedPose(TRUE_POSES), Config(variant="baseline"))(plane_scene()).terms
 
 
+def test_logit_barrier_is_zero_in_the_band_and_the_one_gradient_a_saturated_dispnet_has():
+    """loss.logit_barrier: relu(|z| - level)^2 over DispNet's sigmoid inputs. A DispNet whose
+    heads sit far past the sigmoid's floor (the collapse of docs/learning.md section 38) gets
+    no gradient from the photometric loss; with the barrier it does, and Adam brings its
+    logits back towards the band."""
+    system = tiny_system("baseline", logit_barrier=1.0, logit_barrier_level=6.0)
+    z = torch.tensor([[-8.0, -6.0, 0.0, 5.0, 9.0]]).requires_grad_()
+    term = system._logit_barrier([z])
+    assert term.item() == pytest.approx((2.0**2 + 3.0**2) / 5)
+    assert torch.autograd.grad(term, z)[0][0].tolist() == pytest.approx([-0.8, 0.0, 0.0, 0.0, 1.2])
+
+    batch = plane_scene(1, scale=2)
+    assert "logit_barrier" in system(batch).terms and system(batch).terms["logit_barrier"] == 0
+    for head in system.disp_net.predict_disp:
+        nn.init.constant_(head.bias, -1000.0)
+    for barrier, moved in ((0.0, False), (1.0, True)):
+        system.cfg.loss.logit_barrier = barrier
+        system.zero_grad()
+        system(batch).total.backward()
+        grad = sum(float(p.grad.abs().sum()) for p in system.disp_net.parameters()
+                   if p.grad is not None)
+        assert (grad > 0) == moved, barrier
+    optim = torch.optim.Adam(system.disp_net.parameters(), lr=1e-3)
+    with torch.no_grad():
+        before = float(system.disp_net(batch.tgt).logits[0].mean())
+    for _ in range(3):
+        optim.zero_grad()
+        system(batch).total.backward()
+        optim.step()
+    with torch.no_grad():
+        after = float(system.disp_net(batch.tgt).logits[0].mean())
+    assert after > before + 3e-3  # at least the heads' biases' 3 x lr
+
+
 def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
     """The batched turn is the dataset's `rotate_sources`, and both are the view of a camera
     turned by that yaw, rendered exactly (the plane: exact ray-plane intersection)."""

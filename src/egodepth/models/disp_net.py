@@ -56,10 +56,13 @@ _ALPHA_FOR_DISP_SCALE = (0, 0, 1, 2)
 class DispOutput:
     """disps: 4 x [B,1,h,w], finest first (1/1, 1/2, 1/4, 1/8), in [0.01, 10.01].
     attention: the gates' alpha maps finest first, 6 x [B,1,h,w] at 1/2 ... 1/64; empty
-    without gates."""
+    without gates. logits: the sigmoid's inputs of `disps`, same order (empty where a
+    stand-in network gives disparities only): where the sigmoid is saturated they still
+    carry a gradient (`loss.logit_barrier`)."""
 
     disps: list[Tensor]
     attention: list[Tensor] = field(default_factory=list)
+    logits: list[Tensor] = field(default_factory=list)
 
     @property
     def depths(self) -> list[Tensor]:
@@ -157,6 +160,7 @@ class DispNet(nn.Module):
 
         alphas: list[Tensor] = []
         disps: list[Tensor] = []  # coarsest first while decoding
+        logits: list[Tensor] = []
         h = feats[6]
         for j in range(7):
             ref = skips[j]
@@ -174,6 +178,6 @@ class DispNet(nn.Module):
                 parts.append(crop_like(prev, ref))
             h = self.iconvs[j](torch.cat(parts, 1))
             if j >= 3:
-                head = self.predict_disp[j - 3]
-                disps.append(self._disparity(torch.sigmoid(head(h))))
-        return DispOutput(disps=disps[::-1], attention=alphas[::-1])
+                logits.append(self.predict_disp[j - 3](h))
+                disps.append(self._disparity(torch.sigmoid(logits[-1])))
+        return DispOutput(disps=disps[::-1], attention=alphas[::-1], logits=logits[::-1])

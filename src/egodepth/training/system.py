@@ -21,7 +21,8 @@ SfMLearner does:
   `DepthPoseSystem.backward_poses`.
 - Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
   loss.normalize_depth), loss.disparity_ceiling (the same level, held only where a scene's
-  nearest pixels near the cap), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
+  nearest pixels near the cap), loss.logit_barrier (DispNet's sigmoid inputs kept where the
+  sigmoid has a gradient), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
   loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources) and
   loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
 
@@ -239,6 +240,11 @@ class DepthPoseSystem(nn.Module):
             total = total + F.relu(excess).pow(2).mean()
         return total
 
+    def _logit_barrier(self, logits: list[Tensor]) -> Tensor:
+        """relu(|z| - loss.logit_barrier_level)^2 averaged over pixels, summed over scales."""
+        level = self.cfg.loss.logit_barrier_level
+        return sum(F.relu(z.abs() - level).pow(2).mean() for z in logits)
+
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
         if lw.smooth_normalize:
@@ -375,6 +381,9 @@ class DepthPoseSystem(nn.Module):
             if lw.disparity_ceiling > 0:
                 terms["disparity_ceiling"] = self._disparity_ceiling(disps)
                 total = total + lw.disparity_ceiling * terms["disparity_ceiling"]
+            if lw.logit_barrier > 0 and disp_out.logits:
+                terms["logit_barrier"] = self._logit_barrier([z.float() for z in disp_out.logits])
+                total = total + lw.logit_barrier * terms["logit_barrier"]
             if lw.lateral_weight > 0:
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
