@@ -313,6 +313,23 @@ def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monk
             assert [(e.step, e.value) for e in events.Scalars(tag)] == [(2, cut)], tag
 
 
+@pytest.mark.parametrize("level,acted", [(1e-4, 2.0), (1e6, 0.0)])
+def test_steps_the_logit_barrier_acts_on_are_counted(fake_data, tmp_path, level, acted):
+    # train/barrier_steps per log interval: every step for a band no logit stays in, none
+    # for one every logit does; no tag without the barrier
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train(tiny_config("baseline", "train.max_steps=3", "train.log_every=2",
+                      "loss.logit_barrier=1", f"loss.logit_barrier_level={level}"),
+          tmp_path / "on", progress=False)
+    events = EventAccumulator(str(tmp_path / "on")).Reload()
+    assert [(e.step, e.value) for e in events.Scalars("train/barrier_steps")] == [(2, acted)]
+    train(tiny_config("baseline", "train.max_steps=2", "train.log_every=2"), tmp_path / "off",
+          progress=False)
+    assert "train/barrier_steps" not in EventAccumulator(str(tmp_path / "off")).Reload().Tags()[
+        "scalars"]
+
+
 def test_weight_average_is_what_the_checkpoint_holds(fake_data, tmp_path):
     # train.ema_decay=d: the first update copies the weights, each later one moves the
     # average (1 - d) of the way to them; evaluation reads disp_net / pose_net, the average

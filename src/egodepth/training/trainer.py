@@ -347,6 +347,7 @@ class _Trainer:
         self.system.to(device)
         self.grad_norms: dict[str, Tensor] = {}  # the last step's, before clipping
         self.clipped_steps: dict[str, Tensor] = {}  # steps clipped since the last log
+        self.barrier_steps: Tensor | int = 0  # steps loss.logit_barrier acted on, the same
         self.train_ds, self.val_ds = build_datasets(cfg)
         self.sampler = EpochBatchSampler(
             len(self.train_ds),
@@ -749,6 +750,10 @@ class _Trainer:
                                 self.writer.add_scalar(f"train/clipped_steps_{k}", float(v),
                                                        self.step)
                             self.clipped_steps = {}
+                            if "logit_barrier" in out.terms:
+                                self.writer.add_scalar("train/barrier_steps",
+                                                       float(self.barrier_steps), self.step)
+                                self.barrier_steps = 0
                             lr = self.optimizer.param_groups[0]["lr"]
                             self.writer.add_scalar("train/lr", lr, self.step)
                             self.writer.add_scalar("train/samples_per_s", sps, self.step)
@@ -819,6 +824,8 @@ class _Trainer:
             out = self.model(batch)
         total = out.total.float()
         loss = float(total.detach())
+        if "logit_barrier" in out.terms:  # a guard: a healthy run counts none
+            self.barrier_steps = self.barrier_steps + (out.terms["logit_barrier"].detach() > 0)
         out_of_time = t.minutes > 0 and (time.monotonic() - t0) >= t.minutes * 60
         flags = torch.tensor(
             [float(stop.requested), float(out_of_time), float(not math.isfinite(loss))]
