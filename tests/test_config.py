@@ -74,6 +74,8 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "optim.beta2=1",
         "optim.grad_clip_disp=-1",
         "optim.grad_clip_pose=-1",
+        "loss.logit_barrier=-1",
+        "loss.logit_barrier_level=0",
         "model.width=0",
         "model.pose_width=0",
         "model.pose_rotation_scale=-0.2",

@@ -189,14 +189,14 @@ class LossConfig:
     disparity_ceiling_level: float = 0.9
     disparity_ceiling_quantile: float = 0.99
     # weight of relu(|z| - logit_barrier_level)^2, z DispNet's sigmoid inputs (averaged over
-    # pixels, summed over scales). Zero while the sigmoid has a gradient (level 6: a
-    # disparity within 0.25 % of the range from its floor or cap, beyond the 1 % at which
-    # eval-depth already counts it collapsed). A map whose logits run off to +-thousands
-    # (a decoder's gain blown up by a few spiky steps) has no photometric gradient left and
-    # stays collapsed for good; this term is then the one that pulls it back
-    # (docs/learning.md section 39)
+    # pixels, summed over scales), zero inside the band. A map whose logits run off to
+    # +-thousands (a decoder's gain blown up by a few spiky steps) has no photometric
+    # gradient left and stays collapsed for good; this term is then the one that pulls it
+    # back. Level 12: the sigmoid's gradient there is 2.5e-5 of its peak, and a healthy
+    # run's logits reach ~9 on its spikiest batches; at 6 the barrier acted on a few steps
+    # of healthy runs too, making them other runs (docs/learning.md section 39)
     logit_barrier: float = 0.0
-    logit_barrier_level: float = 6.0
+    logit_barrier_level: float = 12.0
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
     # slide sideways; under normalize_depth sideways motion moves pixels at the mean depth
     # exactly as a turn does, and a PoseNet can take one for the other)

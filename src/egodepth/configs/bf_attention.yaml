@@ -30,6 +30,14 @@ loss:
   # over 0.97 of the range scales the map down only then (docs/learning.md sections 35-36)
   disparity_ceiling: 1.0
   disparity_ceiling_level: 0.97
+  # Not the paper's either: DispNet's sigmoid inputs held within +-12 by a barrier that is
+  # exactly zero inside. A fall to the floor (a few spiky steps blow up the decoder's gain,
+  # every logit runs into the thousands) leaves the photometric loss no gradient, and the
+  # run ends at constant depth for good: bf's seed 0 did at 64x208 despite the clip. With
+  # the barrier such a map comes back within 10 steps, and a run that never gets there is
+  # the same run bit for bit (train/barrier_steps counts the steps it acted on;
+  # docs/learning.md section 39). Without it: loss.logit_barrier=0
+  logit_barrier: 1.0
 data:
   height: 128
   width: 416
@@ -57,9 +65,10 @@ optim:
   # breaks at step ~1010: batches with a close, uniform car give DispNet gradients 15-50x the
   # usual, Adam steps every weight their way for ~10 steps, the decoder's gain blows up and
   # the disparities fall to the sigmoid's floor for good. PoseNet's (usually 1-3) is left
-  # alone: clipped at 1 too, the baseline lost depth on two seeds. The clipped baseline's
-  # depth is a little worse on three seeds of four (AbsRel 0.232 against 0.218 on the mean,
-  # docs/learning.md section 38); a lost run weighs more. Unclipped: optim.grad_clip_disp=0
+  # alone: clipped at 1 too, the baseline lost depth on two seeds. On one machine the clip
+  # moves the baseline's AbsRel by at most 0.004 over four seeds (docs/learning.md section
+  # 39: section 38's larger cost was another CPU's). It does not stop every fall to the
+  # floor (loss.logit_barrier undoes one). Unclipped: optim.grad_clip_disp=0
   grad_clip_disp: 1.0
 train:
   max_steps: 200000
