@@ -29,9 +29,10 @@ loss:
   # exactly zero inside. A fall to the floor (a few spiky steps blow up the decoder's gain,
   # every logit runs into the thousands) leaves the photometric loss no gradient, and the
   # run ends at constant depth for good: bf's seed 0 did at 64x208 despite the clip. With
-  # the barrier such a map comes back within 10 steps, and a run that never gets there is
-  # the same run bit for bit (train/barrier_steps counts the steps it acted on;
-  # docs/learning.md section 39). Without it: loss.logit_barrier=0
+  # the barrier such a constructed fall comes back within 10 steps; a healthy run is the
+  # same run bit for bit until a batch's logits leave the band (attention seed 0: never;
+  # bf seed 0: 2 steps of 1200; train/barrier_steps counts them; docs/learning.md section
+  # 39). Without it: loss.logit_barrier=0
   logit_barrier: 1.0
 data:
   height: 128
