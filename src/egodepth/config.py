@@ -192,9 +192,9 @@ class LossConfig:
     # pixels, summed over scales), zero inside the band. A map whose logits run off to
     # +-thousands (a decoder's gain blown up by a few spiky steps) has no photometric
     # gradient left and stays collapsed for good; this term is then the one that pulls it
-    # back. Level 12: the sigmoid's gradient there is 2.5e-5 of its peak, and a healthy
-    # run's logits reach ~9 on its spikiest batches; at 6 the barrier acted on a few steps
-    # of healthy runs too, making them other runs (docs/learning.md section 39)
+    # back. Level 12: the sigmoid's gradient there is 2.5e-5 of its peak; a healthy run's
+    # logits reach ~9 on its spikiest batches (past 12 on 2 of bf seed 0's 1200 steps, at
+    # 6 on 3-8 steps of a run; docs/learning.md section 39)
     logit_barrier: float = 0.0
     logit_barrier_level: float = 12.0
     # weight of (tx / tz)^2, the sideways part of each predicted translation (a car does not
