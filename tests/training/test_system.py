@@ -436,7 +436,8 @@ def test_logit_barrier_is_zero_in_the_band_and_the_one_gradient_a_saturated_disp
     assert torch.autograd.grad(term, z)[0][0].tolist() == pytest.approx([-0.8, 0.0, 0.0, 0.0, 1.2])
 
     batch = plane_scene(1, scale=2)
-    assert "logit_barrier" in system(batch).terms and system(batch).terms["logit_barrier"] == 0
+    terms = system(batch).terms
+    assert "logit_barrier" in terms and terms["logit_barrier"] == 0
     for head in system.disp_net.predict_disp:
         nn.init.constant_(head.bias, -1000.0)
     for barrier, moved in ((0.0, False), (1.0, True)):
