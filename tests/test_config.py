@@ -84,6 +84,7 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "model.pose_passes=0",
         "loss.pose_passes=0",
         "model.pose_pass_translation=mean",
+        "model.pose_input=triples",
         "loss.bf_weight=-0.1",
         "loss.ssim_weight=1.5",
         "loss.num_scales=5",
@@ -112,6 +113,14 @@ def test_the_last_pass_translation_refuses_the_circular_rule():
     with pytest.raises(InputError, match=r"^override model.pose_pass_translation=last: expected "
                                          r"first with model.pose_sideways=circular"):
         load_config(None, ["model.pose_sideways=circular", "model.pose_pass_translation=last"])
+
+
+def test_pairs_refuse_the_reversed_reading():
+    """A pair read with its sources in reverse order is the same pair."""
+    assert load_config(None, ["model.pose_input=pairs"]).model.pose_input == "pairs"
+    with pytest.raises(InputError, match=r"^override model.pose_reversed_rotation=true: "
+                                         r"expected false with model.pose_input=pairs"):
+        load_config(None, ["model.pose_input=pairs", "model.pose_reversed_rotation=true"])
 
 
 def test_edges_of_the_ranges_are_accepted():

@@ -24,6 +24,7 @@ ZERO_REFERENCES = ("none", "rotation", "all")
 SIDEWAYS = ("free", "circular")
 PASS_TRANSLATIONS = ("first", "last")  # model.pose_pass_translation (evaluation.derotate)
 POSE_INPUT_NORMS = ("none", "local_contrast")
+POSE_INPUTS = ("stacked", "pairs")  # model.pose_input
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
 
 
@@ -126,6 +127,13 @@ class ModelConfig:
     # ATE both ways, and world 2 seed 0 traded its turn for a sideways step (yaw correlation
     # -0.71); not adopted (docs/learning.md section 29)
     pose_pass_translation: str = "first"
+    # what one PoseNet reading sees: stacked (SfMLearner: the target and every source on the
+    # channels, one encoder pass for the snippet's S poses) | pairs (monodepth2's: the target
+    # beside one source, an encoder pass per source, so no pose can borrow another's). On
+    # world 3 a stacked PoseNet gives nearly every snippet a constant speed (profile slope
+    # 0.05-0.11, docs/learning.md section 33); pairs must measure each step on its own
+    # (section 40). Costs about S x PoseNet's encoder
+    pose_input: str = "stacked"
 
 
 @dataclass
@@ -392,6 +400,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("model.pose_contrast_window", lambda v: _at_least(3)(v) and v % 2 == 1,
      "an odd integer >= 3"),
     ("model.pose_passes", _at_least(1), "an integer >= 1"),
+    ("model.pose_input", lambda v: v in POSE_INPUTS, f"one of {', '.join(POSE_INPUTS)}"),
     ("loss.pose_passes", _at_least(1), "an integer >= 1"),
     ("model.pose_pass_translation", lambda v: v in PASS_TRANSLATIONS,
      f"one of {', '.join(PASS_TRANSLATIONS)}"),
@@ -464,6 +473,9 @@ def _problem(cfg: Config) -> tuple[str, str] | None:
     for key, ok, expected in _CHECKS:
         if not ok(_get(cfg, key)):
             return key, expected
+    if cfg.model.pose_input == "pairs" and cfg.model.pose_reversed_rotation:
+        # a pair read with its sources in reverse order is the same pair: nothing to average
+        return "model.pose_reversed_rotation", "false with model.pose_input=pairs"
     if cfg.model.pose_pass_translation == "last" and cfg.model.pose_sideways != "free":
         return "model.pose_pass_translation", "first with model.pose_sideways=circular"
     # Every loss scale halves the input (rounding up); a 1-pixel coarsest scale has no

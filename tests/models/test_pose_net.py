@@ -363,3 +363,44 @@ def test_pose_width_sets_posenets_channels_apart_from_dispnets():
     cfg.model.pose_width = 1.0
     assert build_pose_net(cfg).encoder[0][0].out_channels == 16
     assert build_pose_net(cfg).width == 1.0 and build_disp_net(cfg).width == 0.5
+
+
+@pytest.mark.parametrize("options", [
+    {}, dict(mirrored=True, zero_reference="all", input_norm="local_contrast",
+             coordinates=True)])
+def test_pairs_read_each_source_beside_the_target_alone(options):
+    """With pairs, pose s and mask s are what the same weights read off (tgt, src s) as a
+    one-source snippet: changing another source changes nothing of them."""
+    torch.manual_seed(0)
+    kw = dict(explainability=True, width=0.25, translation_scale=1.0, rotation_scale=1.0,
+              pairs=True, **options)
+    net, single = PoseNet(num_sources=4, **kw), PoseNet(num_sources=1, **kw)
+    single.load_state_dict(net.state_dict())  # a pair's weights do not depend on S
+    tgt, srcs = torch.rand(2, 3, 32, 96), torch.rand(2, 4, 3, 32, 96)
+    out = net(tgt, srcs)
+    assert out.pose_vec.shape == (2, 4, 6)
+    assert [tuple(m.shape[:2]) for m in out.exp_masks] == [(2, 4)] * 4
+    for s in range(4):
+        alone = single(tgt, srcs[:, s:s + 1])
+        assert torch.allclose(out.pose_vec[:, s], alone.pose_vec[:, 0], atol=1e-6)
+        for m, a in zip(out.exp_masks, alone.exp_masks, strict=True):
+            assert torch.allclose(m[:, s], a[:, 0], atol=1e-6)
+    changed = srcs.clone()
+    changed[:, 1] = torch.rand(2, 3, 32, 96)
+    other = net(tgt, changed).pose_vec
+    assert torch.allclose(other[:, [0, 2, 3]], out.pose_vec[:, [0, 2, 3]], atol=1e-6)
+    assert (other[:, 1] - out.pose_vec[:, 1]).abs().max() > 1e-4
+    stacked = PoseNet(num_sources=4, **{**kw, "pairs": False})  # reads the snippet as one
+    assert (stacked(tgt, changed).pose_vec[:, 0] - stacked(tgt, srcs).pose_vec[:, 0]
+            ).abs().max() > 1e-5
+    out.pose_vec.sum().backward()
+    assert net.encoder[0][0].weight.shape[1] == 6 + 2 * bool(options)
+    assert net.encoder[0][0].weight.grad.abs().sum() > 0
+
+
+def test_pairs_from_the_config_and_not_with_a_reversed_reading():
+    cfg = Config()
+    cfg.model.pose_input = "pairs"
+    assert build_pose_net(cfg).pairs and not build_pose_net(Config()).pairs
+    with pytest.raises(ValueError, match="reversed_rotation"):
+        PoseNet(pairs=True, reversed_rotation=True)

@@ -42,6 +42,7 @@ def build_pose_net(cfg: Config) -> PoseNet:
         contrast_floor=cfg.model.pose_contrast_floor,
         contrast_window=cfg.model.pose_contrast_window,
         coordinates=cfg.model.pose_coordinates,
+        pairs=cfg.model.pose_input == "pairs",
     )
 
 

@@ -34,6 +34,12 @@ and a sub-pixel shift); None flips about the image centre. KITTI's cameras and t
 world have cx 1.8 px left of centre at 208 px, and mirroring about the centre then moves the
 focus of expansion of straight driving by 3.7 px (docs/learning.md section 20).
 
+pairs (off in SfMLearner and the paper; monodepth2 reads pairs): every source is read beside
+the target on its own, an encoder pass of 6 channels per source, instead of the snippet
+stacked on the channels in one pass; the head then gives one pose per pass (and ExpNet one
+mask). The passes of a snippet share the weights and nothing else, so no pose can be read
+off another, as a stacked PoseNet's constant speed is (docs/learning.md section 40).
+
 coordinates (off in SfMLearner and the paper): two more encoder inputs, each pixel's column
 and row from -1 to 1, the columns about the mirror's axis; appended after the mirror, so a
 mirrored image is the mirrored scene seen by the same camera and the mirror stays exact
@@ -155,7 +161,8 @@ class PoseNet(nn.Module):
                  mirrored: bool = False, mirror_cx: float | None = None,
                  sideways: str = "free", input_norm: str = "none",
                  contrast_floor: float = CONTRAST_FLOOR,
-                 contrast_window: int = CONTRAST_WINDOW, coordinates: bool = False):
+                 contrast_window: int = CONTRAST_WINDOW, coordinates: bool = False,
+                 pairs: bool = False):
         super().__init__()
         if num_sources < 1:
             raise ValueError(f"num_sources: expected >= 1, got {num_sources}")
@@ -186,6 +193,9 @@ class PoseNet(nn.Module):
                 f"contrast_window: expected an odd integer >= 3, got {contrast_window}")
         self.contrast_window = contrast_window
         self.coordinates = coordinates
+        if pairs and reversed_rotation:
+            raise ValueError("reversed_rotation: a pair read backwards is the same pair")
+        self.pairs = pairs
         self.zero_reference = zero_reference
         self.reversed_rotation = reversed_rotation
         self.mirrored = mirrored
@@ -201,12 +211,13 @@ class PoseNet(nn.Module):
         self.rotation = rotation
         self.pose_dims = POSE_DIMS[rotation]
         enc = [scaled(c, width) for c in ENCODER_CHANNELS]
-        ins = [3 * (1 + num_sources) + 2 * coordinates, *enc[:-1]]
+        per_pass = 1 if pairs else num_sources  # poses (and masks) one encoder pass gives
+        ins = [3 * (1 + per_pass) + 2 * coordinates, *enc[:-1]]
         self.encoder = nn.ModuleList(
             strided_conv(i, o, k, batch_norm=batch_norm)
             for i, o, k in zip(ins, enc, ENCODER_KERNELS, strict=True)
         )
-        self.pose_pred = nn.Conv2d(enc[6], num_sources * self.pose_dims, 1)
+        self.pose_pred = nn.Conv2d(enc[6], per_pass * self.pose_dims, 1)
         if explainability:
             dec = [scaled(c, width) for c in EXP_CHANNELS]
             self.exp_upconvs = nn.ModuleList(
@@ -214,7 +225,7 @@ class PoseNet(nn.Module):
             )
             # Mask heads on upconv4, 3, 2, 1 (coarsest first here).
             self.predict_mask = nn.ModuleList(
-                nn.Conv2d(dec[j], num_sources, 3, padding=1) for j in (1, 2, 3, 4)
+                nn.Conv2d(dec[j], per_pass, 3, padding=1) for j in (1, 2, 3, 4)
             )
         else:
             self.exp_upconvs = None
@@ -233,14 +244,14 @@ class PoseNet(nn.Module):
         s = self.num_sources
         if srcs.shape != (b, s, 3, h, w):
             raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
-        x = self._normalized(torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1))
+        x = self._normalized(self._stack(tgt, srcs))
         inp = x
+        rows = len(x)  # encoder rows per reading: B, or B x S pairs
         extra = []  # inputs that join the encoder batch, in this order
         if self.reversed_rotation:
-            backwards_in = torch.cat([tgt, srcs.flip(1).reshape(b, s * 3, h, w)], 1)
-            extra.append(self._normalized(backwards_in))
+            extra.append(self._normalized(self._stack(tgt, srcs.flip(1))))
         if self.zero_reference != "none":
-            extra.append(self._normalized(tgt.repeat(1, 1 + s, 1, 1)))
+            extra.append(self._normalized(self._stack(tgt, tgt.unsqueeze(1).expand_as(srcs))))
         n = 1 + len(extra)  # readings before mirroring
         several = n > 1 or self.mirrored
         x = torch.cat([x, *extra]) if extra else x
@@ -252,10 +263,11 @@ class PoseNet(nn.Module):
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
+        # [readings x B, S, D]: a pair's row is (reading, b, s), so either input lines up
         pose = self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims)
         answers = []
         if several:  # (kept off the plain path, so an exported graph keeps a free batch size)
-            feats = [f[:b] for f in feats]
+            feats = [f[:rows] for f in feats]
             pose, *answers = pose.split(b)
         gap = None
         if self.mirrored:  # the mean of the plain reading and the mirrored one, mapped back
@@ -279,7 +291,8 @@ class PoseNet(nn.Module):
             for j, (up, ref) in enumerate(zip(self.exp_upconvs, refs, strict=True)):
                 y = crop_like(up(y), ref)
                 if j >= 1:
-                    masks.append(torch.sigmoid(self.predict_mask[j - 1](y)))
+                    logit = self.predict_mask[j - 1](y)
+                    masks.append(torch.sigmoid(logit.reshape(b, s, *logit.shape[-2:])))
             masks = masks[::-1]
         return PoseOutput(pose_vec=pose_vec, exp_masks=masks, rotation=self.rotation,
                           mirror_gap=gap)
@@ -295,8 +308,16 @@ class PoseNet(nn.Module):
         grid = torch.stack([cols.expand(h, w), rows.unsqueeze(1).expand(h, w)])
         return grid.expand(n, 2, h, w)
 
+    def _stack(self, tgt: Tensor, srcs: Tensor) -> Tensor:
+        """tgt [B,3,H,W], srcs [B,S,3,H,W] -> the encoder's input for one reading: [B,3(1+S),
+        H,W], the target first; with pairs [B*S,6,H,W], the target beside each source."""
+        b, s, _, h, w = srcs.shape
+        if self.pairs:
+            return torch.cat([tgt.unsqueeze(1).expand_as(srcs), srcs], 2).reshape(b * s, 6, h, w)
+        return torch.cat([tgt, srcs.reshape(b, s * 3, h, w)], 1)
+
     def _normalized(self, frames: Tensor) -> Tensor:
-        """Stacked frames [B,3(1+S),H,W] in [0,1] as the encoder takes them."""
+        """Stacked frames [N,3k,H,W] in [0,1] as the encoder takes them."""
         if self.input_norm == "local_contrast":
             return local_contrast(frames, window=self.contrast_window, floor=self.contrast_floor)
         return normalize_image(frames)

@@ -74,7 +74,7 @@ _TRAINING_STATE = (
 )
 # the config fields that shape the networks (models/__init__.py builds them from these)
 _ARCHITECTURE = ("variant", "model.width", "model.pose_width", "model.pose_coordinates",
-                 "model.rotation", "data.snippet_length")
+                 "model.pose_input", "model.rotation", "data.snippet_length")
 
 
 def _dotted(cfg: Config, key: str):
