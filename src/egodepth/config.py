@@ -131,8 +131,9 @@ class ModelConfig:
     # channels, one encoder pass for the snippet's S poses) | pairs (monodepth2's: the target
     # beside one source, an encoder pass per source, so no pose can borrow another's). On
     # world 3 a stacked PoseNet gives nearly every snippet a constant speed (profile slope
-    # 0.05-0.11, docs/learning.md section 33); pairs must measure each step on its own
-    # (section 40). Costs about S x PoseNet's encoder
+    # 0.05-0.11, docs/learning.md section 33); pairs must measure each step on its own. They
+    # do, with 4x the noise of the profile: world 3 snippet ATE 3.1-3.4x constant velocity
+    # against 0.91-0.95x stacked, 2 seeds; not adopted (section 40). 1.6-1.9x a cpu_small step
     pose_input: str = "stacked"
 
 
