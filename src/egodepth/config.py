@@ -133,7 +133,7 @@ class ModelConfig:
     # world 3 a stacked PoseNet gives nearly every snippet a constant speed (profile slope
     # 0.05-0.11, docs/learning.md section 33); pairs must measure each step on its own. They
     # do, with 4x the noise of the profile: world 3 snippet ATE 3.1-3.4x constant velocity
-    # against 0.91-0.95x stacked, 2 seeds; not adopted (section 40). 1.6-1.9x a cpu_small step
+    # against 0.91-0.95x stacked, 2 seeds; not adopted (section 40)
     pose_input: str = "stacked"
 
 
