@@ -246,7 +246,8 @@ class PoseNet(nn.Module):
             raise ValueError(f"srcs: expected [{b},{s},3,{h},{w}], got {list(srcs.shape)}")
         x = self._normalized(self._stack(tgt, srcs))
         inp = x
-        rows = len(x)  # encoder rows per reading: B, or B x S pairs
+        rows = b * s if self.pairs else b  # encoder rows per reading (not len(x): an
+        # int would fix the exported graph's batch size)
         extra = []  # inputs that join the encoder batch, in this order
         if self.reversed_rotation:
             extra.append(self._normalized(self._stack(tgt, srcs.flip(1))))
