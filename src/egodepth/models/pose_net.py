@@ -38,7 +38,8 @@ pairs (off in SfMLearner and the paper; monodepth2 reads pairs): every source is
 the target on its own, an encoder pass of 6 channels per source, instead of the snippet
 stacked on the channels in one pass; the head then gives one pose per pass (and ExpNet one
 mask). The passes of a snippet share the weights and nothing else, so no pose can be read
-off another, as a stacked PoseNet's constant speed is (docs/learning.md section 40).
+off another, as a stacked PoseNet's constant speed is (docs/learning.md section 40: on
+world 3 the lengths it reads are noisier than the speed changes they should follow; worse).
 
 coordinates (off in SfMLearner and the paper): two more encoder inputs, each pixel's column
 and row from -1 to 1, the columns about the mirror's axis; appended after the mirror, so a
