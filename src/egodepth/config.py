@@ -234,6 +234,11 @@ class LossConfig:
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
     # a static camera, objects moving with it); needs min_reprojection
     automask: bool = False
+    # a diagnostic for synthetic worlds, not a way to train: the target's true depth in
+    # DispNet's place and the true moving objects masked out, so PoseNet alone learns, and
+    # DispNet (not run) and its terms are left out. What this loss can teach PoseNet given a
+    # perfect DispNet (docs/learning.md section 41). One process: DDP needs every weight used
+    true_depth: bool = False
 
 
 @dataclass

@@ -598,3 +598,73 @@ def test_posenets_view_with_a_mover_reaches_posenet_only():
     assert torch.equal(disp.seen[1][0], batch.tgt)  # DispNet: the target as recorded
     # the loss compared the frames as recorded (the stand-in PoseNet ignores its input)
     assert torch.equal(plain.total, moved.total) and torch.equal(plain.warped, moved.warped)
+
+
+class NoDisp(nn.Module):
+    """A DispNet that must not run (loss.true_depth puts the true depth in its place)."""
+
+    attention = True
+
+    def forward(self, img):
+        raise AssertionError("DispNet ran under loss.true_depth")
+
+
+def with_truth(batch, depth=PLANE_Z, moving=None):
+    b, _, h, w = batch.tgt.shape
+    gt = torch.full((b, 1, h, w), depth)
+    return Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt,
+                 moving_mask=moving if moving is not None else torch.zeros(b, 1, h, w))
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_true_depth_is_dispnets_place_taken_by_the_truth(normalize):
+    """loss.true_depth: L_p is the one a DispNet predicting the true depth gives (translations
+    in mean-depth units under normalize_depth), DispNet does not run, and only L_p is left."""
+    batch = with_truth(plane_scene())
+    cfg = Config(variant="attention")
+    cfg.loss.true_depth = True
+    cfg.loss.normalize_depth = normalize
+    pose = TRUE_POSES.clone()
+    if normalize:
+        pose[:, :3] /= PLANE_Z
+    out = DepthPoseSystem(NoDisp(), FixedPose(pose), cfg)(batch)
+    ref = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), Config(variant="baseline"))
+    assert set(out.terms) == {"photometric"}
+    assert out.total == out.terms["photometric"]
+    assert float(out.terms["photometric"]) == pytest.approx(
+        float(ref(batch).terms["photometric"]), rel=1e-4)
+    assert out.attention == [] and len(out.disps) == 4
+    assert out.disps[3].shape[-2:] == (H // 8, W // 8)
+
+
+def test_true_depth_masks_the_moving_objects_and_puts_the_sky_far():
+    batch = plane_scene()
+    moving = torch.zeros(2, 1, H, W)
+    moving[:, :, 20:40, 50:90] = 1
+    gt = torch.full((2, 1, H, W), PLANE_Z)
+    gt[:, :, :8] = 0  # no ground truth: the sky
+    batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt, moving_mask=moving)
+    cfg = Config(variant="attention")
+    cfg.loss.true_depth = True
+    cfg.loss.normalize_depth = True
+    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
+    disps, masks = system.true_disparities(batch, [(H, W), (H // 2, W // 2)])
+    # the unit is the mean depth of the pixels with ground truth (here PLANE_Z)
+    assert torch.allclose(disps[0][:, :, 8:], torch.ones(1))
+    assert torch.allclose(disps[0][:, :, :8], torch.tensor(PLANE_Z / 1000.0))
+    assert masks[0].shape == (2, 1, 1, H, W) and masks[1].shape == (2, 1, 1, H // 2, W // 2)
+    assert torch.equal(masks[0][:, 0], 1 - moving)
+    out = system(batch)
+    assert float(out.masks[:, :, 20:40, 50:90].abs().sum()) == 0
+    assert float(out.masks[:, :, 45:, :].min()) == 1
+
+
+def test_true_depth_trains_posenet_alone_and_needs_the_truth():
+    system = tiny_system("attention", true_depth=True)
+    batch = with_truth(plane_scene())
+    system(batch).total.backward()
+    assert all(p.grad is None for p in system.disp_net.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0
+               for p in system.pose_net.parameters())
+    with pytest.raises(ValueError, match="loss.true_depth: the batch has no gt_depth"):
+        system(plane_scene())

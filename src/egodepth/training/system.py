@@ -25,6 +25,9 @@ SfMLearner does:
   sigmoid has a gradient), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
   loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources) and
   loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
+- loss.true_depth (a diagnostic, synthetic data only): the target's true depth in DispNet's
+  place and the true moving objects masked out, so that PoseNet alone learns and the terms
+  that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`).
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -54,6 +57,8 @@ from egodepth.losses import (
     second_order_smoothness,
 )
 from egodepth.models import DispNet, PoseNet
+
+SKY_DEPTH = 1000.0  # metres, where the ground truth has none (the sky): far, not infinite
 
 
 @dataclass
@@ -253,6 +258,33 @@ class DepthPoseSystem(nn.Module):
             return second_order_smoothness(disp)
         return edge_aware_smoothness(disp, img, normalize=False)
 
+    def true_disparities(self, batch: Batch, sizes: list[tuple[int, int]]
+                         ) -> tuple[list[Tensor], list[Tensor] | None]:
+        """loss.true_depth: the target's true disparity at each of `sizes` (finest first),
+        under loss.normalize_depth divided as DispNet's is, by the image's mean depth (over
+        the pixels with ground truth: the sky, SKY_DEPTH away, would otherwise set the unit);
+        and the static mask 1 - moving_mask at each size [B,1,1,h,w] (None without one).
+        What this loss teaches PoseNet given a perfect DispNet and perfect masks
+        (docs/learning.md section 41)."""
+        if batch.gt_depth is None:
+            raise ValueError("loss.true_depth: the batch has no gt_depth (the prepared data "
+                             "of a synthetic world have it)")
+        depth = batch.gt_depth.float()
+        known = depth > 0
+        if self.cfg.loss.normalize_depth:
+            mean = (depth * known).sum((2, 3), keepdim=True) / known.sum((2, 3), keepdim=True)
+            depth = depth / mean.clamp_min(1e-6)
+            sky = SKY_DEPTH / mean.clamp_min(1e-6)
+        else:
+            sky = torch.full_like(depth, SKY_DEPTH)
+        disp = 1.0 / torch.where(known, depth, sky.expand_as(depth))
+        disps = [_resize(disp, size) for size in sizes]
+        if batch.moving_mask is None:
+            return disps, None
+        static = 1.0 - batch.moving_mask.float()
+        return disps, [F.interpolate(static, size=size, mode="nearest").unsqueeze(1)
+                       for size in sizes]
+
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
         """monodepth2's variant of L_p at one scale: the per-pixel minimum over sources
@@ -276,18 +308,21 @@ class DepthPoseSystem(nn.Module):
 
     def photometric(self, tgt: Tensor, srcs: Tensor, K: Tensor, disps: list[Tensor],
                     T_src_from_tgt: Tensor, scale_masks: list[Tensor] | None,
-                    *, per_snippet: bool = False) -> tuple[Tensor, Tensor, tuple]:
+                    *, per_snippet: bool = False, normalize: bool | None = None
+                    ) -> tuple[Tensor, Tensor, tuple]:
         """L_p summed over the scales, the masks' L_reg, and the finest scale's (warped,
         error * valid, valid, mask), all float32. per_snippet: L_p as the sum of each
         snippet's own L_p (its own valid-pixel means), so that one snippet's loss does not
         depend on the others in the batch (test-time refinement); training averages over
-        the batch as SfMLearner does."""
+        the batch as SfMLearner does. normalize: divide the depth by its mean
+        (None: loss.normalize_depth; false for disparities already in that unit)."""
         b, s, _, H, W = srcs.shape
         lw = self.cfg.loss
         photo = tgt.new_zeros(())
         reg = tgt.new_zeros(())
         finest = None
         upsample = lw.multiscale == "upsample"
+        normalize = lw.normalize_depth if normalize is None else normalize
         for k in range(lw.num_scales):
             disp = disps[k]
             h, w = disp.shape[-2:]
@@ -302,7 +337,7 @@ class DepthPoseSystem(nn.Module):
             srcs_k = _resize(srcs.reshape(b * s, 3, H, W), (h, w))
             K_k = scale_intrinsics(K, w / W, h / H)
             depth = 1.0 / disp_warp
-            if lw.normalize_depth:
+            if normalize:
                 depth = depth / depth.mean((2, 3), keepdim=True)
             depth = depth.repeat_interleave(s, 0)  # [B*S,1,h,w], b-major as srcs_k
             warped, valid = inverse_warp(
@@ -335,6 +370,26 @@ class DepthPoseSystem(nn.Module):
                 finest = (warped, error * valid, valid, mask)
         return photo, reg, finest
 
+    def _disp_terms(self, photo: Tensor, disps: list[Tensor], disp_out, tgt: Tensor
+                    ) -> tuple[dict[str, Tensor], Tensor]:
+        """L_p and the terms that shape DispNet (smoothness, anchor, ceiling, barrier), and
+        their weighted sum."""
+        lw = self.cfg.loss
+        smooth = sum(self._smoothness(disps[k], _resize(tgt, disps[k].shape[-2:]))
+                     / lw.smooth_scale_decay**k for k in range(lw.num_scales))
+        terms = {"photometric": photo, "smoothness": smooth}
+        total = photo + lw.smooth_weight * smooth
+        if lw.disparity_anchor > 0:
+            terms["disparity_anchor"] = self._disparity_anchor(disps)
+            total = total + lw.disparity_anchor * terms["disparity_anchor"]
+        if lw.disparity_ceiling > 0:
+            terms["disparity_ceiling"] = self._disparity_ceiling(disps)
+            total = total + lw.disparity_ceiling * terms["disparity_ceiling"]
+        if lw.logit_barrier > 0 and disp_out.logits:
+            terms["logit_barrier"] = self._logit_barrier([z.float() for z in disp_out.logits])
+            total = total + lw.logit_barrier * terms["logit_barrier"]
+        return terms, total
+
     def forward(self, batch: Batch) -> StepOutput:
         tgt, srcs, K = batch.tgt, batch.srcs, batch.K
         if tgt.dim() != 4 or tgt.shape[1] != 3:
@@ -353,7 +408,8 @@ class DepthPoseSystem(nn.Module):
         if batch.pose_frames is not None:
             pose_tgt_in, pose_srcs_in = _networks_view(
                 batch.pose_frames[:, 0], batch.pose_frames[:, 1:], batch.net_gain)
-        disp_out = self.disp_net(tgt_in)
+        true_depth = self.cfg.loss.true_depth
+        disp_out = None if true_depth else self.disp_net(tgt_in)
         pose_out = self.pose_net(pose_tgt_in, pose_srcs_in)
         if self.cfg.loss.pose_passes > 1:
             vec = derotated_poses(self.pose_net, pose_tgt_in, pose_srcs_in, K,
@@ -364,26 +420,23 @@ class DepthPoseSystem(nn.Module):
 
         with torch.autocast(device_type=tgt.device.type, enabled=False):
             tgt32, srcs32, K32 = tgt.float(), srcs.float(), K.float()
-            disps = [d.float() for d in disp_out.disps]
-            attention = [a.float() for a in disp_out.attention]
             T_fwd = pose_out.T_src_from_tgt(self.rotation)
-            scale_masks = self.scale_masks(disp_out, pose_out)
-            photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd, scale_masks)
             lw = self.cfg.loss
-            smooth = sum(self._smoothness(disps[k], _resize(tgt32, disps[k].shape[-2:]))
-                         / lw.smooth_scale_decay**k for k in range(lw.num_scales))
-
-            terms = {"photometric": photo, "smoothness": smooth}
-            total = photo + lw.smooth_weight * smooth
-            if lw.disparity_anchor > 0:
-                terms["disparity_anchor"] = self._disparity_anchor(disps)
-                total = total + lw.disparity_anchor * terms["disparity_anchor"]
-            if lw.disparity_ceiling > 0:
-                terms["disparity_ceiling"] = self._disparity_ceiling(disps)
-                total = total + lw.disparity_ceiling * terms["disparity_ceiling"]
-            if lw.logit_barrier > 0 and disp_out.logits:
-                terms["logit_barrier"] = self._logit_barrier([z.float() for z in disp_out.logits])
-                total = total + lw.logit_barrier * terms["logit_barrier"]
+            if true_depth:  # no DispNet: none of the terms that shape it or its masks
+                sizes = [(-(-H // 2**k), -(-W // 2**k)) for k in range(lw.num_scales)]
+                disps, scale_masks = self.true_disparities(batch, sizes)
+                attention = []
+                photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd,
+                                                      scale_masks, normalize=False)
+                terms = {"photometric": photo}
+                total = photo
+            else:
+                disps = [d.float() for d in disp_out.disps]
+                attention = [a.float() for a in disp_out.attention]
+                scale_masks = self.scale_masks(disp_out, pose_out)
+                photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd,
+                                                      scale_masks)
+                terms, total = self._disp_terms(photo, disps, disp_out, tgt32)
             if lw.lateral_weight > 0:
                 terms["lateral"] = _lateral_ratio(T_fwd)
                 total = total + lw.lateral_weight * terms["lateral"]
@@ -395,7 +448,7 @@ class DepthPoseSystem(nn.Module):
                 # sum over sources and pose numbers, mean over the batch
                 terms["mirror"] = pose_out.mirror_gap.float().abs().sum((-1, -2)).mean()
                 total = total + lw.mirror_consistency * terms["mirror"]
-            if scale_masks is not None:
+            if scale_masks is not None and not true_depth:  # true masks are not learnt
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
             if T_bwd is not None:
