@@ -3,6 +3,7 @@ CASES is collected by tests/test_bad_input.py."""
 
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
@@ -100,6 +101,13 @@ def _missing_depth(tmp: Path) -> Call:
     return Call(argv, names=str(data / "seq_02" / "depth"), keep=[data])
 
 
+def _true_depth_without_depth(tmp: Path) -> Call:
+    data = write_prepared(tmp / "data")
+    shutil.rmtree(data / "seq_02" / "depth")  # real KITTI, say: no dense depth
+    argv = _train_argv(data, tmp / "run", "loss.true_depth=true")
+    return Call(argv, names=str(data / "seq_02" / "depth"), keep=[data, tmp / "run"])
+
+
 def _out_is_a_file(tmp: Path) -> Call:
     data, out = write_prepared(tmp / "data"), tmp / "run"
     out.write_text("not a folder\n")
@@ -139,5 +147,6 @@ CASES: list[Case] = [
     Case("train-resume-size-mismatch", _resume_from(_wider_disp_net)),
     Case("train-empty-train-list", _empty_train_list),
     Case("train-missing-depth", _missing_depth),
+    Case("train-true-depth-without-depth", _true_depth_without_depth),
     Case("train-out-is-a-file", _out_is_a_file),
 ]

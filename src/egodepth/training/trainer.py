@@ -129,6 +129,11 @@ def build_datasets(cfg: Config):
             f"data.snippet_length={cfg.data.snippet_length} frames (expected '<sequence> "
             "<frame>' lines from egodepth prepare)"
         )
+    if cfg.loss.true_depth:  # before anything is written, not at the first step
+        for seq in train_ds.sequences.values():
+            if not seq.has_depth:
+                raise InputError(f"{seq.folder / 'depth'}: no ground-truth depth, expected it "
+                                 "with loss.true_depth=true (a synthetic world's prepared data)")
     try:
         val_ds = build_dataset(cfg, "val")
     except InputError:
