@@ -46,9 +46,8 @@ from egodepth.evaluation._net import load_image
 from egodepth.evaluation.motion import motion_diagnostics
 from egodepth.geometry import mat_to_pose_vec, pose_vec_to_mat, scale_intrinsics
 from egodepth.models import build_disp_net, build_pose_net
-from egodepth.training.system import DepthPoseSystem
+from egodepth.training.system import SKY_DEPTH, DepthPoseSystem
 
-SKY_DEPTH = 1000.0  # metres, where the ground truth has none
 OFFSETS = (-2, -1, 1, 2)
 
 
