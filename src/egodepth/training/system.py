@@ -423,6 +423,7 @@ class DepthPoseSystem(nn.Module):
             T_fwd = pose_out.T_src_from_tgt(self.rotation)
             lw = self.cfg.loss
             if true_depth:  # no DispNet: none of the terms that shape it or its masks
+                # DispNet's output sizes: each of its stages halves with ceil
                 sizes = [(-(-H // 2**k), -(-W // 2**k)) for k in range(lw.num_scales)]
                 disps, scale_masks = self.true_disparities(batch, sizes)
                 attention = []
