@@ -229,7 +229,11 @@ class LossConfig:
     # the passes of PoseNet's reading (model.pose_passes) that the photometric loss sees, with
     # gradients into every pass (the turned-back view held fixed); 1: the single reading
     pose_passes: int = 1
-    # monodepth2's per-pixel minimum over sources instead of the paper's sum (occlusions)
+    # monodepth2's per-pixel minimum instead of the paper's sum over sources (occlusions):
+    # over t-1 / t+1, and for 5-frame snippets over t-2 / t+2 too, the two summed (one
+    # minimum over all four leaves t±2's poses untrained, docs/learning.md section 42). Its
+    # L_p is 1 (3 frames) or 2 (5 frames) terms where the sum is 2 or 4, so the other terms'
+    # weights count 2x as much against it
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
     # a static camera, objects moving with it); needs min_reprojection

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from egodepth.losses import (
+    distance_pairs,
     min_reprojection,
     photometric_error,
     photometric_loss,
@@ -88,6 +89,13 @@ def test_automask_drops_pixels_the_unwarped_source_explains():
     identity = torch.tensor([0.5, 0.1, 0.2]).view(1, 1, 1, 1, 3).repeat(1, 2, 1, 1, 1)
     _, keep, _ = min_reprojection(error, valid, identity)
     assert keep.flatten().tolist() == [1.0, 0.0, 0.0]  # ties are dropped too
+
+
+def test_distance_pairs_group_the_sources_by_time_distance():
+    assert distance_pairs(2) == [[0, 1]]  # t-1, t+1
+    assert distance_pairs(4) == [[1, 2], [0, 3]]  # (t-1, t+1), (t-2, t+2)
+    with pytest.raises(ValueError, match="even"):
+        distance_pairs(3)
 
 
 def test_min_reprojection_gradient_reaches_only_the_chosen_source():

@@ -79,19 +79,21 @@ class FixedDisp(nn.Module):
 
 
 class FixedPose(nn.Module):
-    """Stands in for PoseNet: fixed pose vectors and all-ones explainability masks."""
+    """Stands in for PoseNet: fixed pose vectors (one row per source) and all-ones
+    explainability masks."""
 
     explainability = True
-    num_sources = 2
 
     def __init__(self, pose_vec):
         super().__init__()
         self.pose_vec = pose_vec
+        self.num_sources = len(pose_vec)
 
     def forward(self, tgt, srcs, *, with_masks=True):
         b, _, h, w = tgt.shape
-        masks = [torch.ones(b, 2, h >> k, w >> k) for k in range(4)]
-        return PoseOutput(pose_vec=self.pose_vec.expand(b, 2, 6), exp_masks=masks)
+        s = self.num_sources
+        masks = [torch.ones(b, s, h >> k, w >> k) for k in range(4)]
+        return PoseOutput(pose_vec=self.pose_vec.expand(b, s, 6), exp_masks=masks)
 
 
 def test_true_depth_and_pose_reconstruct_the_target():
@@ -324,6 +326,26 @@ def test_min_reprojection_and_automask_in_the_system():
     # moving camera: the true motion keeps most pixels and beats the unwarped sources
     moving = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)(batch)
     assert 0 < moving.terms["photometric"] <= good.terms["photometric"] + 1e-6
+
+
+def test_min_reprojection_trains_the_pose_of_every_source():
+    """5-frame snippets: t-2 and t+2 are 0.3 brighter than the target, so t-1 or t+1 matches
+    better at every pixel; t±2's poses must still get a gradient (one minimum over all four
+    sources gives them exactly none)."""
+    K = torch.tensor([[100.0, 0, 95.5], [0, 100.0, 31.5], [0, 0, 1]], dtype=torch.float64)
+    poses = torch.cat([2 * TRUE_POSES[:1], TRUE_POSES, 2 * TRUE_POSES[1:]])  # t-2 .. t+2
+    T = pose_vec_to_mat(poses.double())
+    srcs = torch.stack([render(K, T[s]) for s in range(4)])
+    srcs[[0, 3]] += 0.3
+    batch = Batch(tgt=render(K, torch.eye(4, dtype=torch.float64))[None], srcs=srcs[None],
+                  K=K.float()[None])
+    cfg = Config(variant="baseline")
+    cfg.data.snippet_length = 5
+    cfg.loss.min_reprojection = True
+    pose_vec = poses.clone().requires_grad_()
+    out = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(pose_vec), cfg)(batch)
+    out.terms["photometric"].backward()
+    assert (pose_vec.grad.abs().sum(1) > 0).all(), pose_vec.grad
 
 
 def test_automask_needs_min_reprojection():

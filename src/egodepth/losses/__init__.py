@@ -3,6 +3,7 @@
 from egodepth.losses.consistency import backward_forward_loss
 from egodepth.losses.explainability import mask_regularizer
 from egodepth.losses.photometric import (
+    distance_pairs,
     min_reprojection,
     photometric_error,
     photometric_loss,
@@ -16,6 +17,7 @@ from egodepth.losses.smoothness import (
 
 __all__ = [
     "backward_forward_loss",
+    "distance_pairs",
     "edge_aware_smoothness",
     "mask_regularizer",
     "min_reprojection",

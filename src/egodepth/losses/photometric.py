@@ -72,6 +72,15 @@ def reduce_photometric(error: Tensor, valid: Tensor, mask: Tensor | None = None,
     return (weighted.sum((0, 2, 3, 4)) / count).sum()
 
 
+def distance_pairs(n_sources: int) -> list[list[int]]:
+    """The sources' indices grouped by their time distance from the target, nearest first,
+    for sources in the Batch order (offsets -h..-1, 1..h): [[h-1, h], [h-2, h+1], ...]."""
+    if n_sources < 2 or n_sources % 2:
+        raise ValueError(f"sources: expected an even number >= 2, got {n_sources}")
+    h = n_sources // 2
+    return [[h - k, h + k - 1] for k in range(1, h + 1)]
+
+
 def min_reprojection(
     error: Tensor, valid: Tensor, identity_error: Tensor | None = None
 ) -> tuple[Tensor, Tensor, Tensor]:

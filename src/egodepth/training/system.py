@@ -8,8 +8,9 @@ SfMLearner does:
   valid pixels; summed over sources and scales. (SfMLearner's choice; monodepth2 instead
   upsamples every disparity, and mask, to full resolution: loss.multiscale=upsample.)
   With loss.min_reprojection (off by default; monodepth2, not the paper) the sum over sources
-  becomes the per-pixel minimum, and loss.automask also drops pixels that an unwarped source
-  matches at least as well (`losses.min_reprojection`).
+  becomes the sum over time distances of the per-pixel minimum over the two sources at that
+  distance (t-1 / t+1, t-2 / t+2), and loss.automask also drops pixels that an unwarped
+  source matches at least as well (`losses.min_reprojection`).
 - mask: ExpNet's E_k per source (baseline, bf) or the attention alpha of scale k
   (attention, bf_attention; `DispOutput.alpha_at_disp_scales`), one map of the target used for
   every source (paper III-C).
@@ -48,6 +49,7 @@ from egodepth.evaluation.derotate import derotated_poses
 from egodepth.geometry import inverse_warp, pose_vec_to_mat, rotate_views, scale_intrinsics
 from egodepth.losses import (
     backward_forward_loss,
+    distance_pairs,
     edge_aware_smoothness,
     mask_regularizer,
     min_reprojection,
@@ -287,15 +289,26 @@ class DepthPoseSystem(nn.Module):
 
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
-        """monodepth2's variant of L_p at one scale: the per-pixel minimum over sources
-        (auto-masked if configured), weighted by the chosen source's mask."""
+        """monodepth2's variant of L_p at one scale: the per-pixel minimum over the two
+        sources at each time distance, one before the target and one after (auto-masked if
+        configured, weighted by the chosen source's mask), summed over the distances.
+        monodepth2's sources are t-1 and t+1, so for 3-frame snippets this is its minimum.
+        Over all four sources of a 5-frame snippet t-1 or t+1 wins nearly every pixel (half
+        the parallax and the occlusions of t-2, t+2), and t±2's poses get almost no gradient:
+        PoseNet trained so on world 3 with the true depth read their translations at 6-18 %
+        of their length, t±1's at 96 % (docs/learning.md section 42)."""
         identity = None
         if self.cfg.loss.automask:
             identity = photometric_error(tgt, srcs, ssim_weight=self.cfg.loss.ssim_weight)
-        best, keep, index = min_reprojection(error, valid, identity)
-        if mask is not None and mask.shape[1] > 1:  # one explainability mask per source
-            mask = mask.gather(1, index)
-        return reduce_photometric(best, keep, mask)
+        loss = error.new_zeros(())
+        for pair in distance_pairs(error.shape[1]):
+            best, keep, index = min_reprojection(
+                error[:, pair], valid[:, pair], None if identity is None else identity[:, pair])
+            m = mask
+            if m is not None and m.shape[1] > 1:  # one explainability mask per source
+                m = m[:, pair].gather(1, index)
+            loss = loss + reduce_photometric(best, keep, m)
+        return loss
 
     def scale_masks(self, disp_out, pose_out) -> list[Tensor] | None:
         """The photometric mask of every scale, finest first, float32: the attention alpha of
