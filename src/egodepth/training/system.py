@@ -295,8 +295,8 @@ class DepthPoseSystem(nn.Module):
         monodepth2's sources are t-1 and t+1, so for 3-frame snippets this is its minimum.
         Over all four sources of a 5-frame snippet t-1 or t+1 wins nearly every pixel (half
         the parallax and the occlusions of t-2, t+2), and t±2's poses get almost no gradient:
-        PoseNet trained so on world 3 with the true depth read their translations at 6-18 %
-        of their length, t±1's at 96 % (docs/learning.md section 42)."""
+        PoseNet trained so on world 3 with the true depth read their translations at 5-18 %
+        of their length, t±1's at 96-114 % (docs/learning.md section 42)."""
         identity = None
         if self.cfg.loss.automask:
             identity = photometric_error(tgt, srcs, ssim_weight=self.cfg.loss.ssim_weight)
