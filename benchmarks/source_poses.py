@@ -30,6 +30,7 @@ from egodepth.checkpoint import load_models
 from egodepth.data.kitti_odometry import image_paths
 from egodepth.evaluation._net import predict_middle_poses
 from egodepth.geometry import inverse_warp
+from egodepth.losses import min_reprojection, reduce_photometric
 
 
 def per_source(T_pred: np.ndarray, T_true: np.ndarray) -> dict:
@@ -57,9 +58,8 @@ def photometric_l1(data: dict, middles: list[int], T: torch.Tensor) -> dict:
         warped, valid = inverse_warp(srcs, depth, T[i], data["K"].expand(len(OFFSETS), 3, 3))
         err = (warped - data["images"][t:t + 1]).abs().mean(1, keepdim=True)
         mean.append(((err * valid).sum() / valid.sum().clamp_min(1)).item())
-        best = torch.where(valid > 0, err, torch.full_like(err, torch.inf)).min(0).values
-        keep = valid.amax(0)
-        minimum.append((torch.where(keep > 0, best, 0).sum() / keep.sum().clamp_min(1)).item())
+        best, keep, _ = min_reprojection(err[None], valid[None])
+        minimum.append(reduce_photometric(best, keep).item())
     return {"mean_over_sources": float(np.mean(mean)), "per_pixel_minimum": float(np.mean(minimum))}
 
 
