@@ -243,6 +243,10 @@ class LossConfig:
     # DispNet (not run) and its terms are left out. What this loss can teach PoseNet given a
     # perfect DispNet (docs/learning.md section 41). One process: DDP needs every weight used
     true_depth: bool = False
+    # with true_depth: also mask, per source, the target pixels a nearer surface hides in
+    # that source (occlusions, from the true depth and motion: geometry.hidden_in_source),
+    # the pixels the attention variants' alpha is low on (benchmarks/attention_residual.py)
+    true_occlusion: bool = False
 
 
 @dataclass

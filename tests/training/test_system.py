@@ -7,7 +7,7 @@ from torch import nn
 from egodepth.config import Config
 from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
-from egodepth.geometry import pose_vec_to_mat, scale_intrinsics
+from egodepth.geometry import hidden_in_source, pose_vec_to_mat, scale_intrinsics
 from egodepth.models import DispOutput, PoseOutput, build_disp_net, build_pose_net
 from egodepth.training.system import DepthPoseSystem
 
@@ -679,6 +679,36 @@ def test_true_depth_masks_the_moving_objects_and_puts_the_sky_far():
     out = system(batch)
     assert float(out.masks[:, :, 20:40, 50:90].abs().sum()) == 0
     assert float(out.masks[:, :, 45:, :].min()) == 1
+
+
+def test_true_occlusion_masks_what_a_nearer_surface_hides_in_each_source():
+    """loss.true_occlusion: per source, the static mask times 1 - hidden_in_source of the
+    true depth and motion; a box 2 m in front of the plane hides a strip of it beside the box,
+    on the side each source's sideways motion moves the box to."""
+    plain = plane_scene()
+    gt = torch.full((2, 1, H, W), PLANE_Z)
+    gt[:, :, 20:44, 80:110] = 2.0
+    moving = torch.zeros(2, 1, H, W)
+    moving[:, :, :4] = 1
+    T = pose_vec_to_mat(TRUE_POSES, "euler").float()[None].expand(2, -1, -1, -1)
+    batch = Batch(tgt=plain.tgt, srcs=plain.srcs, K=plain.K, gt_depth=gt, moving_mask=moving,
+                  gt_T_src_from_tgt=T)
+    cfg = Config(variant="attention")
+    cfg.loss.true_depth = True
+    cfg.loss.true_occlusion = True
+    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
+    _, masks = system.true_disparities(batch, [(H, W), (H // 2, W // 2)])
+    assert masks[0].shape == (2, 2, 1, H, W) and masks[1].shape == (2, 2, 1, H // 2, W // 2)
+    for s in range(2):
+        hidden = hidden_in_source(gt, T[:, s], plain.K.float())
+        assert 0 < hidden.sum() < 0.1 * hidden.numel()
+        torch.testing.assert_close(masks[0][:, s], (1 - moving) * (1 - hidden))
+    # the sources move the box opposite ways, so different strips are hidden
+    assert not torch.equal(masks[0][:, 0], masks[0][:, 1])
+    assert system(batch).total.isfinite()
+    cfg.loss.true_depth = False
+    with pytest.raises(ValueError, match="true_occlusion needs cfg.loss.true_depth"):
+        DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
 
 
 def test_true_depth_trains_posenet_alone_and_needs_the_truth():

@@ -28,7 +28,8 @@ SfMLearner does:
   loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
 - loss.true_depth (a diagnostic, synthetic data only): the target's true depth in DispNet's
   place and the true moving objects masked out, so that PoseNet alone learns and the terms
-  that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`).
+  that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`);
+  with loss.true_occlusion also each source's pixels a nearer surface hides there.
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -46,7 +47,13 @@ from torch import Tensor, nn
 from egodepth.config import Config
 from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
-from egodepth.geometry import inverse_warp, pose_vec_to_mat, rotate_views, scale_intrinsics
+from egodepth.geometry import (
+    hidden_in_source,
+    inverse_warp,
+    pose_vec_to_mat,
+    rotate_views,
+    scale_intrinsics,
+)
 from egodepth.losses import (
     backward_forward_loss,
     distance_pairs,
@@ -151,6 +158,8 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
         if cfg.loss.automask and not cfg.loss.min_reprojection:
             raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
+        if cfg.loss.true_occlusion and not cfg.loss.true_depth:
+            raise ValueError("cfg.loss.true_occlusion needs cfg.loss.true_depth=true")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -283,9 +292,24 @@ class DepthPoseSystem(nn.Module):
         disps = [_resize(disp, size) for size in sizes]
         if batch.moving_mask is None:
             return disps, None
-        static = 1.0 - batch.moving_mask.float()
-        return disps, [F.interpolate(static, size=size, mode="nearest").unsqueeze(1)
-                       for size in sizes]
+        static = (1.0 - batch.moving_mask.float()).unsqueeze(1)  # [B,1,1,H,W]
+        if self.cfg.loss.true_occlusion:
+            static = static * (1.0 - self._true_hidden(batch))
+        return disps, [F.interpolate(static.flatten(0, 1), size=size, mode="nearest")
+                       .reshape(*static.shape[:3], *size) for size in sizes]
+
+    def _true_hidden(self, batch: Batch) -> Tensor:
+        """loss.true_occlusion: [B,S,1,H,W] 1 where a nearer surface hides a target pixel in
+        that source, from the true depth (metric, the sky SKY_DEPTH away) and true motion."""
+        if batch.gt_T_src_from_tgt is None:
+            raise ValueError("loss.true_occlusion: the batch has no gt_T_src_from_tgt")
+        depth = batch.gt_depth.float()
+        depth = torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
+        b, s = batch.gt_T_src_from_tgt.shape[:2]
+        hidden = hidden_in_source(depth.repeat_interleave(s, 0),
+                                  batch.gt_T_src_from_tgt.float().reshape(b * s, 4, 4),
+                                  batch.K.float().repeat_interleave(s, 0))
+        return hidden.reshape(b, s, 1, *depth.shape[-2:])
 
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
