@@ -247,6 +247,9 @@ class LossConfig:
     # that source (occlusions, from the true depth and motion: geometry.hidden_in_source),
     # the pixels the attention variants' alpha is low on (benchmarks/attention_residual.py)
     true_occlusion: bool = False
+    # with true_depth: also mask, per source, this share of the in-view pixels whose L1 at
+    # the true depth and motion is largest (an oracle of what the attention's alpha removes)
+    true_residual_drop: float = 0.0
 
 
 @dataclass

@@ -7,7 +7,7 @@ from torch import nn
 from egodepth.config import Config
 from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
-from egodepth.geometry import hidden_in_source, pose_vec_to_mat, scale_intrinsics
+from egodepth.geometry import hidden_in_source, inverse_warp, pose_vec_to_mat, scale_intrinsics
 from egodepth.models import DispOutput, PoseOutput, build_disp_net, build_pose_net
 from egodepth.training.system import DepthPoseSystem
 
@@ -707,8 +707,32 @@ def test_true_occlusion_masks_what_a_nearer_surface_hides_in_each_source():
     assert not torch.equal(masks[0][:, 0], masks[0][:, 1])
     assert system(batch).total.isfinite()
     cfg.loss.true_depth = False
-    with pytest.raises(ValueError, match="true_occlusion needs cfg.loss.true_depth"):
+    with pytest.raises(ValueError, match="true_occlusion and true_residual_drop need"):
         DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
+
+
+def test_true_residual_drop_masks_the_pixels_the_truth_explains_worst():
+    """loss.true_residual_drop = 0.1: per source, the tenth of the in-view pixels whose L1 at
+    the true depth and motion is largest is masked; a patch painted over one source's view
+    of the plane is what no pose explains, and it is what goes."""
+    plain = plane_scene()
+    srcs = plain.srcs.clone()
+    srcs[:, 0, :, 10:30, 40:100] = 1.0  # 20 x 60 = 10 % of the pixels, in view of source 0
+    T = pose_vec_to_mat(TRUE_POSES, "euler").float()[None].expand(2, -1, -1, -1)
+    batch = Batch(tgt=plain.tgt, srcs=srcs, K=plain.K, gt_depth=torch.full((2, 1, H, W), PLANE_Z),
+                  moving_mask=torch.zeros(2, 1, H, W), gt_T_src_from_tgt=T)
+    cfg = Config(variant="attention")
+    cfg.loss.true_depth = True
+    cfg.loss.true_residual_drop = 0.1
+    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
+    _, masks = system.true_disparities(batch, [(H, W)])
+    warped, valid = inverse_warp(srcs[:, 0], batch.gt_depth, T[:, 0], plain.K.float())
+    painted = (warped - plain.tgt).abs().mean(1, keepdim=True) > 0.2
+    dropped = (masks[0][:, 0] == 0) & (valid > 0)
+    assert painted.sum() > 0.05 * painted.numel()
+    # nearly all that is dropped is the patch, and a tenth of the in-view pixels goes
+    assert (dropped & painted).sum() >= 0.9 * dropped.sum()
+    assert float(dropped.sum()) == pytest.approx(0.1 * float(valid.sum()), rel=0.02)
 
 
 def test_true_depth_trains_posenet_alone_and_needs_the_truth():

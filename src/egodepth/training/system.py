@@ -29,7 +29,8 @@ SfMLearner does:
 - loss.true_depth (a diagnostic, synthetic data only): the target's true depth in DispNet's
   place and the true moving objects masked out, so that PoseNet alone learns and the terms
   that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`);
-  with loss.true_occlusion also each source's pixels a nearer surface hides there.
+  with loss.true_occlusion also each source's pixels a nearer surface hides there, with
+  loss.true_residual_drop the share of them the true depth and motion explain worst.
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -158,8 +159,10 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
         if cfg.loss.automask and not cfg.loss.min_reprojection:
             raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
-        if cfg.loss.true_occlusion and not cfg.loss.true_depth:
-            raise ValueError("cfg.loss.true_occlusion needs cfg.loss.true_depth=true")
+        if (cfg.loss.true_occlusion or cfg.loss.true_residual_drop > 0) \
+                and not cfg.loss.true_depth:
+            raise ValueError("cfg.loss.true_occlusion and true_residual_drop need "
+                             "cfg.loss.true_depth=true")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -295,8 +298,29 @@ class DepthPoseSystem(nn.Module):
         static = (1.0 - batch.moving_mask.float()).unsqueeze(1)  # [B,1,1,H,W]
         if self.cfg.loss.true_occlusion:
             static = static * (1.0 - self._true_hidden(batch))
+        if self.cfg.loss.true_residual_drop > 0:
+            static = static * self._true_residual_keep(batch)
         return disps, [F.interpolate(static.flatten(0, 1), size=size, mode="nearest")
                        .reshape(*static.shape[:3], *size) for size in sizes]
+
+    def _true_residual_keep(self, batch: Batch) -> Tensor:
+        """loss.true_residual_drop = q: [B,S,1,H,W] 0 on the q of each source's in-view pixels
+        whose L1 at the true depth and motion is largest (what no depth and no pose explain:
+        occlusions, resampling at edges), 1 elsewhere."""
+        if batch.gt_T_src_from_tgt is None:
+            raise ValueError("loss.true_residual_drop: the batch has no gt_T_src_from_tgt")
+        depth = batch.gt_depth.float()
+        depth = torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
+        b, s, _, h, w = batch.srcs.shape
+        warped, valid = inverse_warp(batch.srcs.float().reshape(b * s, 3, h, w),
+                                     depth.repeat_interleave(s, 0),
+                                     batch.gt_T_src_from_tgt.float().reshape(b * s, 4, 4),
+                                     batch.K.float().repeat_interleave(s, 0))
+        error = (warped - batch.tgt.float().repeat_interleave(s, 0)).abs().mean(1)
+        error = torch.where(valid[:, 0] > 0, error, torch.nan).flatten(1)
+        limit = torch.nanquantile(error, 1.0 - self.cfg.loss.true_residual_drop, dim=1)
+        keep = ~(error > limit[:, None])  # nan (out of view) compares false: kept
+        return keep.float().reshape(b, s, 1, h, w)
 
     def _true_hidden(self, batch: Batch) -> Tensor:
         """loss.true_occlusion: [B,S,1,H,W] 1 where a nearer surface hides a target pixel in
