@@ -250,6 +250,9 @@ class LossConfig:
     # with true_depth: also mask, per source, this share of the in-view pixels whose L1 at
     # the true depth and motion is largest (an oracle of what the attention's alpha removes)
     true_residual_drop: float = 0.0
+    # with true_depth: the true disparity averaged over a box this many pixels wide (odd;
+    # 0 = off), so that its edges are as smooth as a learnt disparity's
+    true_depth_blur: int = 0
 
 
 @dataclass

@@ -735,6 +735,24 @@ def test_true_residual_drop_masks_the_pixels_the_truth_explains_worst():
     assert float(dropped.sum()) == pytest.approx(0.1 * float(valid.sum()), rel=0.02)
 
 
+def test_true_depth_blur_smooths_the_edges_and_keeps_flat_regions():
+    batch = plane_scene()
+    gt = torch.full((2, 1, H, W), PLANE_Z)
+    gt[:, :, :, 100:] = 2 * PLANE_Z  # a step in depth at column 100
+    batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt,
+                  moving_mask=torch.zeros(2, 1, H, W))
+    cfg = Config(variant="attention")
+    cfg.loss.true_depth = True
+    cfg.loss.normalize_depth = False
+    cfg.loss.true_depth_blur = 5
+    disp = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg).true_disparities(
+        batch, [(H, W)])[0][0]
+    torch.testing.assert_close(disp[..., :97], torch.full_like(disp[..., :97], 1 / PLANE_Z))
+    torch.testing.assert_close(disp[..., 103:], torch.full_like(disp[..., 103:], 0.5 / PLANE_Z))
+    # across the step the box mixes the two: 3 of 5 near, 2 of 5 far at column 99
+    assert float(disp[0, 0, 30, 99]) == pytest.approx((3 / PLANE_Z + 2 * 0.5 / PLANE_Z) / 5)
+
+
 def test_true_depth_trains_posenet_alone_and_needs_the_truth():
     system = tiny_system("attention", true_depth=True)
     batch = with_truth(plane_scene())

@@ -30,7 +30,8 @@ SfMLearner does:
   place and the true moving objects masked out, so that PoseNet alone learns and the terms
   that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`);
   with loss.true_occlusion also each source's pixels a nearer surface hides there, with
-  loss.true_residual_drop the share of them the true depth and motion explain worst.
+  loss.true_residual_drop the share of them the true depth and motion explain worst;
+  loss.true_depth_blur smooths the true disparity's edges as a learnt one's are.
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -292,6 +293,10 @@ class DepthPoseSystem(nn.Module):
         else:
             sky = torch.full_like(depth, SKY_DEPTH)
         disp = 1.0 / torch.where(known, depth, sky.expand_as(depth))
+        if self.cfg.loss.true_depth_blur > 1:  # a box over the disparity, edges smoothed
+            k = self.cfg.loss.true_depth_blur
+            disp = F.avg_pool2d(disp, k, stride=1, padding=k // 2, count_include_pad=False)
+            disp = disp[..., :depth.shape[-2], :depth.shape[-1]]
         disps = [_resize(disp, size) for size in sizes]
         if batch.moving_mask is None:
             return disps, None
