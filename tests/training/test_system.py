@@ -707,7 +707,7 @@ def test_true_occlusion_masks_what_a_nearer_surface_hides_in_each_source():
     assert not torch.equal(masks[0][:, 0], masks[0][:, 1])
     assert system(batch).total.isfinite()
     cfg.loss.true_depth = False
-    with pytest.raises(ValueError, match="true_occlusion and true_residual_drop need"):
+    with pytest.raises(ValueError, match="true_occlusion, true_residual_drop and "):
         DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
 
 
@@ -751,6 +751,9 @@ def test_true_depth_blur_smooths_the_edges_and_keeps_flat_regions():
     torch.testing.assert_close(disp[..., 103:], torch.full_like(disp[..., 103:], 0.5 / PLANE_Z))
     # across the step the box mixes the two: 3 of 5 near, 2 of 5 far at column 99
     assert float(disp[0, 0, 30, 99]) == pytest.approx((3 / PLANE_Z + 2 * 0.5 / PLANE_Z) / 5)
+    cfg.loss.true_depth_blur = 4
+    with pytest.raises(ValueError, match="true_depth_blur: expected an odd width, got 4"):
+        DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
 
 
 def test_true_depth_trains_posenet_alone_and_needs_the_truth():

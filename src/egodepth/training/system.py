@@ -142,6 +142,15 @@ def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
     return F.interpolate(x, size=size, mode="area")
 
 
+def _metric_truth(batch: Batch, option: str) -> Tensor:
+    """The target's true depth in metres [B,1,H,W], the sky SKY_DEPTH away, for the oracle
+    masks of `option`, which also need the true motion."""
+    if batch.gt_T_src_from_tgt is None:
+        raise ValueError(f"{option}: the batch has no gt_T_src_from_tgt")
+    depth = batch.gt_depth.float()
+    return torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
+
+
 class DepthPoseSystem(nn.Module):
     """DispNet + PoseNet + the loss of the configured variant (cfg.variant)."""
 
@@ -160,10 +169,14 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
         if cfg.loss.automask and not cfg.loss.min_reprojection:
             raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
-        if (cfg.loss.true_occlusion or cfg.loss.true_residual_drop > 0) \
-                and not cfg.loss.true_depth:
-            raise ValueError("cfg.loss.true_occlusion and true_residual_drop need "
-                             "cfg.loss.true_depth=true")
+        lw = cfg.loss
+        if (lw.true_occlusion or lw.true_residual_drop > 0 or lw.true_depth_blur > 1) \
+                and not lw.true_depth:
+            raise ValueError("cfg.loss.true_occlusion, true_residual_drop and true_depth_blur "
+                             "need cfg.loss.true_depth=true")
+        if lw.true_depth_blur > 1 and lw.true_depth_blur % 2 == 0:
+            raise ValueError(f"cfg.loss.true_depth_blur: expected an odd width, got "
+                             f"{lw.true_depth_blur}")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -312,10 +325,7 @@ class DepthPoseSystem(nn.Module):
         """loss.true_residual_drop = q: [B,S,1,H,W] 0 on the q of each source's in-view pixels
         whose L1 at the true depth and motion is largest (what no depth and no pose explain:
         occlusions, resampling at edges), 1 elsewhere."""
-        if batch.gt_T_src_from_tgt is None:
-            raise ValueError("loss.true_residual_drop: the batch has no gt_T_src_from_tgt")
-        depth = batch.gt_depth.float()
-        depth = torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
+        depth = _metric_truth(batch, "loss.true_residual_drop")
         b, s, _, h, w = batch.srcs.shape
         warped, valid = inverse_warp(batch.srcs.float().reshape(b * s, 3, h, w),
                                      depth.repeat_interleave(s, 0),
@@ -330,10 +340,7 @@ class DepthPoseSystem(nn.Module):
     def _true_hidden(self, batch: Batch) -> Tensor:
         """loss.true_occlusion: [B,S,1,H,W] 1 where a nearer surface hides a target pixel in
         that source, from the true depth (metric, the sky SKY_DEPTH away) and true motion."""
-        if batch.gt_T_src_from_tgt is None:
-            raise ValueError("loss.true_occlusion: the batch has no gt_T_src_from_tgt")
-        depth = batch.gt_depth.float()
-        depth = torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
+        depth = _metric_truth(batch, "loss.true_occlusion")
         b, s = batch.gt_T_src_from_tgt.shape[:2]
         hidden = hidden_in_source(depth.repeat_interleave(s, 0),
                                   batch.gt_T_src_from_tgt.float().reshape(b * s, 4, 4),
