@@ -25,12 +25,13 @@ source sees:
   hides in some source (occlusion, from the true depth and motion: geometry.hidden_in_source,
   what loss.true_occlusion masks), their share of r, and the AUC of 1 - alpha for them;
 - auc_moving: the same for the true moving-object pixels (all pixels; the paper's claim);
-- spearman: rank correlation of 1 - alpha with r.
+- spearman: rank correlation of 1 - alpha with r;
+- residual_top_gradient_share: the share of r on the top tenth of the gradient.
 
 Why: docs/learning.md section 41 read PoseNet's steadier yaw with the learnt depth and the
 attention (against the true depth and no mask) as the attention removing the pixels the warp
 cannot explain; section 42's per-pixel minimum, which removes occlusions, did not steady it.
-This measures what alpha removes.
+This measures what alpha removes (section 43).
 """
 
 from __future__ import annotations
