@@ -291,7 +291,8 @@ class DepthPoseSystem(nn.Module):
         """loss.true_depth: the target's true disparity at each of `sizes` (finest first),
         under loss.normalize_depth divided as DispNet's is, by the image's mean depth (over
         the pixels with ground truth: the sky, SKY_DEPTH away, would otherwise set the unit);
-        and the static mask 1 - moving_mask at each size [B,1,1,h,w] (None without one).
+        and the static mask 1 - moving_mask at each size [B,1,1,h,w] (None without one),
+        [B,S,1,h,w] where loss.true_occlusion or loss.true_residual_drop mask per source.
         What this loss teaches PoseNet given a perfect DispNet and perfect masks
         (docs/learning.md section 41)."""
         if batch.gt_depth is None:
@@ -309,7 +310,6 @@ class DepthPoseSystem(nn.Module):
         if self.cfg.loss.true_depth_blur > 1:  # a box over the disparity, edges smoothed
             k = self.cfg.loss.true_depth_blur
             disp = F.avg_pool2d(disp, k, stride=1, padding=k // 2, count_include_pad=False)
-            disp = disp[..., :depth.shape[-2], :depth.shape[-1]]
         disps = [_resize(disp, size) for size in sizes]
         if batch.moving_mask is None:
             return disps, None
