@@ -93,13 +93,17 @@ def test_a_bias_is_told_from_a_gain_and_the_heading_error_splits_into_them():
     assert h["fit_bias_per_frame"] == pytest.approx(np.degrees(-0.003), rel=1e-9)
     assert h["error_from_slope"] == pytest.approx(-0.1 * np.degrees(yaw.sum()), rel=1e-9)
     assert h["error_from_bias"] == pytest.approx(np.degrees(-0.003) * len(yaw), rel=1e-9)
+    # the slope alone is noise about the mean error, and no residual about the fit
+    assert h["noise_per_frame"] == pytest.approx(0.1 * h["true_spread_per_frame"], rel=1e-6)
+    assert h["fit_residual_per_frame"] == pytest.approx(0.0, abs=1e-9)
     noisy = 0.9 * yaw - 0.003 + 0.004 * np.random.default_rng(3).standard_normal(len(yaw))
     h = motion_diagnostics(_with_yaw(gt, noisy), gt)["heading_deg"]
     assert h["error_from_slope"] + h["error_from_bias"] == pytest.approx(
         h["predicted"] - h["true"], rel=1e-9)
     assert h["fit_bias_per_frame"] == pytest.approx(np.degrees(-0.003), abs=0.1)
+    assert h["fit_residual_per_frame"] == pytest.approx(np.degrees(0.004), rel=0.1)
     table = diagnostics_table({"03": motion_diagnostics(_with_yaw(gt, 0.9 * yaw - 0.003), gt)})
-    assert f"| 0.90, {np.degrees(-0.003):+.3f} | " in table
+    assert f"| 0.90, {np.degrees(-0.003):+.3f} ± 0.000 | " in table
 
 
 def test_noise_against_the_true_spread_sets_the_yaw_correlation():

@@ -10,7 +10,9 @@ frames) and the spread about it (noise, which a chained trajectory partly averag
 The through-origin gain cannot tell a gain below 1 from a bias on a drive that turns one way
 on the whole, so the yaw is also fitted as pred = slope x true + bias: a fit with an
 intercept leaves residuals that sum to zero, so the heading error is exactly
-(slope - 1) x the true heading + bias x frames, and the two parts are reported apart.
+(slope - 1) x the true heading + bias x frames, and the two parts are reported apart, with
+the spread the fit leaves: on a drive that turns, a slope of 1.1 alone counts as noise about
+the mean error (0.1 x the true spread), never as residual about the fit.
 Beside them the true per-frame yaw's own spread: with noise independent of the truth the yaw
 correlation is spread / sqrt(spread^2 + noise^2), so on a drive that hardly turns even a
 small noise leaves the correlation low (a correlation of 0.95 needs noise <= 0.33 x spread).
@@ -65,10 +67,13 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
     """pred_poses, gt_poses: [N,4,4] T_world_from_cam (any common origin, the prediction at
     any scale). Returns {"translation_scale": s, "axes": {axis: {"gain", "correlation"}},
     "heading_deg": {"predicted", "true", "ratio", "offset_per_frame", "noise_per_frame",
-    "true_spread_per_frame", "fit_slope", "fit_bias_per_frame", "error_from_slope",
-    "error_from_bias"}}: the mean and the standard deviation of the per-frame yaw error, the
-    standard deviation of the true per-frame yaw, the fit pred = slope x true + bias and the
+    "true_spread_per_frame", "fit_slope", "fit_bias_per_frame", "fit_residual_per_frame",
+    "error_from_slope", "error_from_bias"}}: the mean and the standard deviation of the
+    per-frame yaw error, the standard deviation of the true per-frame yaw, the fit
+    pred = slope x true + bias, the standard deviation of what the fit leaves, and the
     heading error's two parts under it (degrees; they sum to predicted - true).
+    noise_per_frame is the spread about the mean error, so a slope off 1 counts in it on a
+    drive that turns; fit_residual_per_frame is the spread the slope does not explain.
 
     Translations are compared after one least-squares scale s for the whole drive (monocular
     motion has no scale of its own), so a translation gain of 1 on tz and 3 on tx reads as
@@ -93,12 +98,19 @@ def motion_diagnostics(pred_poses: np.ndarray, gt_poses: np.ndarray) -> dict:
 def _heading_split(pred: np.ndarray, true: np.ndarray) -> dict:
     """pred ~ slope * true + bias (per-frame yaw, degrees) and the heading error's parts."""
     if len(true) < 2 or true.std() == 0:
-        slope, bias = float("nan"), float("nan")
+        slope, bias, residual = float("nan"), float("nan"), float("nan")
     else:
         slope, bias = (float(v) for v in np.polyfit(true, pred, 1))
-    return {"fit_slope": slope, "fit_bias_per_frame": bias,
+        residual = float((pred - slope * true - bias).std())
+    return {"fit_slope": slope, "fit_bias_per_frame": bias, "fit_residual_per_frame": residual,
             "error_from_slope": (slope - 1.0) * float(true.sum()),
             "error_from_bias": bias * len(true)}
+
+
+def _residual_cell(h: dict) -> str:
+    """' ± r' when the evaluation has the fit's residual (older metrics.json files do not)."""
+    r = h.get("fit_residual_per_frame")
+    return "" if r is None else f" ± {r:.3f}"
 
 
 def axis_gains(pred: np.ndarray, true: np.ndarray) -> tuple[dict, np.ndarray]:
@@ -136,7 +148,7 @@ def diagnostics_table(per_sequence: dict[str, dict]) -> str:
     """Markdown: one row per sequence, gain/correlation per axis and the heading change."""
     head = "| sequence | " + " | ".join(f"{a} gain (corr)" for a in AXES) \
         + " | heading pred / true (deg) | yaw error a frame: offset ± noise (deg) " \
-        "| true yaw spread a frame (deg) | yaw fit: slope, bias a frame (deg) " \
+        "| true yaw spread a frame (deg) | yaw fit: slope, bias ± residual a frame (deg) " \
         "| heading error from slope / bias (deg) |"
     lines = [head, "|" + "---|" * (len(AXES) + 6)]
     for seq, d in per_sequence.items():
@@ -146,6 +158,7 @@ def diagnostics_table(per_sequence: dict[str, dict]) -> str:
                      + f" | {h['predicted']:.1f} / {h['true']:.1f} | "
                      f"{h['offset_per_frame']:+.3f} ± {h['noise_per_frame']:.3f} | "
                      f"{h['true_spread_per_frame']:.3f} | "
-                     f"{h['fit_slope']:.2f}, {h['fit_bias_per_frame']:+.3f} | "
+                     f"{h['fit_slope']:.2f}, {h['fit_bias_per_frame']:+.3f}"
+                     f"{_residual_cell(h)} | "
                      f"{h['error_from_slope']:+.1f} / {h['error_from_bias']:+.1f} |")
     return "\n".join(lines)
