@@ -29,6 +29,28 @@ def test_loading_never_executes_code(tmp_path):
     assert not os.path.exists("/tmp/egodepth_pwned")
 
 
+def test_a_refusal_says_why_and_never_advises_loading_unsafely(tmp_path, recwarn):
+    torch.save({"config": {}, "x": Evil()}, tmp_path / "evil.pt")
+    with open(tmp_path / "raw.pt", "wb") as f:  # plain pickle: torch warns on its protocol
+        pickle.dump({"config": {}, "x": Evil()}, f)
+    for name in ("evil.pt", "raw.pt"):
+        with pytest.raises(InputError) as err:
+            load_checkpoint(tmp_path / name)
+        message = str(err.value)
+        assert message.startswith(str(tmp_path / name)) and "could run code" in message
+        assert "weights_only" not in message and "\n" not in message
+    assert not [w for w in recwarn if "pickle" in str(w.message)]
+    assert not os.path.exists("/tmp/egodepth_pwned")
+
+
+def test_a_checkpoint_from_a_newer_format_is_refused(tmp_path):
+    save_checkpoint(tmp_path / "a.pt", {"config": {}, "step": 1})
+    payload = torch.load(tmp_path / "a.pt", weights_only=True)
+    torch.save({**payload, "format_version": 999}, tmp_path / "a.pt")
+    with pytest.raises(InputError, match=r"a\.pt: checkpoint format 999, this egodepth reads"):
+        load_checkpoint(tmp_path / "a.pt")
+
+
 def test_failed_write_keeps_the_previous_checkpoint(tmp_path):
     save_checkpoint(tmp_path / "last.pt", {"config": {}, "step": 1})
     with pytest.raises((pickle.PicklingError, AttributeError)):

@@ -53,14 +53,30 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     path = _resolve(Path(path))
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
+    import warnings
+
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # torch warns about foreign pickle protocols
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # pickle errors, truncated files, foreign objects
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{path}: not a readable egodepth checkpoint ({first})") from None
+        raise InputError(f"{path}: not a readable egodepth checkpoint ({_reason(exc)})") from None
     if not isinstance(payload, dict) or "config" not in payload:
         raise InputError(f"{path}: not an egodepth checkpoint (no 'config' entry)")
+    version = payload.get("format_version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise InputError(f"{path}: checkpoint format {version!r}, this egodepth reads "
+                         f"format {FORMAT_VERSION} or older (a newer egodepth wrote it?)")
     return payload
+
+
+def _reason(exc: Exception) -> str:
+    """The first line of torch.load's error, without its advice to load unsafely."""
+    text = str(exc).strip()
+    if "Weights only load failed" in text:
+        return "it holds Python objects, not only tensors: refused, as loading them could " \
+               "run code"
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def checkpoint_config(payload: dict, path: str | Path):

@@ -72,11 +72,21 @@ def _relpath(path: Path, start: Path) -> str:
     return os.path.relpath(path, start)
 
 
-def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
+def demo_config(s: DemoSettings):
+    """The training Config of the demo: the preset with the settings' overrides. Built before
+    anything is rendered, so a bad override or --config costs nothing and deletes nothing."""
     from egodepth.config import load_config, preset_path
 
-    out = Path(s.out)
-    out.mkdir(parents=True, exist_ok=True)
+    return load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+                                               f"train.minutes={s.minutes}",
+                                               f"train.seed={s.seed}"])
+
+
+def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
+    from egodepth.paths import output_dir
+
+    cfg = demo_config(s)
+    out = output_dir(s.out)
     timings = {}
 
     t0 = time.perf_counter()
@@ -86,8 +96,6 @@ def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
                                 progress=progress, test_drives=held_out(s.drives, s.test_drives))
     timings["render"] = time.perf_counter() - t0
 
-    cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
-                                          f"train.minutes={s.minutes}", f"train.seed={s.seed}"])
     t0 = time.perf_counter()
     prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
                                       width=cfg.data.width)
@@ -248,6 +256,22 @@ def _steps(run_dir: Path) -> str:
     return str(json.loads(done.read_text())["steps"]) if done.is_file() else "?"
 
 
+# What run_demo writes under --out: --fresh deletes a folder that holds nothing else.
+DEMO_ENTRIES = frozenset({"world", "prepared", "run", "eval", "report.md", "report.html"})
+
+
 def clean(out: Path) -> None:
-    """Remove a previous demo folder (for --fresh)."""
-    shutil.rmtree(out, ignore_errors=True)
+    """Remove a previous demo folder (for --fresh). A folder holding anything the demo does
+    not write is refused (InputError) and left as it is: --out may be mistyped."""
+    from egodepth.errors import InputError
+
+    out = Path(out)
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in DEMO_ENTRIES)
+    if foreign:
+        raise InputError(f"--out {out}: not a demo folder (it holds {foreign[0]!r}); --fresh "
+                         "deletes only a folder the demo wrote")
+    shutil.rmtree(out)

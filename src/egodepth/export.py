@@ -40,7 +40,13 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from egodepth.errors import InputError
+
 EXPORTERS = ("dynamo", "torchscript")
+# The lowest opset each exporter writes. torch.onnx's dynamo exporter implements its ops at
+# opset 18 and converts lower requests with a version converter that may fail, in which case
+# it keeps 18 without an error; the TorchScript exporter goes down to 7.
+MIN_OPSET = {"dynamo": 18, "torchscript": 7}
 
 
 @dataclass
@@ -118,7 +124,8 @@ def _export(
         onnx_log.setLevel(level)
 
 
-def _add_metadata(path: Path, props: dict[str, str]) -> None:
+def _add_metadata(path: Path, props: dict[str, str]) -> int:
+    """Add `props` to the file's metadata; returns the opset it was written with."""
     import onnx
 
     model = onnx.load(str(path))
@@ -126,6 +133,7 @@ def _add_metadata(path: Path, props: dict[str, str]) -> None:
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     onnx.save(model, str(path))
+    return next(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
 
 
 def _run_onnx(path: Path, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
@@ -159,6 +167,10 @@ def export_onnx(
 
     if exporter not in EXPORTERS:
         raise ValueError(f"exporter: expected one of {EXPORTERS}, got {exporter!r}")
+    if opset < MIN_OPSET[exporter]:
+        lower = " (--exporter torchscript writes 7 or newer)" if exporter == "dynamo" else ""
+        raise InputError(f"--opset {opset}: the {exporter} exporter writes opset "
+                         f"{MIN_OPSET[exporter]} or newer{lower}")
     disp_net, pose_net, cfg = load_networks(checkpoint, "cpu")
     h = cfg.data.height if height is None else height
     w = cfg.data.width if width is None else width
@@ -190,13 +202,17 @@ def export_onnx(
         "egodepth_version": __version__, "variant": cfg.variant,
         "height": str(h), "width": str(w), "input_range": "RGB float32 in [0,1], NCHW",
     }
-    _add_metadata(disp_path, {**common, "depth": "depth = 1 / disp, up to scale",
-                              "outputs": ",".join(disp_outputs)})
-    _add_metadata(pose_path, {**common, "rotation": cfg.model.rotation,
-                              "snippet_length": str(cfg.data.snippet_length),
-                              "pose": "T_src_from_tgt per source; sources in time order",
-                              "pose_passes": str(cfg.model.pose_passes),
-                              "pose_pass_translation": cfg.model.pose_pass_translation})
+    disp_meta = {**common, "depth": "depth = 1 / disp, up to scale",
+                 "outputs": ",".join(disp_outputs)}
+    pose_meta = {**common, "rotation": cfg.model.rotation,
+                 "snippet_length": str(cfg.data.snippet_length),
+                 "pose": "T_src_from_tgt per source; sources in time order",
+                 "pose_passes": str(cfg.model.pose_passes),
+                 "pose_pass_translation": cfg.model.pose_pass_translation}
+    written = {_add_metadata(disp_path, disp_meta), _add_metadata(pose_path, pose_meta)}
+    if written != {opset}:  # the exporter fell back to another opset without an error
+        raise InputError(f"--opset {opset}: the {exporter} exporter wrote opset "
+                         f"{', '.join(map(str, sorted(written)))} instead ({out})")
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
     if check:

@@ -77,26 +77,28 @@ class VariantRun:
 
 def run_reproduce(s: ReproduceSettings, *, progress: bool = True):
     from egodepth.config import load_config, preset_path
+    from egodepth.paths import output_dir
 
-    out = Path(s.out)
+    # Every run's config first: a bad override or --config is refused before any rendering.
+    configs = [load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+                                                   f"variant={variant}",
+                                                   f"train.minutes={s.minutes}",
+                                                   f"train.seed={seed}"])
+               for seed in s.seeds for variant in s.variants]
+    out = output_dir(s.out)
     world = pipeline.make_world(out / "world", drives=s.drives, frames=s.frames,
                                 size=s.render_size, seed=s.world_seed,
                                 velo_azimuth_step=s.velo_azimuth_step,
                                 progress=progress,
                                 test_drives=held_out(s.drives, s.test_drives))
     runs = []
-    for seed in s.seeds:
-        for variant in s.variants:
-            cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
-                                                  f"variant={variant}",
-                                                  f"train.minutes={s.minutes}",
-                                                  f"train.seed={seed}"])
-            prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
-                                              width=cfg.data.width)
-            cfg.data.root = str(prepared)
-            runs.append(_train_and_score(cfg, world, out / f"{variant}_seed{seed}", progress,
-                                         s.refine_steps, s.motion_prior,
-                                         pipeline.pose_passes(s.pose_passes, cfg)))
+    for cfg in configs:
+        prepared = pipeline.prepare_world(world, out / "prepared", height=cfg.data.height,
+                                          width=cfg.data.width)
+        cfg.data.root = str(prepared)
+        runs.append(_train_and_score(cfg, world, out / f"{cfg.variant}_seed{cfg.train.seed}",
+                                     progress, s.refine_steps, s.motion_prior,
+                                     pipeline.pose_passes(s.pose_passes, cfg)))
     (out / "runs.json").write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     baselines = pipeline.evaluate_trivial_baselines(world, out / "baselines")
     doc = report(runs, world, baselines)

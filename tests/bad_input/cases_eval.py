@@ -293,6 +293,15 @@ def export_onnx_is_a_file(tmp_path: Path) -> Call:
                  "--onnx", str(onnx)], names=str(onnx), keep=[onnx])
 
 
+def export_opset_too_low(tmp_path: Path) -> Call:
+    """The dynamo exporter would fall back to opset 18 without an error: refused first."""
+    onnx = tmp_path / "onnx"
+    onnx.mkdir()
+    (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                 "--onnx", str(onnx), "--opset", "3"], names="--opset 3", keep=[onnx])
+
+
 CASES: list[Case] = [
     Case("eval-depth --out is a file", depth_out_is_a_file),
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
@@ -328,6 +337,7 @@ CASES: list[Case] = [
     Case("infer checkpoint pose_translation_scale=0",
          _infer_checkpoint(_zero_translation_scale)),
     Case("export --onnx is a file", export_onnx_is_a_file),
+    Case("export --opset below the exporter's", export_opset_too_low),
     Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
     Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
     Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),

@@ -114,7 +114,65 @@ def _out_is_a_file(tmp: Path) -> Call:
     return Call(_train_argv(data, out), names=str(out), keep=[out, data])
 
 
+# demo and reproduce: refused before anything is rendered, so a typo costs nothing.
+_SMALL = ["--drives", "2", "--frames", "10", "--steps", "1", "--refine-steps", "0"]
+
+
+def _chain_with_override(command: str, *extra: str):
+    """`command` (demo / reproduce) with an unknown override: no world may appear."""
+
+    def setup(tmp: Path) -> Call:
+        out = tmp / "out"
+        argv = [command, "--out", str(out), *_SMALL, *extra, "train.bogus=1"]
+        return Call(argv, names="override train.bogus=1", keep=[out])
+
+    return setup
+
+
+def _chain_out_is_a_file(command: str):
+    def setup(tmp: Path) -> Call:
+        out = tmp / "notes.txt"
+        out.write_text("precious\n")
+        return Call([command, "--out", str(out), *_SMALL], names=str(out), keep=[out])
+
+    return setup
+
+
+def _demo_fresh_on_a_foreign_folder(tmp: Path) -> Call:
+    """--fresh on a folder the demo did not write (a mistyped --out) deletes nothing."""
+    out = tmp / "mine"
+    (out / "world").mkdir(parents=True)
+    (out / "world" / "a.txt").write_text("demo's\n")
+    (out / "important.txt").write_text("precious\n")
+    return Call(["demo", "--out", str(out), "--fresh", *_SMALL], names=str(out), keep=[out])
+
+
+def _demo_fresh_with_a_bad_override(tmp: Path) -> Call:
+    """A demo folder and --fresh with a typo in an override: the folder is kept."""
+    out = tmp / "demo"
+    (out / "run").mkdir(parents=True)
+    (out / "run" / "last.pt").write_bytes(b"weights")
+    (out / "report.md").write_text("# report\n")
+    argv = ["demo", "--out", str(out), "--fresh", *_SMALL, "train.bogus=1"]
+    return Call(argv, names="override train.bogus=1", keep=[out])
+
+
 CASES: list[Case] = [
+    Case("demo-override-unknown", _chain_with_override("demo")),
+    Case("demo-config-missing", lambda tmp: Call(
+        ["demo", "--out", str(tmp / "out"), *_SMALL, "--config", str(tmp / "nosuch.yaml")],
+        names="nosuch.yaml", keep=[tmp / "out"])),
+    Case("demo-out-is-a-file", _chain_out_is_a_file("demo")),
+    Case("demo-fresh-foreign-folder", _demo_fresh_on_a_foreign_folder),
+    Case("demo-fresh-bad-override", _demo_fresh_with_a_bad_override),
+    Case("demo-frames-too-few", lambda tmp: Call(
+        ["demo", "--out", str(tmp / "out"), *_SMALL, "--frames", "8"], names="--frames 8",
+        keep=[tmp / "out"])),
+    Case("reproduce-steps-negative", lambda tmp: Call(
+        ["reproduce", "--out", str(tmp / "out"), *_SMALL, "--steps", "-1"], names="--steps -1",
+        keep=[tmp / "out"])),
+    Case("reproduce-override-unknown", _chain_with_override("reproduce", "--seeds", "0", "--")),
+    Case("reproduce-out-is-a-file", _chain_out_is_a_file("reproduce")),
     Case("train-config-yaml-syntax", _with_config(b"optim:\n  lr: [1,\n")),
     Case("train-config-top-level-list", _with_config(b"- variant\n- bf\n")),
     Case("train-config-binary", _with_config(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")),

@@ -45,24 +45,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
-def run(args) -> int:
-    from egodepth.demo import DemoSettings, clean, run_demo
+def check_counts(args, **least) -> None:
+    """InputError naming the first option below its least value (None: not given)."""
     from egodepth.errors import InputError
 
+    for name, low in least.items():
+        value = getattr(args, name)
+        if value is not None and value < low:
+            raise InputError(f"--{name.replace('_', '-')} {value}: expected >= {low}")
+
+
+def run(args) -> int:
+    from egodepth.demo import DemoSettings, clean, demo_config, run_demo
+
     steps = DEFAULT_STEPS if args.steps is None else args.steps
-    if steps < 1 or args.minutes < 0 or args.drives < 2 or args.frames < 10 \
-            or args.refine_steps < 0 or (args.pose_passes is not None and args.pose_passes < 1):
-        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --frames >= 10, "
-                         "--refine-steps >= 0 and --pose-passes >= 1 are needed")
-    out = Path(args.out)
+    check_counts(args, steps=1, minutes=0, drives=2, frames=10, refine_steps=0, pose_passes=1)
+    settings = DemoSettings(out=Path(args.out), steps=steps, minutes=args.minutes,
+                            drives=args.drives, test_drives=args.test_drives,
+                            frames=args.frames, seed=args.seed, config=args.config,
+                            overrides=list(args.overrides), refine_steps=args.refine_steps,
+                            pose_passes=args.pose_passes)
+    demo_config(settings)  # a bad override or --config is refused before --fresh deletes
     if args.fresh:
-        clean(out)
-    result = run_demo(DemoSettings(out=out, steps=steps, minutes=args.minutes, drives=args.drives,
-                                   test_drives=args.test_drives, frames=args.frames,
-                                   seed=args.seed, config=args.config,
-                                   overrides=list(args.overrides),
-                                   refine_steps=args.refine_steps,
-                                   pose_passes=args.pose_passes))
+        clean(settings.out)
+    result = run_demo(settings)
     # The chain ran: exit 0 either way, but a model that does not beat the trivial
     # baselines is a defect, so it is said loudly rather than buried in the report.
     prefix = "" if result.beats_baselines else "WARNING: the model does not clearly beat the " \

@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "the demo's budget)")
     parser.add_argument("--minutes", type=float, default=0.0,
                         help="optional wall-time cap per run (default none)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0],
+                        help="training seeds (before key=value overrides, end the list with --)")
     parser.add_argument("--variants", nargs="+", default=None,
                         help="subset of baseline bf attention bf_attention")
     parser.add_argument("--drives", type=int, default=DemoSettings.drives,
@@ -49,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from egodepth.commands.demo import check_counts
     from egodepth.config import VARIANTS
     from egodepth.errors import InputError
     from egodepth.reproduce import ReproduceSettings, run_reproduce
@@ -57,10 +59,7 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    if args.steps < 1 or args.minutes < 0 or args.drives < 2 or args.refine_steps < 0 \
-            or (args.pose_passes is not None and args.pose_passes < 1):
-        raise InputError("--steps >= 1, --minutes >= 0, --drives >= 2, --refine-steps >= 0 "
-                         "and --pose-passes >= 1 are needed")
+    check_counts(args, steps=1, minutes=0, drives=2, refine_steps=0, pose_passes=1)
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
