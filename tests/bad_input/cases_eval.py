@@ -109,6 +109,23 @@ def depth_truncated_npy(tmp_path: Path) -> Call:
                 keep=[pred, out])
 
 
+def depth_nan_npy(tmp_path: Path) -> Call:
+    """A finite-looking file whose second map is NaN: the file is named, not only its index."""
+    pred, out = _predictions(tmp_path), _earlier_output(tmp_path)
+    depths = np.load(pred)
+    depths[1, 4, 7] = np.nan
+    np.save(pred, depths)
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out), names=f"{pred}[1]",
+                keep=[pred, out])
+
+
+def depth_text_named_npy(tmp_path: Path) -> Call:
+    pred, out = tmp_path / "pred.npy", _earlier_output(tmp_path)
+    pred.write_text("10 10 10\n")
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], out),
+                names=f"{pred}: not a readable .npy array (no .npy header)", keep=[pred, out])
+
+
 def depth_files_not_utf8(tmp_path: Path) -> Call:
     out = _earlier_output(tmp_path)
     argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out)
@@ -307,6 +324,8 @@ CASES: list[Case] = [
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
     Case("eval-depth --predictions truncated .npy", depth_truncated_npy),
+    Case("eval-depth --predictions NaN", depth_nan_npy),
+    Case("eval-depth --predictions text named .npy", depth_text_named_npy),
     Case("eval-depth --files not UTF-8", depth_files_not_utf8),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),

@@ -102,6 +102,7 @@ def run(args) -> int:
     result = D.evaluate_eigen(
         root, frames, predictions, gt_mode=args.gt_depth, max_depth=args.max_depth,
         scaling=args.scaling, cache_dir=cache,
+        source=args.predictions or f"the depth of {args.checkpoint}",
     )
     summary = result.to_dict()
     per_frame = summary.pop("per_frame")
@@ -157,7 +158,9 @@ def _load_predictions(path: Path, n_frames: int):
     try:
         preds = np.load(path, mmap_mode="r")
     except (ValueError, OSError, EOFError) as exc:  # pickled, truncated, not numpy at all
-        raise InputError(f"{path}: not a readable .npy array ({exc})") from None
+        # numpy reads a file without the .npy header as a pickle, and says so
+        reason = "no .npy header" if "pickle" in str(exc) else str(exc)
+        raise InputError(f"{path}: not a readable .npy array ({reason})") from None
     if not isinstance(preds, np.ndarray):  # np.load opens a zip whatever the file is named
         preds.close()
         raise InputError(f"{path}: an .npz archive; expected a .npy array of depths [N,H,W]")
@@ -166,6 +169,11 @@ def _load_predictions(path: Path, n_frames: int):
             f"{path}: expected depths [{n_frames},H,W] (one per listed frame), "
             f"got {preds.dtype} {list(preds.shape)}"
         )
+    # Checked here, map by map, so a bad map is refused before any progress bar or output.
+    for i, depth in enumerate(preds):
+        if not (np.isfinite(depth).all() and (depth > 0).all()):
+            raise InputError(f"{path}[{i}]: expected a positive finite depth map (frame {i} of "
+                             "the file list)")
     return preds
 
 

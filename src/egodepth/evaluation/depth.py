@@ -451,11 +451,13 @@ def evaluate_eigen(
     scaling: str = "median",
     cache_dir: str | Path | None = None,
     progress: bool = True,
+    source: str = "predictions",
 ) -> DepthEvaluation:
     """Score predicted depths on KITTI raw frames by the protocol in the module docstring.
 
     predictions: a sequence (array [N,h,w] or iterable) of depth maps in the order of
-    `frames`. Synthetic worlds (egodepth_gt/ present) add dense and static/moving metrics.
+    `frames`; `source` names them in errors (the --predictions file, say). Synthetic worlds
+    (egodepth_gt/ present) add dense and static/moving metrics.
     """
     from tqdm import tqdm
 
@@ -464,7 +466,7 @@ def evaluate_eigen(
     if max_depth <= MIN_DEPTH:
         raise ValueError(f"max_depth: expected > {MIN_DEPTH}, got {max_depth}")
     if hasattr(predictions, "__len__") and len(predictions) != len(frames):
-        raise InputError(f"predictions: expected {len(frames)} depth maps, got {len(predictions)}")
+        raise InputError(f"{source}: expected {len(frames)} depth maps, got {len(predictions)}")
     root = Path(root)
     per_frame, per_metrics = [], []
     dense_acc: dict[str, list[dict[str, float]]] = {"all": [], "static": [], "moving": []}
@@ -477,7 +479,7 @@ def evaluate_eigen(
             pred = pred[0]
         if pred.ndim != 2 or not np.all(np.isfinite(pred)) or (pred <= 0).any():
             raise InputError(
-                f"predictions[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
+                f"{source}[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
             )
         gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
         try:
