@@ -607,6 +607,9 @@ def preset_path(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.is_file():
         return p
+    if p.is_dir():
+        raise InputError(f"{name_or_path}: a folder; expected a YAML config file or one of "
+                         f"{', '.join(PRESETS)}")
     stem = p.name[:-5] if p.name.endswith(".yaml") else p.name
     packaged = Path(str(resources.files("egodepth") / "configs" / f"{stem}.yaml"))
     if p.parent == Path(".") and packaged.is_file():

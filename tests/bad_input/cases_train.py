@@ -162,6 +162,9 @@ CASES: list[Case] = [
     Case("demo-config-missing", lambda tmp: Call(
         ["demo", "--out", str(tmp / "out"), *_SMALL, "--config", str(tmp / "nosuch.yaml")],
         names="nosuch.yaml", keep=[tmp / "out"])),
+    Case("train-config-is-a-folder", lambda tmp: Call(
+        ["train", "--config", str(tmp), "--data", str(tmp), "--out", str(tmp / "run")],
+        names=f"{tmp}: a folder", keep=[tmp / "run"])),
     Case("demo-out-is-a-file", _chain_out_is_a_file("demo")),
     Case("demo-fresh-foreign-folder", _demo_fresh_on_a_foreign_folder),
     Case("demo-fresh-bad-override", _demo_fresh_with_a_bad_override),
