@@ -50,6 +50,7 @@ class DemoSettings:
     # pose also read this many times on turned-back sources (eval-pose --pose-passes); None:
     # pipeline.POSE_PASSES for a mirrored PoseNet, which it helps, else 1 (no such rows)
     pose_passes: int | None = None
+    fresh: bool = False  # delete a previous demo under `out` first (clean) instead of resuming
 
 
 @dataclass
@@ -72,20 +73,16 @@ def _relpath(path: Path, start: Path) -> str:
     return os.path.relpath(path, start)
 
 
-def demo_config(s: DemoSettings):
-    """The training Config of the demo: the preset with the settings' overrides. Built before
-    anything is rendered, so a bad override or --config costs nothing and deletes nothing."""
-    from egodepth.config import load_config, preset_path
-
-    return load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
-                                               f"train.minutes={s.minutes}",
-                                               f"train.seed={s.seed}"])
-
-
 def run_demo(s: DemoSettings, *, progress: bool = True) -> DemoResult:
+    from egodepth.config import load_config, preset_path
     from egodepth.paths import output_dir
 
-    cfg = demo_config(s)
+    # The config first: a bad override or --config costs no rendering and deletes nothing.
+    cfg = load_config(preset_path(s.config), [f"train.max_steps={s.steps}", *s.overrides,
+                                              f"train.minutes={s.minutes}",
+                                              f"train.seed={s.seed}"])
+    if s.fresh:
+        clean(s.out)
     out = output_dir(s.out)
     timings = {}
 

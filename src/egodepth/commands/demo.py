@@ -41,33 +41,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "back by the rotation read so far (eval-pose --pose-passes; default "
                         f"{POSE_PASSES} for a mirrored PoseNet, model.pose_mirrored, else 1: no "
                         "such rows)")
-    parser.add_argument("--fresh", action="store_true", help="delete --out first")
+    parser.add_argument("--fresh", action="store_true", help="delete --out first (only a folder the demo wrote)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
-def check_counts(args, **least) -> None:
-    """InputError naming the first option below its least value (None: not given)."""
-    from egodepth.errors import InputError
-
-    for name, low in least.items():
-        value = getattr(args, name)
-        if value is not None and value < low:
-            raise InputError(f"--{name.replace('_', '-')} {value}: expected >= {low}")
-
-
 def run(args) -> int:
-    from egodepth.demo import DemoSettings, clean, demo_config, run_demo
+    from egodepth.commands import at_least
+    from egodepth.demo import DemoSettings, run_demo
 
     steps = DEFAULT_STEPS if args.steps is None else args.steps
-    check_counts(args, steps=1, minutes=0, drives=2, frames=10, refine_steps=0, pose_passes=1)
+    at_least(args, steps=1, minutes=0, drives=2, frames=10, refine_steps=0, pose_passes=1)
     settings = DemoSettings(out=Path(args.out), steps=steps, minutes=args.minutes,
                             drives=args.drives, test_drives=args.test_drives,
                             frames=args.frames, seed=args.seed, config=args.config,
                             overrides=list(args.overrides), refine_steps=args.refine_steps,
-                            pose_passes=args.pose_passes)
-    demo_config(settings)  # a bad override or --config is refused before --fresh deletes
-    if args.fresh:
-        clean(settings.out)
+                            pose_passes=args.pose_passes, fresh=args.fresh)
     result = run_demo(settings)
     # The chain ran: exit 0 either way, but a model that does not beat the trivial
     # baselines is a defect, so it is said loudly rather than buried in the report.

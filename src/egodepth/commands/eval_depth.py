@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import numpy as np
 
+    from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.evaluation import depth as D
     from egodepth.evaluation.report import depth_table, json_safe
@@ -49,8 +50,7 @@ def run(args) -> int:
         raise InputError(f"{root}: KITTI raw folder not found")
     if args.max_depth <= D.MIN_DEPTH:
         raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
-    if args.batch_size < 1:
-        raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
+    at_least(args, batch_size=1)
     frames = D.load_file_list(args.files)
     if not frames:
         raise InputError(f"{args.files}: the file list is empty")

@@ -60,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
     from egodepth.evaluation.motion import diagnostics_table
@@ -69,15 +70,13 @@ def run(args) -> int:
     root = Path(args.kitti_odometry)
     if not root.is_dir():
         raise InputError(f"{root}: KITTI odometry folder not found")
-    if args.batch_size < 1:
-        raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
+    at_least(args, batch_size=1)
     if args.refine_steps < 0 or not args.refine_lr > 0:
         raise InputError(f"--refine-steps {args.refine_steps} --refine-lr {args.refine_lr}: "
                          "expected steps >= 0 and a rate > 0")
     if args.refine_steps and not args.checkpoint:
         raise InputError("--refine-steps: needs --checkpoint (the depth comes from its DispNet)")
-    if args.pose_passes is not None and args.pose_passes < 1:
-        raise InputError(f"--pose-passes {args.pose_passes}: expected >= 1")
+    at_least(args, pose_passes=1)
     if (args.pose_passes or 1) > 1 and not args.checkpoint:
         raise InputError("--pose-passes: needs --checkpoint (PoseNet reads again)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]

@@ -29,14 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from egodepth.errors import InputError
+    from egodepth.commands import at_least
     from egodepth.export import export_onnx
     from egodepth.paths import output_dir
 
-    for name in ("height", "width"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise InputError(f"--{name} {value}: expected >= 1")
+    at_least(args, height=1, width=1)
     output_dir(args.onnx, "--onnx")
     try:
         result = export_onnx(

@@ -50,12 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.inference import infer
     from egodepth.paths import output_dir
 
-    if args.batch_size < 1:
-        raise InputError(f"--batch-size {args.batch_size}: expected >= 1")
+    at_least(args, batch_size=1)
     if not args.scale > 0:
         raise InputError(f"--scale {args.scale}: expected > 0")
     if args.intrinsics is not None and not (

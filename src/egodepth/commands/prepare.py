@@ -113,6 +113,7 @@ def _cameras(spec: str) -> tuple[int, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from egodepth.commands import at_least
     from egodepth.data import prepare
     from egodepth.errors import InputError
 
@@ -120,8 +121,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.val_fraction < 1.0:
         raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1) "
                          "(1 would leave train.txt empty)")
-    if args.jobs < 1:
-        raise InputError(f"--jobs {args.jobs}: expected >= 1")
+    at_least(args, jobs=1)
     common = dict(
         size=(h, w),
         val_fraction=args.val_fraction,

@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from egodepth.commands.demo import check_counts
+    from egodepth.commands import at_least
     from egodepth.config import VARIANTS
     from egodepth.errors import InputError
     from egodepth.reproduce import ReproduceSettings, run_reproduce
@@ -59,7 +59,7 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    check_counts(args, steps=1, minutes=0, drives=2, refine_steps=0, pose_passes=1)
+    at_least(args, steps=1, minutes=0, drives=2, refine_steps=0, pose_passes=1)
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,

@@ -107,12 +107,6 @@ def _heading_split(pred: np.ndarray, true: np.ndarray) -> dict:
             "error_from_bias": bias * len(true)}
 
 
-def _residual_cell(h: dict) -> str:
-    """' ± r' when the evaluation has the fit's residual (older metrics.json files do not)."""
-    r = h.get("fit_residual_per_frame")
-    return "" if r is None else f" ± {r:.3f}"
-
-
 def axis_gains(pred: np.ndarray, true: np.ndarray) -> tuple[dict, np.ndarray]:
     """pred, true: [N,6] motion vectors (`motion_vectors`) -> ({"translation_scale": s,
     "axes": {axis: {"gain", "correlation"}}}, pred with its translations times s)."""
@@ -158,7 +152,7 @@ def diagnostics_table(per_sequence: dict[str, dict]) -> str:
                      + f" | {h['predicted']:.1f} / {h['true']:.1f} | "
                      f"{h['offset_per_frame']:+.3f} ± {h['noise_per_frame']:.3f} | "
                      f"{h['true_spread_per_frame']:.3f} | "
-                     f"{h['fit_slope']:.2f}, {h['fit_bias_per_frame']:+.3f}"
-                     f"{_residual_cell(h)} | "
+                     f"{h['fit_slope']:.2f}, {h['fit_bias_per_frame']:+.3f} ± "
+                     f"{h['fit_residual_per_frame']:.3f} | "
                      f"{h['error_from_slope']:+.1f} / {h['error_from_bias']:+.1f} |")
     return "\n".join(lines)
