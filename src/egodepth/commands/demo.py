@@ -41,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "back by the rotation read so far (eval-pose --pose-passes; default "
                         f"{POSE_PASSES} for a mirrored PoseNet, model.pose_mirrored, else 1: no "
                         "such rows)")
-    parser.add_argument("--fresh", action="store_true", help="delete --out first (only a folder the demo wrote)")
+    parser.add_argument("--fresh", action="store_true",
+                        help="delete --out first (only a folder the demo wrote)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 
