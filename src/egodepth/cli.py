@@ -13,6 +13,7 @@ import sys
 
 from egodepth import __version__
 from egodepth.errors import InputError
+from egodepth.paths import removed_if_empty_on_failure
 
 # name on the command line -> (module in egodepth.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -58,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        with removed_if_empty_on_failure():
+            return int(args._run(args) or 0)
     except InputError as exc:
         print(f"egodepth {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -493,6 +493,7 @@ def infer(
     from tqdm import tqdm
 
     from egodepth.paths import output_dir
+    from egodepth.progress import cleared_on_error
     from egodepth.visualize import colorize, save_png
 
     if batch_size < 1:
@@ -527,48 +528,49 @@ def infer(
         rel.extend(T.double().cpu().unbind(0))
         del window[:n]
 
+    def save_frame(frame, d: np.ndarray, alphas: list[np.ndarray]) -> None:
+        result.names.append(frame.name)
+        if save_png16:
+            result.depth_png16.append(write_png16(out / "depth_png16" / f"{frame.name}.png", d))
+        if save_npy:
+            path = out / "depth_npy" / f"{frame.name}.npy"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.save(path, d)
+            result.depth_npy.append(path)
+        if save_color:
+            path = out / "depth_color" / f"{frame.name}.png"
+            result.depth_color.append(save_png(path, colorize(1.0 / d, cmap="magma")))
+        if alphas:
+            gray = [(np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8) for a in alphas]
+            result.attention.append([save_png(out / "attention" / f"{frame.name}_a{k}.png", g)
+                                     for k, g in enumerate(gray)])
+        records.append({"name": frame.name, "source": frame.source,
+                        "size": list(frame.size), "timestamp": frame.timestamp})
+        stamps.append(frame.timestamp)
+
     bar = tqdm(total=source.count, unit="frame", disable=not progress, desc="infer")
-    for chunk in _batched(source.frames, batch_size):
-        images = torch.stack([f.image for f in chunk]).to(dev)
-        depth, attention = predict(disp_net, images)
-        depth = depth * depth_scale
-        for b, frame in enumerate(chunk):
-            d = depth[b : b + 1]
-            if full_resolution and frame.size != (width, height):
-                d = torch.nn.functional.interpolate(
-                    d, size=(frame.size[1], frame.size[0]), mode="bilinear", align_corners=False
-                )
-            d = d[0, 0].cpu().numpy().astype(np.float32)
-            result.names.append(frame.name)
-            if save_png16:
-                result.depth_png16.append(write_png16(out / "depth_png16" / f"{frame.name}.png", d))
-            if save_npy:
-                path = out / "depth_npy" / f"{frame.name}.npy"
-                path.parent.mkdir(parents=True, exist_ok=True)
-                np.save(path, d)
-                result.depth_npy.append(path)
-            if save_color:
-                path = out / "depth_color" / f"{frame.name}.png"
-                result.depth_color.append(save_png(path, colorize(1.0 / d, cmap="magma")))
-            if save_attention and attention:
-                paths = []
-                for k, alpha in enumerate(attention):
-                    a = alpha[b, 0].cpu().numpy()
-                    gray = (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-                    paths.append(save_png(out / "attention" / f"{frame.name}_a{k}.png", gray))
-                result.attention.append(paths)
-            records.append({"name": frame.name, "source": frame.source,
-                            "size": list(frame.size), "timestamp": frame.timestamp})
-            stamps.append(frame.timestamp)
-        if with_poses:
-            if K is None and intrinsics is not None:  # the first frame's size sets the scale
-                passes, K = cfg.model.pose_passes, _network_camera(intrinsics, chunk[0].size,
-                                                                   width, height)
-            window.extend(f.image for f in chunk)
-            while len(window) >= length - 1 + batch_size:
-                run_snippets(batch_size)
-        bar.update(len(chunk))
-    bar.close()
+    with cleared_on_error(bar):
+        for chunk in _batched(source.frames, batch_size):
+            images = torch.stack([f.image for f in chunk]).to(dev)
+            depth, attention = predict(disp_net, images)
+            depth = depth * depth_scale
+            for b, frame in enumerate(chunk):
+                d = depth[b : b + 1]
+                if full_resolution and frame.size != (width, height):
+                    d = torch.nn.functional.interpolate(
+                        d, size=(frame.size[1], frame.size[0]), mode="bilinear",
+                        align_corners=False,
+                    )
+                alphas = [a[b, 0].cpu().numpy() for a in attention] if save_attention else []
+                save_frame(frame, d[0, 0].cpu().numpy().astype(np.float32), alphas)
+            if with_poses:
+                if K is None and intrinsics is not None:  # the first frame's size sets the scale
+                    passes, K = cfg.model.pose_passes, _network_camera(intrinsics, chunk[0].size,
+                                                                       width, height)
+                window.extend(f.image for f in chunk)
+                while len(window) >= length - 1 + batch_size:
+                    run_snippets(batch_size)
+            bar.update(len(chunk))
 
     num_frames = len(result.names)
     if with_poses and len(window) >= length:

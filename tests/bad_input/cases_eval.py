@@ -25,6 +25,12 @@ def _earlier_output(tmp_path: Path) -> Path:
     return out
 
 
+def _new_output(tmp_path: Path) -> Path:
+    """An output folder, and its parent, that do not exist yet: a refused run must not
+    leave them behind, empty."""
+    return tmp_path / "results" / "out"
+
+
 def _a_file(tmp_path: Path) -> Path:
     path = tmp_path / "results.txt"
     path.write_text("not a folder\n")
@@ -132,6 +138,34 @@ def depth_files_not_utf8(tmp_path: Path) -> Call:
     files = Path(argv[argv.index("--files") + 1])
     files.write_bytes(b"\xff\xfe" + files.read_bytes())
     return Call(argv, names=str(files), keep=[files, out])
+
+
+def depth_nan_npy_new_out(tmp_path: Path) -> Call:
+    pred = _predictions(tmp_path)
+    np.save(pred, np.full((3, 30, 100), np.nan, np.float32))
+    return Call(_eval_depth(tmp_path, ["--predictions", str(pred)], _new_output(tmp_path)),
+                names=f"{pred}[0]", keep=[pred])
+
+
+def depth_calib_without_p_rect_02(tmp_path: Path) -> Call:
+    """Found under the progress bar: the bar gives way to the one line."""
+    out = _earlier_output(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out)
+    calib = next((tmp_path / "raw").glob("*/calib_cam_to_cam.txt"))
+    calib.write_text("".join(line + "\n" for line in calib.read_text().splitlines()
+                             if not line.startswith("P_rect_02")))
+    return Call(argv, names=str(calib), keep=[calib, out])
+
+
+def depth_truncated_scan(tmp_path: Path) -> Call:
+    """The second frame's scan is cut mid-point, after the first frame was scored (and its
+    ground truth cached, outside --out here, so that --out must stay exactly as it was)."""
+    out = _earlier_output(tmp_path)
+    argv = _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))], out,
+                       "--cache", str(tmp_path / "gt_cache"))
+    scan = sorted((tmp_path / "raw").glob("*/*/velodyne_points/data/*.bin"))[1]
+    scan.write_bytes(scan.read_bytes()[:-6])
+    return Call(argv, names=str(scan), keep=[scan, out])
 
 
 def _depth_checkpoint(edit):
@@ -245,6 +279,14 @@ def pose_bad_second_sequence(tmp_path: Path) -> Call:
     return Call(argv, names=str(bad), keep=[pred, out])
 
 
+def pose_bad_snippet_new_out(tmp_path: Path) -> Call:
+    (root, pred) = _gt_snippets(tmp_path)
+    bad = pred / "09" / "000002.txt"
+    bad.write_text(bad.read_text().replace(" ", " nan ", 1))
+    argv = _eval_pose(root, ["--predictions", str(pred)], _new_output(tmp_path))
+    return Call(argv, names=str(bad), keep=[pred])
+
+
 def _pose_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -264,9 +306,9 @@ def _gif(path: Path, frames: int = 6) -> Path:
     return path
 
 
-def _infer(ckpt: Path, inputs: Path, out: Path) -> list[str]:
+def _infer(ckpt: Path, inputs: Path, out: Path, *, bar: bool = False) -> list[str]:
     return ["infer", "--checkpoint", str(ckpt), str(inputs), "--out", str(out),
-            "--device", "cpu", "--no-progress"]
+            "--device", "cpu", *([] if bar else ["--no-progress"])]
 
 
 def infer_out_is_a_file(tmp_path: Path) -> Call:
@@ -283,12 +325,33 @@ def infer_truncated_gif(tmp_path: Path) -> Call:
                 keep=[gif, out])
 
 
+def infer_bad_frame_under_bar(tmp_path: Path) -> Call:
+    """A folder whose fifth image is not one, read with the progress bar on into a new
+    --out: the frames before it stay written, the bar gives way to the one line."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        Image.fromarray(rng.integers(0, 256, (40, 60, 3), dtype=np.uint8)).save(
+            folder / f"{i:06d}.png")
+    bad = folder / "000004.png"
+    bad.write_bytes(b"not a PNG")
+    argv = _infer(make_checkpoint(tmp_path / "model.pt"), folder, _new_output(tmp_path), bar=True)
+    return Call([*argv, "--batch-size", "2"], names=str(bad), keep=[folder])
+
+
 def _infer_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
         return Call(_infer(ckpt, _gif(tmp_path / "clip.gif"), out),
                     names=f"checkpoint {ckpt}", keep=[ckpt, out])
     return setup
+
+
+def infer_nan_checkpoint_new_out(tmp_path: Path) -> Call:
+    ckpt = _edited_checkpoint(tmp_path, _nan_weights)
+    return Call(_infer(ckpt, _gif(tmp_path / "clip.gif"), _new_output(tmp_path)),
+                names=f"checkpoint {ckpt}", keep=[ckpt])
 
 
 # export
@@ -302,6 +365,12 @@ def _export_checkpoint(edit):
         return Call(["export", "--checkpoint", str(ckpt), "--onnx", str(onnx)],
                     names=f"checkpoint {ckpt}", keep=[ckpt, onnx])
     return setup
+
+
+def export_no_disp_net_new_onnx(tmp_path: Path) -> Call:
+    ckpt = _edited_checkpoint(tmp_path, _drop_disp_net)
+    return Call(["export", "--checkpoint", str(ckpt), "--onnx", str(_new_output(tmp_path))],
+                names=f"checkpoint {ckpt}", keep=[ckpt])
 
 
 def export_onnx_is_a_file(tmp_path: Path) -> Call:
@@ -327,6 +396,9 @@ CASES: list[Case] = [
     Case("eval-depth --predictions NaN", depth_nan_npy),
     Case("eval-depth --predictions text named .npy", depth_text_named_npy),
     Case("eval-depth --files not UTF-8", depth_files_not_utf8),
+    Case("eval-depth --predictions NaN, new --out", depth_nan_npy_new_out),
+    Case("eval-depth calib without P_rect_02", depth_calib_without_p_rect_02),
+    Case("eval-depth truncated velodyne scan", depth_truncated_scan),
     Case("eval-depth checkpoint without disp_net", _depth_checkpoint(_drop_disp_net)),
     Case("eval-depth checkpoint NaN weights", _depth_checkpoint(_nan_weights)),
     Case("eval-depth checkpoint data.height=0", _depth_checkpoint(_zero_height)),
@@ -347,15 +419,19 @@ CASES: list[Case] = [
     Case("eval-pose GT pose with NaN", pose_gt_with_nan),
     Case("eval-pose times.txt with NaN", pose_time_nan),
     Case("eval-pose bad snippet in the second sequence", pose_bad_second_sequence),
+    Case("eval-pose bad snippet, new --out", pose_bad_snippet_new_out),
     Case("eval-pose checkpoint size mismatch", _pose_checkpoint(_wider_config)),
     Case("eval-pose checkpoint unknown config key", _pose_checkpoint(_unknown_config_key)),
     Case("infer --out is a file", infer_out_is_a_file),
+    Case("infer checkpoint NaN weights, new --out", infer_nan_checkpoint_new_out),
     Case("infer truncated GIF", infer_truncated_gif),
+    Case("infer a bad image under the progress bar", infer_bad_frame_under_bar),
     Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
     Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
     Case("infer checkpoint pose_translation_scale=0",
          _infer_checkpoint(_zero_translation_scale)),
     Case("export --onnx is a file", export_onnx_is_a_file),
+    Case("export checkpoint without disp_net, new --onnx", export_no_disp_net_new_onnx),
     Case("export --opset below the exporter's", export_opset_too_low),
     Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
     Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),

@@ -461,6 +461,8 @@ def evaluate_eigen(
     """
     from tqdm import tqdm
 
+    from egodepth.progress import cleared_on_error
+
     if gt_mode not in GT_MODES:
         raise ValueError(f"gt_mode: expected one of {GT_MODES}, got {gt_mode!r}")
     if max_depth <= MIN_DEPTH:
@@ -472,28 +474,32 @@ def evaluate_eigen(
     dense_acc: dict[str, list[dict[str, float]]] = {"all": [], "static": [], "moving": []}
     it = zip(frames, predictions, strict=False)
     n = 0
-    for frame, pred in tqdm(it, total=len(frames), desc="eval-depth", disable=not progress):
-        n += 1
-        pred = np.asarray(pred, dtype=np.float64)
-        if pred.ndim == 3 and pred.shape[0] == 1:
-            pred = pred[0]
-        if pred.ndim != 2 or not np.all(np.isfinite(pred)) or (pred <= 0).any():
-            raise InputError(
-                f"{source}[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
-            )
-        gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
-        try:
-            res = evaluate_depth_image(gt, pred, max_depth, scaling)
-        except ValueError as exc:
-            raise InputError(f"{frame.velo_path(root)}: {exc}") from None
-        per_metrics.append(res.metrics)
-        row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
-        dense = read_dense_gt(root, frame)
-        if dense is not None:
-            for name, m in evaluate_dense(*dense, pred, max_depth, scaling).items():
-                dense_acc[name].append(m)
-                row.update({f"dense_{name}_{k}": v for k, v in m.items()})
-        per_frame.append(row)
+    # updated by hand: a bar iterated over is closed, and kept, by the loop's own unwinding
+    bar = tqdm(total=len(frames), desc="eval-depth", disable=not progress)
+    with cleared_on_error(bar):
+        for frame, pred in it:
+            n += 1
+            pred = np.asarray(pred, dtype=np.float64)
+            if pred.ndim == 3 and pred.shape[0] == 1:
+                pred = pred[0]
+            if pred.ndim != 2 or not np.all(np.isfinite(pred)) or (pred <= 0).any():
+                raise InputError(
+                    f"{source}[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
+                )
+            gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
+            try:
+                res = evaluate_depth_image(gt, pred, max_depth, scaling)
+            except ValueError as exc:
+                raise InputError(f"{frame.velo_path(root)}: {exc}") from None
+            per_metrics.append(res.metrics)
+            row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
+            dense = read_dense_gt(root, frame)
+            if dense is not None:
+                for name, m in evaluate_dense(*dense, pred, max_depth, scaling).items():
+                    dense_acc[name].append(m)
+                    row.update({f"dense_{name}_{k}": v for k, v in m.items()})
+            per_frame.append(row)
+            bar.update()
     if n != len(frames):
         raise InputError(f"predictions: expected {len(frames)} depth maps, got {n}")
     protocol = {
