@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from bad_input import cases_data, cases_eval, cases_train
+from bad_input.case import visible_lines
 
 from egodepth.cli import main
 
@@ -26,12 +27,6 @@ def _checksums(paths: list[Path]) -> dict[str, str]:
     return out
 
 
-def _visible_lines(text: str) -> list[str]:
-    """The lines a terminal shows: a carriage return (a progress bar's) overwrites its line."""
-    shown = (line.rsplit("\r", 1)[-1] for line in text.split("\n"))
-    return [line for line in shown if line.strip()]
-
-
 def _folders(root: Path) -> set[Path]:
     return {p for p in root.rglob("*") if p.is_dir()}
 
@@ -45,7 +40,7 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys, one_thread):
     rc = main(call.argv)
     err = capsys.readouterr().err.strip()
     assert rc == 2, f"exit code {rc}, stderr: {err}"
-    lines = _visible_lines(err)
+    lines = visible_lines(err)
     assert len(lines) == 1, f"expected one line, got:\n{err}"
     assert call.names in lines[0], f"{call.names!r} not named in: {lines[0]}"
     assert "Traceback" not in err

@@ -6,14 +6,10 @@ import contextlib
 import io
 
 import pytest
+from bad_input.case import visible_lines
 from tqdm import tqdm
 
 from egodepth.progress import cleared_on_error
-
-
-def _shown(text: str) -> list[str]:
-    """What a terminal shows: a carriage return overwrites its line."""
-    return [s for s in (line.rsplit("\r", 1)[-1] for line in text.split("\n")) if s.strip()]
 
 
 def _run(fail_at: int | None) -> str:
@@ -30,9 +26,9 @@ def _run(fail_at: int | None) -> str:
 def test_a_refused_block_leaves_nothing_on_screen():
     text = _run(fail_at=2)
     assert "2/3" in text  # the bar was drawn while it ran
-    assert _shown(text) == []
+    assert visible_lines(text) == []
 
 
 def test_a_finished_block_keeps_its_bar():
-    shown = _shown(_run(fail_at=None))
+    shown = visible_lines(_run(fail_at=None))
     assert len(shown) == 1 and "3/3" in shown[0]

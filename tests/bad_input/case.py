@@ -24,3 +24,9 @@ class Call:
 class Case:
     id: str
     setup: Callable[[Path], Call]
+
+
+def visible_lines(text: str) -> list[str]:
+    """The lines a terminal shows: a carriage return (a progress bar's) overwrites its line."""
+    shown = (line.rsplit("\r", 1)[-1] for line in text.split("\n"))
+    return [line for line in shown if line.strip()]
