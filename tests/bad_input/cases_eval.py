@@ -280,7 +280,7 @@ def pose_bad_second_sequence(tmp_path: Path) -> Call:
 
 
 def pose_bad_snippet_new_out(tmp_path: Path) -> Call:
-    (root, pred) = _gt_snippets(tmp_path)
+    root, pred = _gt_snippets(tmp_path)
     bad = pred / "09" / "000002.txt"
     bad.write_text(bad.read_text().replace(" ", " nan ", 1))
     argv = _eval_pose(root, ["--predictions", str(pred)], _new_output(tmp_path))
@@ -327,7 +327,7 @@ def infer_truncated_gif(tmp_path: Path) -> Call:
 
 def infer_bad_frame_under_bar(tmp_path: Path) -> Call:
     """A folder whose fifth image is not one, read with the progress bar on into a new
-    --out: the frames before it stay written, the bar gives way to the one line."""
+    --out: the bar gives way to the one line."""
     folder = tmp_path / "frames"
     folder.mkdir()
     rng = np.random.default_rng(0)
