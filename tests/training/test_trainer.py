@@ -330,50 +330,6 @@ def test_steps_the_logit_barrier_acts_on_are_counted(fake_data, tmp_path, level,
         "scalars"]
 
 
-def test_weight_average_is_what_the_checkpoint_holds(fake_data, tmp_path):
-    # train.ema_decay=d: the first update copies the weights, each later one moves the
-    # average (1 - d) of the way to them; evaluation reads disp_net / pose_net, the average
-    d = 0.75
-    one = load_checkpoint(
-        train(tiny_config("bf", "train.max_steps=1", f"train.ema_decay={d}"), tmp_path / "a",
-              progress=False).last_checkpoint
-    )
-    two = load_checkpoint(
-        train(tiny_config("bf", "train.max_steps=2", f"train.ema_decay={d}"), tmp_path / "b",
-              progress=False).last_checkpoint
-    )
-    assert one["ema_updates"] == 1 and two["ema_updates"] == 2
-    for net in ("disp_net", "pose_net"):
-        w1, w2 = one["trained_nets"][net], two["trained_nets"][net]
-        for k, v in one[net].items():
-            assert torch.equal(v, w1[k]), k
-            expected = d * w1[k] + (1 - d) * w2[k]
-            assert torch.allclose(two[net][k], expected, rtol=0, atol=1e-6), k
-        assert any(not torch.equal(two[net][k], w2[k]) for k in w2)  # an average, not a copy
-    disp_net, _, _ = load_models(tmp_path / "b" / "last.pt")
-    k = next(iter(two["disp_net"]))
-    assert torch.equal(disp_net.state_dict()[k], two["disp_net"][k])
-
-
-def test_resume_with_a_weight_average_is_exact(fake_data, tmp_path):
-    cfg = ["train.checkpoint_every=2", "train.ema_decay=0.9"]
-    straight = train(tiny_config("bf", *cfg, "train.max_steps=4"), tmp_path / "a", progress=False)
-    train(tiny_config("bf", *cfg, "train.max_steps=2"), tmp_path / "b", progress=False)
-    resumed = train(
-        tiny_config("bf", *cfg, "train.max_steps=4"), tmp_path / "b", resume=True, progress=False
-    )
-    pa, pb = load_checkpoint(straight.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
-    assert "trained_nets" in pa and _differences(pa, pb) == []
-
-    # a run saved without an average resumes with one, started from its weights
-    train(tiny_config("bf", "train.max_steps=2"), tmp_path / "c", progress=False)
-    later = train(tiny_config("bf", *cfg, "train.max_steps=3"), tmp_path / "c", resume=True,
-                  progress=False)
-    p = load_checkpoint(later.last_checkpoint)
-    assert p["ema_updates"] == 1
-    assert _differences({n: p[n] for n in ("disp_net", "pose_net")}, p["trained_nets"]) == []
-
-
 def test_cli_presets_and_errors(tmp_path, capsys):
     from egodepth.commands.train import preset_path
 

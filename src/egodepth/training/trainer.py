@@ -16,9 +16,7 @@ Run folder:
     config.yaml     the resolved config of the run (rewritten once a resume has loaded)
     environment.jsonl  one line per start (fresh or resumed): step, torch, CPU, threads,
                     device; runs compared must share one (training/environment.py)
-    last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position);
-                    with train.ema_decay, disp_net / pose_net are the weights' average and
-                    trained_nets the weights the optimizer trains
+    last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position)
     best.pt         the state with the best validation metric so far
     events.out.*    TensorBoard scalars and images
 """
@@ -39,7 +37,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from egodepth.checkpoint import (
     checkpoint_config,
@@ -73,8 +70,7 @@ _TRAINING_STATE = (
     "best_metric_name",
 )
 # the config fields that shape the networks (models/__init__.py builds them from these)
-_ARCHITECTURE = ("variant", "model.width", "model.pose_width", "model.pose_coordinates",
-                 "model.pose_input", "model.rotation", "data.snippet_length")
+_ARCHITECTURE = ("variant", "model.width", "model.rotation", "data.snippet_length")
 
 
 def _dotted(cfg: Config, key: str):
@@ -129,11 +125,6 @@ def build_datasets(cfg: Config):
             f"data.snippet_length={cfg.data.snippet_length} frames (expected '<sequence> "
             "<frame>' lines from egodepth prepare)"
         )
-    if cfg.loss.true_depth:  # before anything is written, not at the first step
-        for seq in train_ds.sequences.values():
-            if not seq.has_depth:
-                raise InputError(f"{seq.folder / 'depth'}: no ground-truth depth, expected it "
-                                 "with loss.true_depth=true (a synthetic world's prepared data)")
     try:
         val_ds = build_dataset(cfg, "val")
     except InputError:
@@ -377,13 +368,6 @@ class _Trainer:
             self.optimizer, partial(lr_factor, cfg.optim)
         )
         self.scaler = torch.amp.GradScaler(device.type, enabled=self.dtype == torch.float16)
-        # the weights' moving average (train.ema_decay): what validation and the checkpoints'
-        # networks are; no buffers to average (the networks have none, BatchNorm's are copied)
-        self.ema: AveragedModel | None = None
-        if cfg.train.ema_decay > 0:
-            self.ema = AveragedModel(
-                self.system, multi_avg_fn=get_ema_multi_avg_fn(cfg.train.ema_decay)
-            )
         self.model: nn.Module = self.system
         if info.enabled:
             self.model = nn.parallel.DistributedDataParallel(
@@ -409,26 +393,11 @@ class _Trainer:
         }
         return {k: v for k, v in self.system.state_dict().items() if v.data_ptr() not in owned}
 
-    def _evaluated_system(self) -> nn.Module:
-        """The system validation scores and the checkpoints' networks come from."""
-        return self.system if self.ema is None else self.ema.module
-
     def payload(self) -> dict:
-        evaluated = self._evaluated_system()
-        extra = {}
-        if self.ema is not None:  # resume needs the trained weights besides their average
-            extra = {
-                "trained_nets": {
-                    "disp_net": self.disp_net.state_dict(),
-                    "pose_net": self.pose_net.state_dict(),
-                },
-                "ema_updates": int(self.ema.n_averaged),
-            }
         return {
             "config": self.cfg.to_dict(),
-            "disp_net": evaluated.disp_net.state_dict(),
-            "pose_net": evaluated.pose_net.state_dict(),
-            **extra,
+            "disp_net": self.disp_net.state_dict(),
+            "pose_net": self.pose_net.state_dict(),
             "system_extra": self._extra_state(),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
@@ -481,17 +450,8 @@ class _Trainer:
         return rng
 
     def _load_networks(self, p: dict, path: Path) -> None:
-        """The trained weights into the networks, their average (if any) into the EMA's. A
-        run saved without averaging resumes with it from its weights, and the other way round."""
-        trained = p.get("trained_nets", p)
-        if not isinstance(trained, dict):
-            raise InputError(f"{path}: 'trained_nets' is not a mapping of network weights")
-        load_state(self.disp_net, trained, "disp_net", path)
-        load_state(self.pose_net, trained, "pose_net", path)
-        if self.ema is not None:
-            load_state(self.ema.module.disp_net, p, "disp_net", path)
-            load_state(self.ema.module.pose_net, p, "pose_net", path)
-            self.ema.n_averaged.fill_(int(p.get("ema_updates", 0)))  # 0: the next update copies
+        load_state(self.disp_net, p, "disp_net", path)
+        load_state(self.pose_net, p, "pose_net", path)
 
     def _check_architecture(self, saved: Config) -> None:
         """The networks are built from the run's config plus the command line's overrides;
@@ -582,7 +542,7 @@ class _Trainer:
             motion_vectors,
         )
 
-        system = self._evaluated_system()
+        system = self.system
         system.eval()
         loader = DataLoader(
             self.val_ds,
@@ -854,8 +814,6 @@ class _Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
-        if self.ema is not None:
-            self.ema.update_parameters(self.system)
         reason = "interrupt" if flags[0] > 0 else "minutes" if flags[1] > 0 else None
         return out, loss, reason
 
