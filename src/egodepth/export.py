@@ -12,9 +12,8 @@
 
 pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
 (model.pose_passes > 1, recorded as metadata "pose_passes") reads again on the sources turned
-back by the rotation read so far, a homography with the camera's K, and keeps the first or
-the last pass's translation (metadata "pose_pass_translation"); a caller does that between
-calls (egodepth.evaluation.derotate is the reference).
+back by the rotation read so far, a homography with the camera's K, and keeps the first
+pass's translation; a caller does that between calls (egodepth.evaluation.derotate is the reference).
 
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for
@@ -207,8 +206,7 @@ def export_onnx(
     pose_meta = {**common, "rotation": cfg.model.rotation,
                  "snippet_length": str(cfg.data.snippet_length),
                  "pose": "T_src_from_tgt per source; sources in time order",
-                 "pose_passes": str(cfg.model.pose_passes),
-                 "pose_pass_translation": cfg.model.pose_pass_translation}
+                 "pose_passes": str(cfg.model.pose_passes)}
     written = {_add_metadata(disp_path, disp_meta), _add_metadata(pose_path, pose_meta)}
     if written != {opset}:  # the exporter fell back to another opset without an error
         raise InputError(f"--opset {opset}: the {exporter} exporter wrote opset "

@@ -229,8 +229,7 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         doc.text("The variants' rows are PoseNet's output as each model reads it: "
                  f"{' / '.join(map(str, readings))} passes (model.pose_passes), each after the "
                  "first on the sources turned back by the rotation read so far, translations "
-                 "from the first unless model.pose_pass_translation=last; the paper's "
-                 "protocol reads once (eval-pose --pose-passes 1).")
+                 "from the first; the paper's protocol reads once (eval-pose --pose-passes 1).")
 
     doc.heading("Collapse and turning (eval-depth / eval-pose diagnostics)")
     lines = ["| Variant | disparities at the cap / floor | yaw gain | yaw correlation | tx gain | "
@@ -264,9 +263,8 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
     passes = [label for label, *_ in _readouts(runs)[1:]]
     if passes:
         doc.text(f"Rows \"{passes[0]}\": PoseNet read again on its sources turned back by the "
-                 "rotation read so far, translations from the first reading (the last with "
-                 "model.pose_pass_translation=last; eval-pose --pose-passes; not the paper's "
-                 "protocol).")
+                 "rotation read so far, translations from the first reading (eval-pose "
+                 "--pose-passes; not the paper's protocol).")
 
     doc.heading("Model size and training speed (paper Section IV-C)")
     base = by.get("baseline")

@@ -50,8 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--pose-passes", type=int, default=None,
         help="read PoseNet N times, each time on the sources turned back by the rotation read "
-        "so far (translations from the first reading, or the last with the checkpoint's "
-        "model.pose_pass_translation=last; default: the checkpoint's "
+        "so far (translations from the first reading; default: the checkpoint's "
         "model.pose_passes, 1 for the paper's presets and protocol)")
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="circular: each step's sideways translation from its turn, "
@@ -90,7 +89,6 @@ def run(args) -> int:
         disp_net, pose_net, cfg = load_networks(args.checkpoint, device)
         nets = (pose_net, cfg, device, disp_net)
     args.model_passes = nets[1].model.pose_passes if nets else 1
-    args.pass_translation = nets[1].model.pose_pass_translation if nets else "first"
     if args.pose_passes is None:
         args.pose_passes = args.model_passes
 
@@ -109,7 +107,6 @@ def run(args) -> int:
         "refine_steps": args.refine_steps,
         "pose_passes": args.pose_passes,
         "model_pose_passes": args.model_passes,
-        "pose_pass_translation": args.pass_translation,
         "motion_prior": args.motion_prior,
     }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
     table_rows: dict = {}
@@ -221,9 +218,8 @@ def _refinement(args) -> str:
     if not args.refine_steps and passes == 1:
         source = "the predictions" if args.predictions else "PoseNet's raw output"
         return source + (prior or " (the paper's protocol)")
-    kept = ("the first reading" if args.pass_translation == "first" else
-            "the last reading, turned into the source's frame")
-    turned = f"the sources turned back by the rotation read so far (translations from {kept})"
+    turned = ("the sources turned back by the rotation read so far (translations from the "
+              "first reading)")
     if not args.refine_steps and passes == args.model_passes:
         return (f"PoseNet's output as the model reads it (model.pose_passes): {passes} passes, "
                 f"{turned}; the paper's protocol reads once" + prior)
@@ -259,14 +255,12 @@ def _refiner(root: Path, seq: str, first_image: Path, nets, args):
     K = torch.from_numpy(P2[:, :3]).float()
     K = scale_intrinsics(K, cfg.data.width / w0, cfg.data.height / h0).to(device)
     system = DepthPoseSystem(disp_net, pose_net, cfg)
-    # a PoseNet trained with circular sideways motion keeps that rule while its turns move
-    sideways = "circular" if "circular" in (args.motion_prior, cfg.model.pose_sideways) else "free"
+    sideways = args.motion_prior if args.motion_prior == "circular" else "free"
 
     def refine(tgt, srcs, pose_out):
         Kb = K.expand(len(tgt), 3, 3)
         vec = derotated_poses(pose_net, tgt, srcs, Kb, pose_out.pose_vec,
-                              passes=args.pose_passes,
-                              translation=cfg.model.pose_pass_translation)
+                              passes=args.pose_passes)
         return refine_poses(system, tgt, srcs, Kb, replace(pose_out, pose_vec=vec),
                             steps=args.refine_steps, lr=args.refine_lr, what=args.refine_what,
                             sideways=sideways)

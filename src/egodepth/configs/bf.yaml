@@ -17,11 +17,6 @@ loss:
   smooth_weight: 0.1
   mask_reg_weight: 0.1
   bf_weight: 0.1
-  # "changing the order of the concatenation" (paper III-B), read so that I_t lands in the
-  # PoseNet slot of its true time offset from I_s; loss.bf_input=swap keeps every slot in
-  # place, which a forward-trained PoseNet answers with the forward motion (docs/learning.md
-  # section 9)
-  bf_input: mirror
   ssim_weight: 0.0
   num_scales: 4
   # Not the paper's either (it leaves the level of the disparity open): under normalize_depth

@@ -19,10 +19,6 @@ class Batch:
     gt_depth: [B,1,H,W] dense target depth in metres, where the data have it (synthetic).
     gt_T_src_from_tgt: [B,S,4,4] true relative poses, where the data have poses.
     moving_mask: [B,1,H,W] 1 on moving-object pixels of the target (synthetic).
-    net_gain: [B,1,H,W] the gain of the networks' view of every frame (augment.relight);
-        the loss compares tgt and srcs as they are.
-    pose_frames: [B,1+S,3,H,W] PoseNet's view of the snippet, target first, where it is not
-        tgt and srcs (augment.mover_probability); DispNet and the loss use tgt and srcs.
     """
 
     tgt: Tensor
@@ -31,8 +27,6 @@ class Batch:
     gt_depth: Tensor | None = None
     gt_T_src_from_tgt: Tensor | None = None
     moving_mask: Tensor | None = None
-    net_gain: Tensor | None = None
-    pose_frames: Tensor | None = None
 
     def to(self, device, non_blocking: bool = False) -> Batch:
         moved = {

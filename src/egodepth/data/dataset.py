@@ -105,8 +105,7 @@ class SnippetDataset(Dataset):
 
     Sample i is a dict keyed by egodepth.data.batch.Batch field names:
       tgt [3,H,W], srcs [S,3,H,W] (t-1, t+1 or t-2, t-1, t+1, t+2: time order without t,
-      S = snippet_length - 1; with augment.max_stride / gap_jitter / reverse the gaps between
-      frames and the order of the sources are drawn too), K [3,3], and where the prepared
+      S = snippet_length - 1), K [3,3], and where the prepared
       data have them:
       gt_depth [1,H,W] (metres, 0 = none), gt_T_src_from_tgt [S,4,4] =
       inv(T_world_from_src) @ T_world_from_tgt, moving_mask [1,H,W] (0/1).
@@ -166,42 +165,6 @@ class SnippetDataset(Dataset):
         """Source offsets in time order without 0: [-1, 1] or [-2, -1, 1, 2]."""
         return [o for o in range(-self.radius, self.radius + 1) if o != 0]
 
-    def _temporal_offsets(self, index: int, offsets: list[int], draw: int) -> list[int]:
-        """The source offsets after augment.max_stride / gap_jitter / reverse: a frame gap
-        drawn among those that fit inside the sequence, with augment.gap_jitter uneven gaps
-        (`_uneven_offsets`), and with augment.reverse_probability the reverse order. A stream
-        of its own (the 1 in the seed; the uneven gaps a 5), so the spatial draws stay what
-        they were."""
-        aug = self.augment
-        if aug.max_stride <= 1 and not aug.reverse and aug.gap_jitter == 0:
-            return offsets
-        name, t = self.samples[index]
-        frames = self.sequences[name].frames
-        rng = np.random.default_rng([self.seed, index, draw, 1])
-        fits = [k for k in range(1, aug.max_stride + 1)
-                if t - self.radius * k >= 0 and t + self.radius * k < frames]
-        stride = int(rng.choice(fits))
-        offsets = [o * stride for o in offsets]
-        if aug.gap_jitter > 0:
-            jitter = np.random.default_rng([self.seed, index, draw, 5])
-            if jitter.random() < aug.gap_jitter:
-                offsets = self._uneven_offsets(t, frames, stride, jitter)
-        if aug.reverse and rng.random() < aug.reverse_probability:
-            offsets = offsets[::-1]
-        return offsets
-
-    def _uneven_offsets(self, t: int, frames: int, stride: int, rng) -> list[int]:
-        """Source offsets in time order whose gaps, from the target outwards on either side,
-        are each `stride` or 2 x `stride` frames, drawn on their own; a side that would leave
-        the sequence keeps its even gaps."""
-        sides = []
-        for sign, room in ((-1, t), (1, frames - 1 - t)):
-            gaps = stride * rng.integers(1, 3, size=self.radius)
-            if gaps.sum() > room:
-                gaps = np.full(self.radius, stride)
-            sides.append([sign * int(g) for g in np.cumsum(gaps)])
-        return sides[0][::-1] + sides[1]
-
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         name, t = self.samples[index]
         seq = self.sequences[name]
@@ -209,7 +172,6 @@ class SnippetDataset(Dataset):
         draw = None
         if self.augment is not None:
             draw = int(torch.randint(0, 2**31 - 1, ()).item())
-            offsets = self._temporal_offsets(index, offsets, draw)
         frame_ids = [t] + [t + o for o in offsets]
         images = torch.stack([load_image(seq.folder / f"{i:06d}.png") for i in frame_ids])
         K = torch.from_numpy(seq.K).float()
@@ -244,17 +206,6 @@ class SnippetDataset(Dataset):
                 params, images, K, depth=depth, motion=motion, poses=poses
             )
         sample = {"tgt": images[0], "srcs": images[1:], "K": K}
-        if self.augment is not None and self.augment.mover_probability > 0:
-            # every sample has pose_frames (collate keeps a field only if all have it)
-            rng = np.random.default_rng([self.seed, index, draw, 4])
-            moved = rng.random() < self.augment.mover_probability
-            sample["pose_frames"] = (
-                transforms.paste_mover(images, offsets, rng) if moved else images
-            )
-        if self.augment is not None and self.augment.relight > 0:
-            rng = np.random.default_rng([self.seed, index, draw, 3])
-            sample["net_gain"] = transforms.relight_gain(
-                self.height, self.width, self.augment.relight, rng)
         if depth is not None:
             sample["gt_depth"] = depth
         if poses is not None:

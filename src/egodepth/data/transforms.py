@@ -13,11 +13,6 @@ the pose, so any geometric change to the images must change those consistently:
   angle about its own centre. A pure rotation is a homography K R K^-1 whatever the depth,
   so the new view is exact except for a strip of delta * fx pixels at one side, which has
   no pixels to come from and repeats the border column; its pose becomes R T.
-- relighting (`relight_gain`): a smooth gain for the networks' inputs only, the same for
-  every frame; the loss compares the frames as recorded (a gain fixed in the image is not
-  brightness-constant for a point that moves across it).
-- a mover (`paste_mover`): PoseNet's view only gets a patch that slides across the snippet on
-  its own, as a passing car does; the loss compares the frames without it.
 
 All functions take and return torch tensors; images are float32 in [0, 1].
 """
@@ -203,42 +198,6 @@ def color_jitter(images: Tensor, brightness: float, contrast: float, saturation:
 # (0.05: 10 px at 208 wide, as a car passing a few metres away at 64x208)
 MOVER_SIZE = (0.15, 0.4)
 MOVER_SPEED = 0.05
-
-
-def paste_mover(images: Tensor, offsets: list[int], rng: np.random.Generator) -> Tensor:
-    """images [1+S,3,H,W] (target first) with one patch pasted that moves on its own: the
-    target's pixels from one place, put at another and moved v x o pixels in the frame at
-    offset o (offsets: the sources' frame offsets, in their order), v drawn up to MOVER_SPEED
-    widths a frame across and a quarter of that up or down. Nothing about the cameras
-    changes, so a network that reads the patch's motion as the camera's is wrong: what the
-    loss, which never sees the patch, teaches PoseNet (`data.augment.mover_probability`)."""
-    H, W = images.shape[-2:]
-    h = max(1, round(rng.uniform(*MOVER_SIZE) * H))
-    w = max(1, round(rng.uniform(*MOVER_SIZE) * W))
-    y_from, x_from = int(rng.integers(0, H - h + 1)), int(rng.integers(0, W - w + 1))
-    patch = images[0, :, y_from:y_from + h, x_from:x_from + w].clone()
-    y0, x0 = rng.uniform(0, H - h), rng.uniform(0, W - w)
-    vy, vx = rng.uniform(-0.25, 0.25) * MOVER_SPEED * W, rng.uniform(-1, 1) * MOVER_SPEED * W
-    out = images.clone()
-    for i, o in enumerate([0, *offsets]):
-        y, x = round(y0 + vy * o), round(x0 + vx * o)
-        top, left = max(y, 0), max(x, 0)
-        bottom, right = min(y + h, H), min(x + w, W)
-        if bottom > top and right > left:  # some of it still in view
-            out[i, :, top:bottom, left:right] = patch[:, top - y:bottom - y, left - x:right - x]
-    return out
-
-
-RELIGHT_GRID = (2, 3)  # top / bottom x left / middle / right: road, facades on each side
-
-
-def relight_gain(height: int, width: int, strength: float, rng: np.random.Generator) -> Tensor:
-    """A gain [1,H,W] for the networks' view of a snippet: log-gains drawn uniformly in
-    +-strength at the nodes of a RELIGHT_GRID spanning the image corner to corner, bilinear
-    in between (so the corner pixels carry the drawn gains exactly)."""
-    log_gain = rng.uniform(-strength, strength, size=RELIGHT_GRID).astype(np.float32)
-    grid = torch.from_numpy(log_gain).exp()[None, None]
-    return F.interpolate(grid, size=(height, width), mode="bilinear", align_corners=True)[0]
 
 
 def apply(

@@ -12,37 +12,30 @@ the whole turn. No loss and no depth are involved, only N PoseNet passes, so thi
 cheaper than `evaluation.refine`; it is still not the paper's single reading, and eval-pose
 says so in metrics.json and table.md.
 
-The translations stay the first reading's by default (translation="first"). A PoseNet trained
-on single readings loses them on a turned-back source (held-out drive, three mirrored
-checkpoints: tx correlation 0.88-0.91 -> 0.16-0.60 after 3-5 passes), since the forward motion
-then no longer points along the source's optical axis. translation="last" takes the last
-pass's instead, turned back into the source's frame (model.pose_pass_translation): for a
-PoseNet trained through its passes, which reads it where no rotation is left to explain
-(trained so, it followed world 3's speed profile better and lost a turn to a sideways step on
-world 2; docs/learning.md section 29).
+The translations stay the first reading's: a PoseNet trained on single readings loses them on
+a turned-back source (held-out drive, three mirrored checkpoints: tx correlation 0.88-0.91 ->
+0.16-0.60 after 3-5 passes), since the forward motion then no longer points along the
+source's optical axis (taking the last pass's instead was measured and not adopted,
+docs/learning.md section 29).
 """
 
 from __future__ import annotations
 
 from torch import Tensor
 
-from egodepth.config import PASS_TRANSLATIONS
 from egodepth.geometry import mat_to_pose_vec, pose_vec_to_mat, rotate_views
 
 
 def derotated_poses(pose_net, tgt: Tensor, srcs: Tensor, K: Tensor, first: Tensor, *,
-                    passes: int, translation: str = "first") -> Tensor:
+                    passes: int) -> Tensor:
     """Pose vectors [B,S,D] after `passes` readings (1 returns `first` unchanged).
 
     first: PoseNet's pose vectors for (tgt, srcs) [B,S,D]; tgt [B,3,H,W], srcs [B,S,3,H,W] in
     [0,1], K [B,3,3] of these images. Pass k reads the sources turned by R^T, R the rotation
-    so far; it then answers (R^T R_true, R^T t_true), so R <- R R_k, and with
-    translation="last" t <- R t_k.
+    so far; it then answers (R^T R_true, R^T t_true), so R <- R R_k.
     """
     if passes < 1:
         raise ValueError(f"passes: expected >= 1, got {passes}")
-    if translation not in PASS_TRANSLATIONS:
-        raise ValueError(f"translation: expected one of {PASS_TRANSLATIONS}, got {translation!r}")
     if passes == 1:
         return first
     rotation = pose_net.rotation
@@ -58,8 +51,6 @@ def derotated_poses(pose_net, tgt: Tensor, srcs: Tensor, K: Tensor, first: Tenso
         turned = rotate_views(flat_srcs, back, flat_K)
         answer = pose_net(tgt, turned.reshape(srcs.shape), with_masks=False).pose_vec
         T_k = pose_vec_to_mat(answer.float(), rotation)
-        if translation == "last":
-            t = (R @ T_k[..., :3, 3:])[..., 0]
         R = R @ T_k[..., :3, :3]
     T = T.clone()
     T[..., :3, :3], T[..., :3, 3] = R, t

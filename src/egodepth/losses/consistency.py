@@ -6,10 +6,10 @@ two are exact inverses. |.| is the entrywise L1 norm of the 4x4 difference (its 
 always 0), summed over sources as in the paper and averaged over the batch, so the term does not
 grow with the batch size but does keep the paper's sum over pairs.
 
-translation_weight scales the translation column of the difference. The paper's sum weighs
-a unit of translation like a unit of rotation matrix; under loss.normalize_depth translations
-come in units of the mean scene depth (~0.1 a frame instead of SfMLearner's ~0.01), so the
-same sum weighs them about ten times more than in the paper's setting.
+The paper's sum weighs a unit of translation like a unit of rotation matrix; under
+loss.normalize_depth translations come in units of the mean scene depth (~0.1 a frame instead
+of SfMLearner's ~0.01), so the same sum weighs them about ten times more than in the paper's
+setting (weighting the translation column apart was measured and not adopted).
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ import torch
 from torch import Tensor
 
 
-def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor, *,
-                          translation_weight: float = 1.0) -> Tensor:
+def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor) -> Tensor:
     """T_src_from_tgt: [B,S,4,4] (forward), T_tgt_from_src: [B,S,4,4] (backward) -> scalar."""
     if T_src_from_tgt.dim() != 4 or T_src_from_tgt.shape[-2:] != (4, 4):
         raise ValueError(f"T_src_from_tgt: expected [B,S,4,4], got {list(T_src_from_tgt.shape)}")
@@ -32,4 +31,4 @@ def backward_forward_loss(T_src_from_tgt: Tensor, T_tgt_from_src: Tensor, *,
     diff = (T_tgt_from_src @ T_src_from_tgt - eye).abs()
     rotation_part = diff[..., :3].sum((1, 2, 3))
     translation_part = diff[..., 3].sum((1, 2))
-    return (rotation_part + translation_weight * translation_part).mean()
+    return (rotation_part + translation_part).mean()

@@ -18,31 +18,20 @@ if TYPE_CHECKING:
 
 
 def build_disp_net(cfg: Config) -> DispNet:
-    return DispNet(width=cfg.model.width, attention=cfg.uses_attention,
-                   init_level=cfg.model.disp_init_level,
-                   activation=cfg.model.disp_activation)
+    return DispNet(width=cfg.model.width, attention=cfg.uses_attention)
 
 
 def build_pose_net(cfg: Config) -> PoseNet:
     return PoseNet(
         num_sources=cfg.data.snippet_length - 1,
         explainability=cfg.uses_explainability,
-        width=cfg.model.width if cfg.model.pose_width is None else cfg.model.pose_width,
+        width=cfg.model.width,
         rotation=cfg.model.rotation,
         translation_scale=cfg.model.pose_translation_scale,
         rotation_scale=cfg.model.pose_rotation_scale,
-        zero_init_head=cfg.model.pose_zero_init,
-        batch_norm=cfg.model.pose_batch_norm,
-        zero_reference=cfg.model.pose_zero_reference,
-        reversed_rotation=cfg.model.pose_reversed_rotation,
         mirrored=cfg.model.pose_mirrored,
-        mirror_cx=cfg.model.pose_mirror_cx,
-        sideways=cfg.model.pose_sideways,
         input_norm=cfg.model.pose_input_norm,
-        contrast_floor=cfg.model.pose_contrast_floor,
         contrast_window=cfg.model.pose_contrast_window,
-        coordinates=cfg.model.pose_coordinates,
-        pairs=cfg.model.pose_input == "pairs",
     )
 
 

@@ -22,13 +22,10 @@ def downsample_conv(in_ch: int, out_ch: int, kernel_size: int) -> nn.Sequential:
     )
 
 
-def strided_conv(in_ch: int, out_ch: int, kernel_size: int, *,
-                 batch_norm: bool = False) -> nn.Sequential:
-    """PoseNet encoder stage: one stride-2 conv with ReLU (batch_norm: conv, BN, ReLU)."""
-    conv = nn.Conv2d(in_ch, out_ch, kernel_size, stride=2, padding=(kernel_size - 1) // 2,
-                     bias=not batch_norm)
-    norm = [nn.BatchNorm2d(out_ch)] if batch_norm else []
-    return nn.Sequential(conv, *norm, nn.ReLU(inplace=True))
+def strided_conv(in_ch: int, out_ch: int, kernel_size: int) -> nn.Sequential:
+    """PoseNet encoder stage: one stride-2 conv with ReLU."""
+    conv = nn.Conv2d(in_ch, out_ch, kernel_size, stride=2, padding=(kernel_size - 1) // 2)
+    return nn.Sequential(conv, nn.ReLU(inplace=True))
 
 
 def conv3x3(in_ch: int, out_ch: int) -> nn.Sequential:

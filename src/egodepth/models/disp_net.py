@@ -26,7 +26,6 @@ Which alpha masks the photometric loss at each disparity scale (`DispOutput.alph
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import torch
@@ -88,12 +87,8 @@ class DispNet(nn.Module):
     """img [B,3,H,W] in [0,1], any H, W >= 1 -> DispOutput."""
 
     def __init__(self, *, width: float = 1.0, attention: bool = False,
-                 alpha: float = 10.0, beta: float = 0.01, init_level: float | None = None,
-                 activation: str = "linear"):
+                 alpha: float = 10.0, beta: float = 0.01):
         super().__init__()
-        if activation not in ("linear", "log"):
-            raise ValueError(f"activation: expected linear or log, got {activation!r}")
-        self.activation = activation
         if width <= 0:
             raise ValueError(f"width: expected > 0, got {width}")
         self.width = width
@@ -128,19 +123,9 @@ class DispNet(nn.Module):
         else:
             self.gates = None
         init_weights(self)
-        if init_level is not None:
-            if not 0 < init_level < 1:
-                raise ValueError(f"init_level: expected a number in (0, 1), got {init_level}")
-            for head in self.predict_disp:
-                nn.init.constant_(head.bias, math.log(init_level / (1 - init_level)))
 
     def _disparity(self, s: Tensor) -> Tensor:
-        """Sigmoid s in [0, 1] -> disparity in [beta, alpha + beta]: linearly (SfMLearner), or
-        geometrically (log): beta ((alpha + beta) / beta)^s, where a ratio of disparities is a
-        step in s the same size at any level, so the nearest pixels of a map whose level sits
-        at the sigmoid's middle are nowhere near the cap."""
-        if self.activation == "log":
-            return self.beta * ((self.alpha + self.beta) / self.beta) ** s
+        """Sigmoid s in [0, 1] -> disparity in [beta, alpha + beta], linearly (SfMLearner)."""
         return self.alpha * s + self.beta
 
     def floor_level(self, tolerance: float = 0.01) -> float:

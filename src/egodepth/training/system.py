@@ -23,15 +23,8 @@ SfMLearner does:
 - Not in the paper, off unless set: loss.disparity_anchor (the free disparity level under
   loss.normalize_depth), loss.disparity_ceiling (the same level, held only where a scene's
   nearest pixels near the cap), loss.logit_barrier (DispNet's sigmoid inputs kept where the
-  sigmoid has a gradient), loss.lateral_weight ((tx/tz)^2, a prior against sideways motion),
-  loss.turn_consistency (PoseNet's rotations follow a known extra turn of the sources) and
-  loss.mirror_consistency (PoseNet's plain and mirrored readings agree).
-- loss.true_depth (a diagnostic, synthetic data only): the target's true depth in DispNet's
-  place and the true moving objects masked out, so that PoseNet alone learns and the terms
-  that shape DispNet or its masks are left out (`DepthPoseSystem.true_disparities`);
-  with loss.true_occlusion also each source's pixels a nearer surface hides there, with
-  loss.true_residual_drop the share of them the true depth and motion explain worst;
-  loss.true_depth_blur smooths the true disparity's edges as a learnt one's are.
+  sigmoid has a gradient) and loss.mirror_consistency (PoseNet's plain and mirrored readings
+  agree).
 
 Networks may run under autocast (bf16/fp16); their outputs are cast to float32 and warping and
 losses run with autocast disabled (DESIGN: warping and losses in float32).
@@ -49,13 +42,7 @@ from torch import Tensor, nn
 from egodepth.config import Config
 from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
-from egodepth.geometry import (
-    hidden_in_source,
-    inverse_warp,
-    pose_vec_to_mat,
-    rotate_views,
-    scale_intrinsics,
-)
+from egodepth.geometry import inverse_warp, scale_intrinsics
 from egodepth.losses import (
     backward_forward_loss,
     distance_pairs,
@@ -69,7 +56,11 @@ from egodepth.losses import (
 )
 from egodepth.models import DispNet, PoseNet
 
-SKY_DEPTH = 1000.0  # metres, where the ground truth has none (the sky): far, not infinite
+# loss.disparity_ceiling's quantile: an image's nearest pixels, less a few outliers
+CEILING_QUANTILE = 0.99
+# loss.logit_barrier's band: the sigmoid's gradient at 12 is 2.5e-5 of its peak; a healthy
+# run's logits reach ~9 on its spikiest batches (docs/learning.md section 39)
+LOGIT_BAND = 12.0
 
 
 @dataclass
@@ -94,61 +85,11 @@ class StepOutput:
     T_tgt_from_src: Tensor | None = None
 
 
-def _lateral_ratio(T: Tensor) -> Tensor:
-    """Mean of (tx / tz)^2 over T [B,S,4,4]: sideways motion for the forward motion. The
-    forward part is detached, so the term shrinks the sideways motion, never the forward."""
-    t = T[..., :3, 3]
-    tz = t[..., 2].detach()
-    return (t[..., 0] ** 2 / (tz**2 + 1e-4)).mean()
-
-
-def _yaw_matrices(angle: Tensor) -> Tensor:
-    """[...] radians -> [...,4,4]: the camera turning about its y axis (down in KITTI's frame),
-    as `data.transforms.yaw_matrix`: the euler pose vector [0, 0, 0, 0, angle, 0]."""
-    vec = angle.new_zeros(*angle.shape, 6)
-    vec[..., 4] = angle
-    return pose_vec_to_mat(vec, "euler")
-
-
-def turn_sources(srcs: Tensor, K: Tensor, angle: Tensor) -> Tensor:
-    """srcs [B,S,3,H,W] with the camera of source s turned by angle [B,S] radians of yaw:
-    `data.transforms.rotate_sources` for a batch (its pose becomes R(angle) T_src_from_tgt)."""
-    b, s = srcs.shape[:2]
-    R = _yaw_matrices(angle.reshape(-1))[:, :3, :3]
-    turned = rotate_views(srcs.reshape(b * s, *srcs.shape[2:]), R, K.repeat_interleave(s, 0))
-    return turned.reshape(srcs.shape)
-
-
-def _rotation_gap(R_a: Tensor, R_b: Tensor) -> Tensor:
-    """[...,3,3] x2 -> [...]: 2 sin(angle / 2) of the rotation between them, from the chordal
-    distance ||R_a - R_b||_F / sqrt(2); about the angle for small ones and, unlike the skew
-    part's sin(angle), growing up to 180 degrees (a loss on sin(angle) pushes a rotation that is
-    already far off on towards 180 degrees; the first trial run diverged that way)."""
-    return ((R_a - R_b).square().sum((-1, -2)) / 2 + 1e-12).sqrt()
-
-
-def _networks_view(tgt: Tensor, srcs: Tensor, gain: Tensor | None) -> tuple[Tensor, Tensor]:
-    """tgt [B,3,H,W] and srcs [B,S,3,H,W] under gain [B,1,H,W] (None: as they are), clipped
-    to [0, 1] as an exposure would be."""
-    if gain is None:
-        return tgt, srcs
-    return (tgt * gain).clamp(0, 1), (srcs * gain[:, None]).clamp(0, 1)
-
-
 def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
     """[N,C,H,W] -> [N,C,h,w] by area averaging (SfmLearner-Pytorch's downscaling)."""
     if tuple(x.shape[-2:]) == tuple(size):
         return x
     return F.interpolate(x, size=size, mode="area")
-
-
-def _metric_truth(batch: Batch, option: str) -> Tensor:
-    """The target's true depth in metres [B,1,H,W], the sky SKY_DEPTH away, for the oracle
-    masks of `option`, which also need the true motion."""
-    if batch.gt_T_src_from_tgt is None:
-        raise ValueError(f"{option}: the batch has no gt_T_src_from_tgt")
-    depth = batch.gt_depth.float()
-    return torch.where(depth > 0, depth, torch.full_like(depth, SKY_DEPTH))
 
 
 class DepthPoseSystem(nn.Module):
@@ -169,14 +110,6 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
         if cfg.loss.automask and not cfg.loss.min_reprojection:
             raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
-        lw = cfg.loss
-        if (lw.true_occlusion or lw.true_residual_drop > 0 or lw.true_depth_blur > 1) \
-                and not lw.true_depth:
-            raise ValueError("cfg.loss.true_occlusion, true_residual_drop and true_depth_blur "
-                             "need cfg.loss.true_depth=true")
-        if lw.true_depth_blur > 1 and lw.true_depth_blur % 2 == 0:
-            raise ValueError(f"cfg.loss.true_depth_blur: expected an odd width, got "
-                             f"{lw.true_depth_blur}")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -192,14 +125,15 @@ class DepthPoseSystem(nn.Module):
         swapped: target slot <- I_s, source slot s <- I_t, the other slots unchanged; output
         slot s is then T_{I_t from I_s} = T_tgt_from_src for that source, the other slots
         are discarded. The layout (target first, S source slots) stays PoseNet's.
-        With loss.bf_input=mirror the source slots are then put in reverse order and the
-        answer read from slot S-1-s. Sources come symmetric about the target (offsets
+        The source slots are then put in reverse order and the answer read from slot S-1-s.
+        Sources come symmetric about the target (offsets
         -h..-1, 1..h), so I_t then sits in the slot of offset -o_s, its true offset from
         I_s. Why: slot s always holds a frame at offset o_s, and a PoseNet trained forwards
         answers a swapped input with slot s's usual motion, not its inverse (measured on
         trained checkpoints, docs/learning.md section 9); L_bf then has to teach it the
         reverse and pulls the forward translations with it. Mirrored, a forward-trained
-        PoseNet already answers with nearly the inverse translation.
+        PoseNet already answers with nearly the inverse translation (swapping in place was
+        measured and not adopted).
         The S backward inputs run as one PoseNet call of batch B*S, without ExpNet.
         tgt: [B,3,H,W], srcs: [B,S,3,H,W].
         """
@@ -208,10 +142,8 @@ class DepthPoseSystem(nn.Module):
         # sw_srcs[b, k, j] = tgt if j == k else srcs[b, j]: [B,S(swap),S(slot),3,H,W]
         sw_srcs = torch.where(swap, tgt[:, None, None], srcs[:, None])
         idx = torch.arange(s, device=srcs.device)
-        read = idx
-        if self.cfg.loss.bf_input == "mirror":
-            sw_srcs = sw_srcs.flip(2)
-            read = s - 1 - idx
+        sw_srcs = sw_srcs.flip(2)
+        read = s - 1 - idx
         out = self.pose_net(
             srcs.reshape(b * s, *srcs.shape[2:]),
             sw_srcs.reshape(b * s, s, *srcs.shape[2:]),
@@ -220,44 +152,18 @@ class DepthPoseSystem(nn.Module):
         T_all = out.T_src_from_tgt(self.rotation).reshape(b, s, s, 4, 4)
         return T_all[:, idx, read]
 
-    def turn_consistency(self, tgt: Tensor, srcs: Tensor, K: Tensor, T_fwd: Tensor) -> Tensor:
-        """The extra-turn consistency term (loss.turn_consistency): each source s is turned by
-        a known yaw d_s = rate x o_s (o_s its frame offset, rate drawn per snippet in
-        +-loss.turn_consistency_deg a frame; a homography, exact for any depth, as
-        `data.augment.yaw_rate_deg`), PoseNet reads the turned snippet, and its rotation there
-        is compared with R(d_s) R_s, R_s its rotation on the snippet as it is (detached: the
-        answer to the plain snippet is the reference, the turned reading learns to follow).
-        Returns the sum over sources of the rotation gap (2 sin(angle / 2), about the angle in
-        radians), averaged over the batch. tgt [B,3,H,W], srcs [B,S,3,H,W], K [B,3,3],
-        T_fwd [B,S,4,4].
-        """
-        b, s = srcs.shape[:2]
-        half = s // 2
-        offsets = torch.tensor([o for o in range(-half, half + 1) if o != 0],
-                               dtype=torch.float32, device=srcs.device)
-        rate = (torch.rand(b, 1, device=srcs.device) * 2 - 1) * math.radians(
-            self.cfg.loss.turn_consistency_deg)
-        angle = rate * offsets
-        out = self.pose_net(tgt, turn_sources(srcs, K, angle), with_masks=False)
-        R_turned = out.T_src_from_tgt(self.rotation)[..., :3, :3]
-        R_expected = _yaw_matrices(angle)[..., :3, :3] @ T_fwd[..., :3, :3].detach()
-        return _rotation_gap(R_turned, R_expected).sum(-1).mean()
-
     def _disparity_anchor(self, disps: list[Tensor]) -> Tensor:
         """(log mean disparity - log of the anchor level)^2, averaged over images and
-        summed over scales; the mean arithmetic or geometric (loss.disparity_anchor_mean).
-        With loss.normalize_depth every other term ignores the disparity's overall level;
-        the anchor holds it away from the cap, where DispNet's sigmoid has no gradient left."""
+        summed over scales. With loss.normalize_depth every other term ignores the
+        disparity's overall level; the anchor holds it away from the cap, where DispNet's
+        sigmoid has no gradient left."""
         level = self.disp_net.beta + self.disp_net.alpha * self.cfg.loss.disparity_anchor_level
-        if self.cfg.loss.disparity_anchor_mean == "geometric":
-            log_means = [d.log().mean((1, 2, 3)) for d in disps]
-        else:
-            log_means = [d.mean((1, 2, 3)).log() for d in disps]
+        log_means = [d.mean((1, 2, 3)).log() for d in disps]
         return sum(((m - math.log(level)) ** 2).mean() for m in log_means)
 
     def _disparity_ceiling(self, disps: list[Tensor]) -> Tensor:
         """A one-sided anchor: relu(log q - log ceiling)^2 per image, q its
-        loss.disparity_ceiling_quantile disparity and ceiling beta + level * alpha; averaged
+        CEILING_QUANTILE disparity and ceiling beta + level * alpha; averaged
         over images, summed over scales. Its value is the top pixels' excess but its gradient
         goes through the geometric mean only (q / geometric mean is detached), so it scales
         the whole map, which normalize_depth does not see, and only while the nearest pixels
@@ -268,15 +174,14 @@ class DepthPoseSystem(nn.Module):
         for d in disps:
             log_d = d.flatten(1).log()
             level = log_d.mean(1)
-            top = torch.quantile(log_d.detach(), lw.disparity_ceiling_quantile, dim=1)
+            top = torch.quantile(log_d.detach(), CEILING_QUANTILE, dim=1)
             excess = level + (top - level.detach()) - math.log(ceiling)
             total = total + F.relu(excess).pow(2).mean()
         return total
 
     def _logit_barrier(self, logits: list[Tensor]) -> Tensor:
-        """relu(|z| - loss.logit_barrier_level)^2 averaged over pixels, summed over scales."""
-        level = self.cfg.loss.logit_barrier_level
-        return sum(F.relu(z.abs() - level).pow(2).mean() for z in logits)
+        """relu(|z| - LOGIT_BAND)^2 averaged over pixels, summed over scales."""
+        return sum(F.relu(z.abs() - LOGIT_BAND).pow(2).mean() for z in logits)
 
     def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
         lw = self.cfg.loss
@@ -285,67 +190,6 @@ class DepthPoseSystem(nn.Module):
         if lw.smoothness == "second_order":
             return second_order_smoothness(disp)
         return edge_aware_smoothness(disp, img, normalize=False)
-
-    def true_disparities(self, batch: Batch, sizes: list[tuple[int, int]]
-                         ) -> tuple[list[Tensor], list[Tensor] | None]:
-        """loss.true_depth: the target's true disparity at each of `sizes` (finest first),
-        under loss.normalize_depth divided as DispNet's is, by the image's mean depth (over
-        the pixels with ground truth: the sky, SKY_DEPTH away, would otherwise set the unit);
-        and the static mask 1 - moving_mask at each size [B,1,1,h,w] (None without one),
-        [B,S,1,h,w] where loss.true_occlusion or loss.true_residual_drop mask per source.
-        What this loss teaches PoseNet given a perfect DispNet and perfect masks
-        (docs/learning.md section 41)."""
-        if batch.gt_depth is None:
-            raise ValueError("loss.true_depth: the batch has no gt_depth (the prepared data "
-                             "of a synthetic world have it)")
-        depth = batch.gt_depth.float()
-        known = depth > 0
-        if self.cfg.loss.normalize_depth:
-            mean = (depth * known).sum((2, 3), keepdim=True) / known.sum((2, 3), keepdim=True)
-            depth = depth / mean.clamp_min(1e-6)
-            sky = SKY_DEPTH / mean.clamp_min(1e-6)
-        else:
-            sky = torch.full_like(depth, SKY_DEPTH)
-        disp = 1.0 / torch.where(known, depth, sky.expand_as(depth))
-        if self.cfg.loss.true_depth_blur > 1:  # a box over the disparity, edges smoothed
-            k = self.cfg.loss.true_depth_blur
-            disp = F.avg_pool2d(disp, k, stride=1, padding=k // 2, count_include_pad=False)
-        disps = [_resize(disp, size) for size in sizes]
-        if batch.moving_mask is None:
-            return disps, None
-        static = (1.0 - batch.moving_mask.float()).unsqueeze(1)  # [B,1,1,H,W]
-        if self.cfg.loss.true_occlusion:
-            static = static * (1.0 - self._true_hidden(batch))
-        if self.cfg.loss.true_residual_drop > 0:
-            static = static * self._true_residual_keep(batch)
-        return disps, [F.interpolate(static.flatten(0, 1), size=size, mode="nearest")
-                       .reshape(*static.shape[:3], *size) for size in sizes]
-
-    def _true_residual_keep(self, batch: Batch) -> Tensor:
-        """loss.true_residual_drop = q: [B,S,1,H,W] 0 on the q of each source's in-view pixels
-        whose L1 at the true depth and motion is largest (what no depth and no pose explain:
-        occlusions, resampling at edges), 1 elsewhere."""
-        depth = _metric_truth(batch, "loss.true_residual_drop")
-        b, s, _, h, w = batch.srcs.shape
-        warped, valid = inverse_warp(batch.srcs.float().reshape(b * s, 3, h, w),
-                                     depth.repeat_interleave(s, 0),
-                                     batch.gt_T_src_from_tgt.float().reshape(b * s, 4, 4),
-                                     batch.K.float().repeat_interleave(s, 0))
-        error = (warped - batch.tgt.float().repeat_interleave(s, 0)).abs().mean(1)
-        error = torch.where(valid[:, 0] > 0, error, torch.nan).flatten(1)
-        limit = torch.nanquantile(error, 1.0 - self.cfg.loss.true_residual_drop, dim=1)
-        keep = ~(error > limit[:, None])  # nan (out of view) compares false: kept
-        return keep.float().reshape(b, s, 1, h, w)
-
-    def _true_hidden(self, batch: Batch) -> Tensor:
-        """loss.true_occlusion: [B,S,1,H,W] 1 where a nearer surface hides a target pixel in
-        that source, from the true depth (metric, the sky SKY_DEPTH away) and true motion."""
-        depth = _metric_truth(batch, "loss.true_occlusion")
-        b, s = batch.gt_T_src_from_tgt.shape[:2]
-        hidden = hidden_in_source(depth.repeat_interleave(s, 0),
-                                  batch.gt_T_src_from_tgt.float().reshape(b * s, 4, 4),
-                                  batch.K.float().repeat_interleave(s, 0))
-        return hidden.reshape(b, s, 1, *depth.shape[-2:])
 
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
@@ -474,62 +318,33 @@ class DepthPoseSystem(nn.Module):
             raise ValueError(f"batch.K: expected [{b},3,3], got {list(K.shape)}")
         s = srcs.shape[1]
 
-        # what the networks see (augment.relight, PoseNet's augment.mover_probability); the
-        # loss below compares tgt and srcs
-        tgt_in, srcs_in = _networks_view(tgt, srcs, batch.net_gain)
-        pose_tgt_in, pose_srcs_in = tgt_in, srcs_in
-        if batch.pose_frames is not None:
-            pose_tgt_in, pose_srcs_in = _networks_view(
-                batch.pose_frames[:, 0], batch.pose_frames[:, 1:], batch.net_gain)
-        true_depth = self.cfg.loss.true_depth
-        disp_out = None if true_depth else self.disp_net(tgt_in)
-        pose_out = self.pose_net(pose_tgt_in, pose_srcs_in)
+        disp_out = self.disp_net(tgt)
+        pose_out = self.pose_net(tgt, srcs)
         if self.cfg.loss.pose_passes > 1:
-            vec = derotated_poses(self.pose_net, pose_tgt_in, pose_srcs_in, K,
-                                  pose_out.pose_vec, passes=self.cfg.loss.pose_passes,
-                                  translation=self.cfg.model.pose_pass_translation)
+            vec = derotated_poses(self.pose_net, tgt, srcs, K, pose_out.pose_vec,
+                                  passes=self.cfg.loss.pose_passes)
             pose_out = replace(pose_out, pose_vec=vec)
-        T_bwd = self.backward_poses(pose_tgt_in, pose_srcs_in) if self.cfg.uses_bf else None
+        T_bwd = self.backward_poses(tgt, srcs) if self.cfg.uses_bf else None
 
         with torch.autocast(device_type=tgt.device.type, enabled=False):
             tgt32, srcs32, K32 = tgt.float(), srcs.float(), K.float()
             T_fwd = pose_out.T_src_from_tgt(self.rotation)
             lw = self.cfg.loss
-            if true_depth:  # no DispNet: none of the terms that shape it or its masks
-                # DispNet's output sizes: each of its stages halves with ceil
-                sizes = [(-(-H // 2**k), -(-W // 2**k)) for k in range(lw.num_scales)]
-                disps, scale_masks = self.true_disparities(batch, sizes)
-                attention = []
-                photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd,
-                                                      scale_masks, normalize=False)
-                terms = {"photometric": photo}
-                total = photo
-            else:
-                disps = [d.float() for d in disp_out.disps]
-                attention = [a.float() for a in disp_out.attention]
-                scale_masks = self.scale_masks(disp_out, pose_out)
-                photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd,
-                                                      scale_masks)
-                terms, total = self._disp_terms(photo, disps, disp_out, tgt32)
-            if lw.lateral_weight > 0:
-                terms["lateral"] = _lateral_ratio(T_fwd)
-                total = total + lw.lateral_weight * terms["lateral"]
-            if lw.turn_consistency > 0 and self.training:
-                terms["turn"] = self.turn_consistency(pose_tgt_in.float(),
-                                                      pose_srcs_in.float(), K32, T_fwd)
-                total = total + lw.turn_consistency * terms["turn"]
+            disps = [d.float() for d in disp_out.disps]
+            attention = [a.float() for a in disp_out.attention]
+            scale_masks = self.scale_masks(disp_out, pose_out)
+            photo, reg, finest = self.photometric(tgt32, srcs32, K32, disps, T_fwd, scale_masks)
+            terms, total = self._disp_terms(photo, disps, disp_out, tgt32)
             if lw.mirror_consistency > 0:
                 # sum over sources and pose numbers, mean over the batch
                 terms["mirror"] = pose_out.mirror_gap.float().abs().sum((-1, -2)).mean()
                 total = total + lw.mirror_consistency * terms["mirror"]
-            if scale_masks is not None and not true_depth:  # true masks are not learnt
+            if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg
             if T_bwd is not None:
                 T_bwd = T_bwd.float()
-                terms["bf"] = backward_forward_loss(
-                    T_fwd, T_bwd, translation_weight=lw.bf_translation_weight
-                )
+                terms["bf"] = backward_forward_loss(T_fwd, T_bwd)
                 total = total + lw.bf_weight * terms["bf"]
 
         warped0, error0, valid0, mask0 = finest
