@@ -28,9 +28,8 @@ test-all: setup
 lint: setup
 	$(BIN)/ruff check .
 
-# The speed benchmarks; the probes (bf_probe, pose_probe, yaw_landscape, yaw_response,
-# pose_error_split) need a checkpoint, a prepared world or eval-pose results, and
-# learning_curve trains for an hour: run those by hand.
+# The speed benchmarks (each prints JSON figures). The learning study's probes live in
+# studies/learning/ and are run by hand.
 BENCHMARKS := warp model_overhead train_step dataloader synth_render export_latency
 
 bench: setup

@@ -75,16 +75,12 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "optim.grad_clip_disp=-1",
         "optim.grad_clip_pose=-1",
         "loss.logit_barrier=-1",
-        "loss.logit_barrier_level=0",
         "model.width=0",
-        "model.pose_width=0",
         "model.pose_rotation_scale=-0.2",
         "model.pose_contrast_window=8",  # even: the window would not be symmetric
         "model.pose_contrast_window=1",
         "model.pose_passes=0",
         "loss.pose_passes=0",
-        "model.pose_pass_translation=mean",
-        "model.pose_input=triples",
         "loss.bf_weight=-0.1",
         "loss.ssim_weight=1.5",
         "loss.num_scales=5",
@@ -97,30 +93,13 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "train.log_every=0",
         "train.minutes=-1",
         "train.seed=-1",
-        "train.ema_decay=1",  # an average that never moves
-        "train.ema_decay=-0.5",
+        "loss.automask=true",  # needs loss.min_reprojection
+        "loss.mirror_consistency=0.3",  # needs model.pose_mirrored
     ],
 )
 def test_out_of_range_values_name_the_override(override):
     with pytest.raises(InputError, match=rf"^override {re.escape(override)}: expected "):
         load_config(None, [override])
-
-
-def test_the_last_pass_translation_refuses_the_circular_rule():
-    """The circular rule ties tx to a pass's own turn, on a turned-back view the remainder."""
-    assert load_config(None, ["model.pose_pass_translation=last"]).model.pose_pass_translation \
-        == "last"
-    with pytest.raises(InputError, match=r"^override model.pose_pass_translation=last: expected "
-                                         r"first with model.pose_sideways=circular"):
-        load_config(None, ["model.pose_sideways=circular", "model.pose_pass_translation=last"])
-
-
-def test_pairs_refuse_the_reversed_reading():
-    """A pair read with its sources in reverse order is the same pair."""
-    assert load_config(None, ["model.pose_input=pairs"]).model.pose_input == "pairs"
-    with pytest.raises(InputError, match=r"^override model.pose_reversed_rotation=true: "
-                                         r"expected false with model.pose_input=pairs"):
-        load_config(None, ["model.pose_input=pairs", "model.pose_reversed_rotation=true"])
 
 
 def test_edges_of_the_ranges_are_accepted():
@@ -179,3 +158,32 @@ def test_config_from_dict_rejects_what_does_not_fit():
         config_from_dict({"foo": 1})
     with pytest.raises(InputError, match=r"config: optim\.lr=-1\.0: expected"):
         config_from_dict({"optim": {"lr": -1.0}})
+
+
+def test_a_removed_option_loads_at_todays_value_and_is_refused_at_another(tmp_path):
+    """config.REMOVED: what the study measured and did not adopt. A checkpoint's or a run's
+    config that holds today's behaviour still loads; another value names the commit."""
+    from egodepth.config import REMOVED, REMOVED_AT
+
+    cfg = load_config(None, ["variant=bf"])
+    old = cfg.to_dict()
+    old["model"]["pose_coordinates"] = False
+    old["loss"]["bf_input"] = "mirror"
+    old["train"]["ema_decay"] = 0.0
+    assert config_from_dict(old) == cfg
+    assert load_config(None, ["loss.bf_input=mirror"]) == load_config(None)
+    old["loss"]["bf_input"] = "swap"
+    with pytest.raises(InputError, match=rf"^config: loss.bf_input=swap: removed .*{REMOVED_AT}"):
+        config_from_dict(old)
+    with pytest.raises(InputError, match=r"^override model.pose_coordinates=true: removed "):
+        load_config(None, ["model.pose_coordinates=true"])
+    (tmp_path / "old.yaml").write_text("data:\n  augment:\n    relight: 0.5\n")
+    with pytest.raises(InputError, match=r"old.yaml: data.augment.relight=0.5: removed "):
+        load_config(tmp_path / "old.yaml")
+    # none of them is a field any more
+    for key in REMOVED:
+        *sections, name = key.split(".")
+        node = cfg
+        for part in sections:
+            node = getattr(node, part)
+        assert not hasattr(node, name), key

@@ -15,10 +15,9 @@ from egodepth.models import build_disp_net, build_pose_net
 H, W = 32, 64
 
 
-def make_checkpoint(path, variant="bf_attention", rotation="euler", pose_input="stacked"):
+def make_checkpoint(path, variant="bf_attention", rotation="euler"):
     cfg = Config(variant=variant)
     cfg.model.width, cfg.model.rotation = 0.25, rotation
-    cfg.model.pose_input = pose_input
     cfg.data.height, cfg.data.width = H, W
     torch.manual_seed(0)
     disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
@@ -72,7 +71,6 @@ def test_onnx_files_carry_their_conventions(exported):
     meta = {p.key: p.value for p in onnx.load(str(result.pose_net)).metadata_props}
     assert meta["rotation"] == "euler" and meta["height"] == str(H) and meta["width"] == str(W)
     assert meta["pose_passes"] == "1"  # one reading a call; the checkpoint's passes recorded
-    assert meta["pose_pass_translation"] == "first"
     names = [o.name for o in _session(result.disp_net).get_outputs()]
     assert names == ["disp"] + [f"alpha_{k}" for k in range(6)]
 
@@ -89,22 +87,6 @@ def test_parity_other_variants_rotations_exporters(tmp_path, variant, rotation, 
     assert max(result.max_abs_diff.values()) <= 1e-4
     if variant in ("baseline", "bf"):  # no gates: only the disparity comes out
         assert [o.name for o in _session(result.disp_net).get_outputs()] == ["disp"]
-
-
-def test_pairs_posenet_exports_with_a_free_batch(tmp_path):
-    """model.pose_input=pairs folds the sources into the batch inside PoseNet: the graph must
-    keep the batch free (a row count taken from a traced shape would fix it)."""
-    ckpt = make_checkpoint(tmp_path / "m.pt", variant="attention", pose_input="pairs")
-    result = export_onnx(ckpt, tmp_path / "onnx")
-    assert max(result.max_abs_diff.values()) <= 1e-4
-    pose_net = load_models(ckpt, "cpu")[1]
-    img = torch.rand(3, 3, H, W, generator=torch.Generator().manual_seed(7))
-    srcs = torch.stack([img.flip(0), img.roll(1, 0)], 1)
-    with torch.no_grad():
-        vec = pose_net(img, srcs).pose_vec
-    got_vec, _ = _session(result.pose_net).run(None, {"target": img.numpy(),
-                                                      "sources": srcs.numpy()})
-    np.testing.assert_allclose(got_vec, vec.numpy(), atol=1e-4, rtol=0)
 
 
 def test_export_bad_checkpoint_is_input_error(tmp_path, capsys):

@@ -13,7 +13,8 @@
 pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
 (model.pose_passes > 1, recorded as metadata "pose_passes") reads again on the sources turned
 back by the rotation read so far, a homography with the camera's K, and keeps the first
-pass's translation; a caller does that between calls (egodepth.evaluation.derotate is the reference).
+pass's translation; a caller does that between calls (egodepth.evaluation.derotate is the
+reference).
 
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for

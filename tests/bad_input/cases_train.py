@@ -3,7 +3,6 @@ CASES is collected by tests/test_bad_input.py."""
 
 from __future__ import annotations
 
-import shutil
 import sys
 from pathlib import Path
 
@@ -101,13 +100,6 @@ def _missing_depth(tmp: Path) -> Call:
     return Call(argv, names=str(data / "seq_02" / "depth"), keep=[data])
 
 
-def _true_depth_without_depth(tmp: Path) -> Call:
-    data = write_prepared(tmp / "data")
-    shutil.rmtree(data / "seq_02" / "depth")  # real KITTI, say: no dense depth
-    argv = _train_argv(data, tmp / "run", "loss.true_depth=true")
-    return Call(argv, names=str(data / "seq_02" / "depth"), keep=[data, tmp / "run"])
-
-
 def _out_is_a_file(tmp: Path) -> Call:
     data, out = write_prepared(tmp / "data"), tmp / "run"
     out.write_text("not a folder\n")
@@ -185,29 +177,21 @@ CASES: list[Case] = [
     Case("train-override-width-0", _with_override("model.width=0")),
     Case("train-override-max-steps-negative", _with_override("train.max_steps=-5")),
     Case("train-override-yaw-rate-negative", _with_override("data.augment.yaw_rate_deg=-1")),
-    Case("train-override-reverse-probability",
-         _with_override("data.augment.reverse_probability=1.5")),
-    Case("train-override-stride-0", _with_override("data.augment.max_stride=0")),
-    Case("train-override-gap-jitter", _with_override("data.augment.gap_jitter=-0.5")),
-    Case("train-override-bf-input-unknown", _with_override("loss.bf_input=reverse")),
+    # an option the study measured and did not adopt, set to another than today's value
+    Case("train-override-removed-option", _with_override("loss.bf_input=swap")),
+    Case("train-override-removed-option-typo-value", _with_override("data.augment.max_stride=0")),
     Case("train-override-anchor-level-1", _with_override("loss.disparity_anchor_level=1")),
-    Case("train-override-anchor-mean-unknown", _with_override("loss.disparity_anchor_mean=median")),
-    Case("train-override-disp-init-level-0", _with_override("model.disp_init_level=0")),
     Case("train-override-ceiling-level-1", _with_override("loss.disparity_ceiling_level=1")),
-    Case("train-override-ceiling-quantile", _with_override("loss.disparity_ceiling_quantile=99")),
-    Case("train-override-disp-activation-unknown", _with_override("model.disp_activation=exp")),
     Case("train-override-multiscale-unknown", _with_override("loss.multiscale=full")),
-    Case("train-override-lateral-negative", _with_override("loss.lateral_weight=-1")),
-    Case("train-override-zero-reference-unknown",
-         _with_override("model.pose_zero_reference=yes")),
-    Case("train-override-reversed-rotation-not-bool",
-         _with_override("model.pose_reversed_rotation=maybe")),
+    Case("train-override-input-norm-unknown", _with_override("model.pose_input_norm=grey")),
+    Case("train-override-mirror-bool", _with_override("model.pose_mirrored=maybe")),
+    Case("train-override-mirror-consistency-without-mirror",
+         _with_override("loss.mirror_consistency=0.3")),
     Case("train-resume-after-data-changed", _resume_after_data_changed),
     Case("train-resume-architecture-override", _resume_with_architecture_override),
     Case("train-resume-no-disp-net", _resume_from(lambda p: p.pop("disp_net"))),
     Case("train-resume-size-mismatch", _resume_from(_wider_disp_net)),
     Case("train-empty-train-list", _empty_train_list),
     Case("train-missing-depth", _missing_depth),
-    Case("train-true-depth-without-depth", _true_depth_without_depth),
     Case("train-out-is-a-file", _out_is_a_file),
 ]

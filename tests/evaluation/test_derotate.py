@@ -105,23 +105,3 @@ class TranslationReadingPoseNet(UnderReadingPoseNet):
 def _yaw(angle):
     return pose_vec_to_mat(torch.nn.functional.pad(angle[..., None], (4, 1)))[..., :3, :3]
 
-
-def test_the_last_pass_translation_turned_back_is_the_true_one_whatever_the_gain():
-    """translation="last" keeps what the last pass read, turned into the source's frame: a
-    PoseNet that reads each view's translation right gives the true one back, although its
-    rotations fall short, while the first reading's stays what it read."""
-    turn, t = 0.04, torch.tensor([0.3, -0.1, 1.0])
-    tgt = _ramp()
-    srcs = rotate_views(tgt, _yaw(torch.tensor([turn])), K)[None]
-    net = TranslationReadingPoseNet(gain=0.5, turn=turn, t=t)
-    first = net(tgt, srcs).pose_vec
-    torch.testing.assert_close(first[0, 0, :3], t, atol=1e-5, rtol=0)  # no turn seen yet
-    for passes in (2, 3):
-        out = derotated_poses(net, tgt, srcs, K, first, passes=passes, translation="last")
-        torch.testing.assert_close(out[0, 0, 4], torch.tensor((1 - 0.5**passes) * turn),
-                                   atol=2e-4, rtol=0)
-        torch.testing.assert_close(out[0, 0, :3], t, atol=2e-5, rtol=0)
-    kept = derotated_poses(net, tgt, srcs, K, first, passes=2)
-    torch.testing.assert_close(kept[..., :3], first[..., :3])
-    with pytest.raises(ValueError, match="translation"):
-        derotated_poses(net, tgt, srcs, K, first, passes=2, translation="mean")

@@ -147,12 +147,10 @@ def test_cap_fraction_counts_disparities_within_one_percent_of_the_cap():
     assert cap_fraction(np.full((4, 4), 10.01), 10.01) == 1.0
 
 
-@pytest.mark.parametrize("activation", ["linear", "log"])
-def test_floor_fraction_counts_disparities_within_one_percent_of_the_sigmoid_above_the_floor(
-        activation):
+def test_floor_fraction_counts_disparities_within_one_percent_of_the_sigmoid_above_the_floor():
     from egodepth.models import DispNet
 
-    net = DispNet(width=0.25, activation=activation)
+    net = DispNet(width=0.25)
     level = net.floor_level()
     # DispNet's own activation at sigmoid 0.01 and a hair either side of it
     s = torch.tensor([0.0, 0.005, 0.0099, 0.0101, 0.5, 1.0])
@@ -161,5 +159,4 @@ def test_floor_fraction_counts_disparities_within_one_percent_of_the_sigmoid_abo
     assert floor_fraction(disp, level) == pytest.approx(3 / 6)
     assert floor_fraction(np.full((4, 4), net.beta), level) == 1.0
     assert np.isnan(floor_fraction(np.zeros(0), level))
-    if activation == "linear":  # SfMLearner's 10 sigmoid + 0.01: the floor's 1 % is 0.11
-        assert level == pytest.approx(0.11)
+    assert level == pytest.approx(0.11)  # SfMLearner's 10 sigmoid + 0.01: the floor's 1 %

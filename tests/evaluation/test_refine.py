@@ -182,17 +182,7 @@ def test_eval_pose_reads_a_checkpoint_in_its_own_passes(kitti_odometry, tmp_path
     same = [json.loads((tmp_path / d / "metrics.json").read_text())["sequences"]["09"]["snippet"]
             for d in ("default", "asked", "single")]
     assert same[0] == same[1] and same[0] != same[2]
-    # the same weights keeping the last pass's translation: named, and scored apart
-    from egodepth.checkpoint import load_checkpoint, save_checkpoint
-
-    payload = load_checkpoint(two)
-    payload["config"]["model"]["pose_pass_translation"] = "last"
-    save_checkpoint(last := tmp_path / "last.pt", payload)
-    kept = protocol(last, "last")
-    assert (default["pose_pass_translation"], kept["pose_pass_translation"]) == ("first", "last")
-    assert "translations from the last reading" in kept["refinement"]
-    assert json.loads((tmp_path / "last" / "metrics.json").read_text())["sequences"]["09"][
-        "snippet"] != same[0]
+    assert "translations from the first reading" in default["refinement"]
 
 
 def test_circular_refinement_keeps_the_sideways_step_tied_to_the_turn():

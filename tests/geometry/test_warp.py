@@ -4,7 +4,6 @@ import torch
 from egodepth.geometry import (
     backproject,
     crop_intrinsics,
-    hidden_in_source,
     inverse_warp,
     pose_vec_to_mat,
     project,
@@ -148,29 +147,3 @@ def test_rotated_view_is_the_homography_of_the_turned_camera():
     torch.testing.assert_close(rotate_views(img, torch.eye(3)[None], K), img)
     with pytest.raises(ValueError, match="R: expected"):
         rotate_views(img, R[0], K)
-
-
-def pole_before_wall(h=50, w=100):
-    """A wall 10 m away with a pole 2 m away over columns 40-59; f = 100 px."""
-    depth = torch.full((1, 1, h, w), 10.0)
-    depth[..., 40:60] = 2.0
-    K = torch.tensor([[[100.0, 0, w / 2], [0, 100.0, h / 2], [0, 0, 1]]])
-    return depth, K
-
-
-def test_hidden_in_source_is_the_strip_the_pole_covers():
-    """The source sees the scene shifted right by f tx / Z: the wall 1 px, the pole 5 px, so
-    the pole covers the 4 wall columns to its right (f tx (1/2 - 1/10) = 4), and no others."""
-    depth, K = pole_before_wall()
-    hidden = hidden_in_source(depth, translation(tx=0.1), K)
-    expected = torch.zeros_like(depth)
-    expected[..., 60:64] = 1
-    torch.testing.assert_close(hidden, expected)
-
-
-def test_nothing_is_hidden_without_motion_or_where_the_motion_uncovers():
-    depth, K = pole_before_wall()
-    assert hidden_in_source(depth, translation(), K).sum() == 0
-    # moved the other way the pole uncovers the strip and covers the 4 columns to its left
-    hidden = hidden_in_source(depth, translation(tx=-0.1), K)
-    assert hidden[..., 36:40].all() and hidden.sum() == 4 * depth.shape[-2]

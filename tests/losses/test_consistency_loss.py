@@ -20,18 +20,6 @@ def test_known_value():
     assert backward_forward_loss(fwd, fwd) > 0
 
 
-def test_translation_weight_scales_only_the_translation_column():
-    fwd = torch.eye(4).expand(1, 1, 4, 4).clone()
-    fwd[0, 0, 0, 3] = 0.5  # a translation the backward pose does not undo
-    bwd = pose_vec_to_mat(torch.tensor([[[0.0, 0.0, 0.0, 0.0, 0.2, 0.0]]]))  # and a yaw
-    full = backward_forward_loss(fwd, bwd)
-    rot_only = backward_forward_loss(fwd, bwd, translation_weight=0.0)
-    tenth = backward_forward_loss(fwd, bwd, translation_weight=0.1)
-    assert torch.isclose(full - rot_only, (bwd @ fwd - torch.eye(4))[0, 0, :3, 3].abs().sum())
-    assert torch.isclose(tenth, rot_only + 0.1 * (full - rot_only))
-    assert rot_only > 0
-
-
 def test_shape_mismatch_raises():
     with pytest.raises(ValueError, match="T_tgt_from_src"):
         backward_forward_loss(torch.eye(4).expand(1, 2, 4, 4), torch.eye(4).expand(1, 3, 4, 4))

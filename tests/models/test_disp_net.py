@@ -82,46 +82,6 @@ def test_builder_maps_config():
     assert not build_disp_net(Config(variant="bf")).attention
 
 
-def test_init_level_sets_where_the_disparity_starts():
-    """The heads' bias is logit(level): with the heads' weights zeroed every disparity of
-    every scale is alpha level + beta exactly."""
-    torch.manual_seed(0)
-    net = DispNet(width=0.25, init_level=0.25)
-    default = DispNet(width=0.25)
-    assert all(h.bias.item() == pytest.approx(math.log(1 / 3)) for h in net.predict_disp)
-    assert all(h.bias.item() == 0.0 for h in default.predict_disp)
-    with torch.no_grad():
-        for h in net.predict_disp:
-            h.weight.zero_()
-    for d in net(torch.rand(2, 3, 64, 208)).disps:
-        assert torch.allclose(d, torch.full_like(d, 10.0 * 0.25 + 0.01))
-    with pytest.raises(ValueError, match="init_level"):
-        DispNet(width=0.25, init_level=1.0)
-
-
-def test_log_activation_spans_the_same_range_geometrically():
-    """model.disp_activation=log: sigmoid 0, 1/2 and 1 give beta, sqrt(beta (alpha + beta))
-    and alpha + beta, and a disparity ratio is the same step of the sigmoid at any level."""
-    net = DispNet(width=0.25, activation="log")
-    s = torch.tensor([0.0, 0.5, 1.0, 0.2, 0.3, 0.7, 0.8])
-    d = net._disparity(s)
-    assert torch.allclose(d[:3], torch.tensor([0.01, math.sqrt(0.01 * 10.01), 10.01]))
-    assert torch.allclose(d[4] / d[3], d[6] / d[5])
-    torch.manual_seed(0)
-    out = net(torch.rand(1, 3, 64, 208))
-    assert all(x.min() >= 0.01 and x.max() <= 10.01 for x in out.disps)
-    with pytest.raises(ValueError, match="activation"):
-        DispNet(width=0.25, activation="exp")
-
-
-def test_builder_maps_the_init_level():
-    cfg = Config(variant="baseline")
-    cfg.model.width = 0.25
-    cfg.model.disp_init_level = 0.1
-    head = build_disp_net(cfg).predict_disp[0]
-    assert head.bias.item() == pytest.approx(math.log(0.1 / 0.9))
-
-
 def test_bad_input_raises():
     with pytest.raises(ValueError, match="img"):
         DispNet(width=0.25)(torch.rand(1, 1, 32, 32))

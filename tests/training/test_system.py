@@ -7,7 +7,7 @@ from torch import nn
 from egodepth.config import Config
 from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
-from egodepth.geometry import hidden_in_source, inverse_warp, pose_vec_to_mat, scale_intrinsics
+from egodepth.geometry import pose_vec_to_mat, scale_intrinsics
 from egodepth.models import DispOutput, PoseOutput, build_disp_net, build_pose_net
 from egodepth.training.system import DepthPoseSystem
 
@@ -161,32 +161,16 @@ def test_terms_and_total_follow_eq_full(variant, terms):
         assert torch.equal(out.masks[:, 0], out.masks[:, 1])
 
 
-@pytest.mark.parametrize(
-    "mode, layouts",
-    [
-        # swap: target slot <- I_s, slot s <- I_t, the others in place; read slot s
-        ("swap", lambda t, s0, s1: [(s0, [t, s1], 0), (s1, [s0, t], 1)]),
-        # mirror: then the slots reversed, so I_t sits at offset -o_s; read slot S-1-s
-        ("mirror", lambda t, s0, s1: [(s0, [s1, t], 1), (s1, [t, s0], 0)]),
-    ],
-)
-def test_backward_poses_input_layout(mode, layouts):
-    system = tiny_system("bf", bf_input=mode)
+def test_backward_poses_input_layout():
+    # target slot <- I_s, slot s <- I_t, then the slots reversed, so I_t sits at offset -o_s;
+    # read slot S-1-s
+    system = tiny_system("bf")
     batch = plane_scene(1, scale=2)
     out = system(batch)
     t, s0, s1 = batch.tgt, batch.srcs[:, 0], batch.srcs[:, 1]
-    for k, (target, sources, slot) in enumerate(layouts(t, s0, s1)):
+    for k, (target, sources, slot) in enumerate([(s0, [s1, t], 1), (s1, [t, s0], 0)]):
         T = system.pose_net(target, torch.stack(sources, 1)).T_src_from_tgt()[:, slot]
         assert torch.allclose(out.T_tgt_from_src[:, k], T, atol=1e-6)
-
-
-def test_backward_poses_default_to_mirror_and_differ_from_swap():
-    system = tiny_system("bf")
-    assert system.cfg.loss.bf_input == "mirror"
-    batch = plane_scene(1, scale=2)
-    mirrored = system(batch).T_tgt_from_src
-    system.cfg.loss.bf_input = "swap"
-    assert not torch.allclose(system(batch).T_tgt_from_src, mirrored, atol=1e-6)
 
 
 @pytest.mark.parametrize("variant", ["baseline", "bf_attention"])
@@ -200,42 +184,22 @@ def test_gradients_reach_both_networks(variant):
         assert any("gates" in n for n, _ in system.named_parameters())
 
 
-@pytest.mark.parametrize("translation", ["first", "last"])
-def test_pose_passes_feed_the_loss_the_composed_reading_and_train_through_it(translation):
+def test_pose_passes_feed_the_loss_the_composed_reading_and_train_through_it():
     system = tiny_system("attention")
     system.cfg.loss.pose_passes = 2
-    system.cfg.model.pose_pass_translation = translation
     batch = plane_scene(1, scale=2)
     out = system(batch)
     with torch.no_grad():
         first = system.pose_net(batch.tgt, batch.srcs).pose_vec
-        read, other = (derotated_poses(system.pose_net, batch.tgt, batch.srcs, batch.K, first,
-                                       passes=2, translation=t)
-                       for t in (translation, {"first": "last", "last": "first"}[translation]))
+        read = derotated_poses(system.pose_net, batch.tgt, batch.srcs, batch.K, first, passes=2)
     assert not torch.allclose(read, first, atol=1e-6)  # the second pass adds something
     torch.testing.assert_close(out.T_src_from_tgt, pose_vec_to_mat(read))
-    # the untrained translations are ~1e-5: told apart at a tolerance below their difference
-    t_out = out.T_src_from_tgt[..., :3, 3].detach()
-    torch.testing.assert_close(t_out, read[..., :3], atol=1e-12, rtol=1e-4)
-    assert not torch.allclose(t_out, other[..., :3], atol=1e-12, rtol=1e-4)
+    # the translations stay the first reading's
+    torch.testing.assert_close(out.T_src_from_tgt[..., :3, 3].detach(), first[..., :3],
+                               atol=1e-12, rtol=1e-4)
     out.total.backward()
     for name, p in system.pose_net.named_parameters():
         assert p.grad is not None and p.grad.abs().sum() > 0, name
-
-
-def test_lateral_term_is_the_sideways_share_and_pulls_only_sideways():
-    batch = plane_scene()
-    cfg = Config(variant="baseline")
-    cfg.loss.lateral_weight = 2.0
-    pose = TRUE_POSES.clone().requires_grad_(True)
-    out = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(pose), cfg)(batch)
-    t = pose_vec_to_mat(TRUE_POSES.double())[:, :3, 3]
-    expected = (t[:, 0] ** 2 / (t[:, 2] ** 2 + 1e-4)).mean()
-    assert out.terms["lateral"].item() == pytest.approx(float(expected), rel=1e-5)
-    out.terms["lateral"].backward()
-    assert pose.grad[:, 0].abs().min() > 0 and pose.grad[:, 2].abs().max() < 1e-6
-    plain = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), Config(variant="baseline"))
-    assert "lateral" not in plain(batch).terms
 
 
 def test_upsampled_scales_compare_at_the_input_size():
@@ -394,32 +358,6 @@ def test_disparity_anchor_is_zero_in_the_sigmoids_middle_and_grows_towards_the_c
     assert float(at_mid.terms["disparity_anchor"]) == pytest.approx(4 * math.log(5.01 / 2.51) ** 2)
 
 
-def test_geometric_anchor_moves_the_level_only():
-    """loss.disparity_anchor_mean: on a map of disparities 1 and 4 the arithmetic anchor holds
-    the mean 2.5 and the geometric one exp(mean log) = 2. Per unit of log disparity the
-    geometric anchor's gradient is the same at every pixel (it scales the map, which
-    normalize_depth does not see); the arithmetic one's grows with the disparity."""
-    cfg = Config(variant="baseline")
-    cfg.loss.disparity_anchor = 1.0
-    cfg.loss.disparity_anchor_level = 0.25  # 0.01 + 10 / 4 = 2.51
-    disp = FixedDisp(1.0)
-    disp.alpha, disp.beta = 10.0, 0.01
-    log_d = torch.tensor([0.0, math.log(4.0)]).repeat(2, 1, 4, 8).requires_grad_()
-    value, grad = {}, {}
-    for mean in ("arithmetic", "geometric"):
-        cfg.loss.disparity_anchor_mean = mean
-        system = DepthPoseSystem(disp, FixedPose(TRUE_POSES), cfg)
-        term = system._disparity_anchor([log_d.exp()])
-        value[mean] = term.item()
-        grad[mean] = torch.autograd.grad(term, log_d)[0]
-    assert value["arithmetic"] == pytest.approx(math.log(2.5 / 2.51) ** 2)
-    assert value["geometric"] == pytest.approx(math.log(2.0 / 2.51) ** 2)
-    g = grad["geometric"]
-    assert torch.allclose(g, g.flatten()[0].expand_as(g)) and float(g.flatten()[0]) < 0
-    a = grad["arithmetic"][..., 1] / grad["arithmetic"][..., 0]
-    assert torch.allclose(a, torch.full_like(a, 4.0))
-
-
 def test_disparity_ceiling_acts_only_near_the_cap_and_scales_the_whole_map():
     """loss.disparity_ceiling: an image whose top pixels are under the ceiling feels nothing;
     one whose top pixels are over it gets (log top - log ceiling)^2 and a gradient that is
@@ -427,7 +365,6 @@ def test_disparity_ceiling_acts_only_near_the_cap_and_scales_the_whole_map():
     cfg = Config(variant="baseline")
     cfg.loss.disparity_ceiling = 1.0
     cfg.loss.disparity_ceiling_level = 0.5  # 0.01 + 10 / 2 = 5.01
-    cfg.loss.disparity_ceiling_quantile = 1.0  # the largest pixel
     disp = FixedDisp(1.0)
     disp.alpha, disp.beta = 10.0, 0.01
     system = DepthPoseSystem(disp, FixedPose(TRUE_POSES), cfg)
@@ -451,8 +388,8 @@ def test_logit_barrier_is_zero_in_the_band_and_the_one_gradient_a_saturated_disp
     heads sit far past the sigmoid's floor (the collapse of docs/learning.md section 38) gets
     no gradient from the photometric loss; with the barrier it does, and Adam brings its
     logits back towards the band."""
-    system = tiny_system("baseline", logit_barrier=1.0, logit_barrier_level=6.0)
-    z = torch.tensor([[-8.0, -6.0, 0.0, 5.0, 9.0]]).requires_grad_()
+    system = tiny_system("baseline", logit_barrier=1.0)
+    z = torch.tensor([[-14.0, -12.0, 0.0, 11.0, 15.0]]).requires_grad_()  # the band: +-12
     term = system._logit_barrier([z])
     assert term.item() == pytest.approx((2.0**2 + 3.0**2) / 5)
     assert torch.autograd.grad(term, z)[0][0].tolist() == pytest.approx([-0.8, 0.0, 0.0, 0.0, 1.2])
@@ -479,73 +416,6 @@ def test_logit_barrier_is_zero_in_the_band_and_the_one_gradient_a_saturated_disp
     with torch.no_grad():
         after = float(system.disp_net(batch.tgt).logits[0].mean())
     assert after > before + 3e-3  # at least the heads' biases' 3 x lr
-
-
-def test_turn_sources_is_rotate_sources_for_a_batch_and_the_exact_turned_view():
-    """The batched turn is the dataset's `rotate_sources`, and both are the view of a camera
-    turned by that yaw, rendered exactly (the plane: exact ray-plane intersection)."""
-    from egodepth.data import transforms
-    from egodepth.training.system import turn_sources
-
-    batch = plane_scene(batch_size=1)
-    angle = torch.tensor([[0.02, -0.015]])
-    turned = turn_sources(batch.srcs, batch.K, angle)[0]
-    images = torch.cat([batch.tgt, batch.srcs[0]])
-    expected, _ = transforms.rotate_sources(images, batch.K[0], angle[0].tolist())
-    assert torch.allclose(turned, expected[1:], atol=1e-5)
-    K = batch.K[0].double()
-    T = pose_vec_to_mat(TRUE_POSES.double())
-    for s in range(2):
-        R = transforms.yaw_matrix(float(angle[0, s])).double()
-        exact = render(K, R @ T[s])
-        inner = (slice(None), slice(4, -4), slice(8, -8))  # the border is padded, not seen
-        assert (turned[s][inner] - exact[inner]).abs().mean() < 2e-3
-
-
-def test_turn_consistency_measures_how_far_the_rotations_miss_the_known_turns():
-    """A PoseNet that ignores its input misses every turn whole: the term is the sum over
-    sources of 2 sin(|turn| / 2) (offsets -1, +1 turn by -rate, +rate); one that follows the turns
-    exactly scores 0; the term's gradient reaches PoseNet only through the turned reading."""
-    batch = plane_scene(batch_size=3)
-    still = torch.zeros(2, 6)
-    cfg = Config(variant="baseline")
-    cfg.loss.turn_consistency, cfg.loss.turn_consistency_deg = 1.0, 2.0
-    system = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(still), cfg)
-    T_fwd = pose_vec_to_mat(still.expand(3, 2, 6))
-    torch.manual_seed(0)
-    rate = (torch.rand(3, 1) * 2 - 1) * math.radians(2.0)
-    torch.manual_seed(0)
-    term = system.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd)
-    assert torch.isclose(term, (2 * 2 * (rate.abs() / 2).sin()).mean(), atol=1e-6)
-    assert term > 0.01
-
-    class Follows(nn.Module):
-        """Reads the turn off the inputs the way turn_consistency makes them (its rate)."""
-
-        explainability, num_sources = True, 2
-
-        def forward(self, tgt, srcs, *, with_masks=True):
-            turned = not torch.equal(srcs, batch.srcs)
-            yaw = (rate * torch.tensor([-1.0, 1.0])) if turned else torch.zeros(3, 2)
-            vec = torch.zeros(3, 2, 6)
-            vec[..., 4] = yaw  # euler [rx, ry, rz]: ry is the yaw
-            return PoseOutput(pose_vec=vec, exp_masks=None)
-
-    torch.manual_seed(0)
-    follows = DepthPoseSystem(FixedDisp(PLANE_Z), Follows(), cfg)
-    assert follows.turn_consistency(batch.tgt, batch.srcs, batch.K, T_fwd) < 1e-5
-
-    trained = tiny_system("baseline", turn_consistency=1.0)
-    out = trained(Batch(tgt=batch.tgt[:1, :, :, :64], srcs=batch.srcs[:1, ..., :64],
-                        K=batch.K[:1]))
-    assert "turn" in out.terms
-    grads = torch.autograd.grad(out.terms["turn"], list(trained.pose_net.parameters()),
-                                allow_unused=True)
-    assert any(g is not None and g.abs().sum() > 0 for g in grads)
-    trained.eval()
-    with torch.no_grad():
-        assert "turn" not in trained(Batch(tgt=batch.tgt[:1], srcs=batch.srcs[:1],
-                                           K=batch.K[:1])).terms
 
 
 def test_mirror_consistency_is_the_size_of_the_readings_half_difference():
@@ -587,181 +457,3 @@ class SeenBy(nn.Module):
         self.seen.append(images)
         return self.net(*images, **kwargs)
 
-
-def test_relight_gain_reaches_the_networks_only():
-    batch = plane_scene()
-    cfg = Config(variant="baseline")
-    disp, pose = SeenBy(FixedDisp(PLANE_Z)), SeenBy(FixedPose(TRUE_POSES))
-    plain = DepthPoseSystem(disp, pose, cfg)(batch)
-    gain = torch.linspace(0.6, 1.6, W).expand(2, 1, H, W)
-    lit_batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, net_gain=gain)
-    lit = DepthPoseSystem(disp, pose, cfg)(lit_batch)
-    # the networks saw the relit frames, clipped as an exposure would be ...
-    torch.testing.assert_close(disp.seen[1][0], (batch.tgt * gain).clamp(0, 1))
-    torch.testing.assert_close(pose.seen[1][1], (batch.srcs * gain[:, None]).clamp(0, 1))
-    assert torch.equal(disp.seen[0][0], batch.tgt)
-    # ... and the loss compared the frames as recorded: same answers, same loss
-    assert torch.equal(plain.total, lit.total) and torch.equal(plain.warped, lit.warped)
-    ones = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, net_gain=torch.ones(2, 1, H, W))
-    assert torch.equal(DepthPoseSystem(disp, pose, cfg)(ones).total, plain.total)
-
-
-def test_posenets_view_with_a_mover_reaches_posenet_only():
-    batch = plane_scene()
-    cfg = Config(variant="baseline")
-    disp, pose = SeenBy(FixedDisp(PLANE_Z)), SeenBy(FixedPose(TRUE_POSES))
-    plain = DepthPoseSystem(disp, pose, cfg)(batch)
-    frames = torch.cat([batch.tgt[:, None], batch.srcs], 1)
-    view = frames.clone()
-    view[..., 2:6, 3:9] = 0.5  # a patch in every frame
-    moved = DepthPoseSystem(disp, pose, cfg)(
-        Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, pose_frames=view))
-    assert torch.equal(pose.seen[1][0], view[:, 0]) and torch.equal(pose.seen[1][1], view[:, 1:])
-    assert torch.equal(disp.seen[1][0], batch.tgt)  # DispNet: the target as recorded
-    # the loss compared the frames as recorded (the stand-in PoseNet ignores its input)
-    assert torch.equal(plain.total, moved.total) and torch.equal(plain.warped, moved.warped)
-
-
-class NoDisp(nn.Module):
-    """A DispNet that must not run (loss.true_depth puts the true depth in its place)."""
-
-    attention = True
-
-    def forward(self, img):
-        raise AssertionError("DispNet ran under loss.true_depth")
-
-
-def with_truth(batch, depth=PLANE_Z, moving=None):
-    b, _, h, w = batch.tgt.shape
-    gt = torch.full((b, 1, h, w), depth)
-    return Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt,
-                 moving_mask=moving if moving is not None else torch.zeros(b, 1, h, w))
-
-
-@pytest.mark.parametrize("normalize", [False, True])
-def test_true_depth_is_dispnets_place_taken_by_the_truth(normalize):
-    """loss.true_depth: L_p is the one a DispNet predicting the true depth gives (translations
-    in mean-depth units under normalize_depth), DispNet does not run, and only L_p is left."""
-    batch = with_truth(plane_scene())
-    cfg = Config(variant="attention")
-    cfg.loss.true_depth = True
-    cfg.loss.normalize_depth = normalize
-    pose = TRUE_POSES.clone()
-    if normalize:
-        pose[:, :3] /= PLANE_Z
-    out = DepthPoseSystem(NoDisp(), FixedPose(pose), cfg)(batch)
-    ref = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), Config(variant="baseline"))
-    assert set(out.terms) == {"photometric"}
-    assert out.total == out.terms["photometric"]
-    assert float(out.terms["photometric"]) == pytest.approx(
-        float(ref(batch).terms["photometric"]), rel=1e-4)
-    assert out.attention == [] and len(out.disps) == 4
-    assert out.disps[3].shape[-2:] == (H // 8, W // 8)
-
-
-def test_true_depth_masks_the_moving_objects_and_puts_the_sky_far():
-    batch = plane_scene()
-    moving = torch.zeros(2, 1, H, W)
-    moving[:, :, 20:40, 50:90] = 1
-    gt = torch.full((2, 1, H, W), PLANE_Z)
-    gt[:, :, :8] = 0  # no ground truth: the sky
-    batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt, moving_mask=moving)
-    cfg = Config(variant="attention")
-    cfg.loss.true_depth = True
-    cfg.loss.normalize_depth = True
-    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
-    disps, masks = system.true_disparities(batch, [(H, W), (H // 2, W // 2)])
-    # the unit is the mean depth of the pixels with ground truth (here PLANE_Z)
-    assert torch.allclose(disps[0][:, :, 8:], torch.ones(1))
-    assert torch.allclose(disps[0][:, :, :8], torch.tensor(PLANE_Z / 1000.0))
-    assert masks[0].shape == (2, 1, 1, H, W) and masks[1].shape == (2, 1, 1, H // 2, W // 2)
-    assert torch.equal(masks[0][:, 0], 1 - moving)
-    out = system(batch)
-    assert float(out.masks[:, :, 20:40, 50:90].abs().sum()) == 0
-    assert float(out.masks[:, :, 45:, :].min()) == 1
-
-
-def test_true_occlusion_masks_what_a_nearer_surface_hides_in_each_source():
-    """loss.true_occlusion: per source, the static mask times 1 - hidden_in_source of the
-    true depth and motion; a box 2 m in front of the plane hides a strip of it beside the box,
-    on the side each source's sideways motion moves the box to."""
-    plain = plane_scene()
-    gt = torch.full((2, 1, H, W), PLANE_Z)
-    gt[:, :, 20:44, 80:110] = 2.0
-    moving = torch.zeros(2, 1, H, W)
-    moving[:, :, :4] = 1
-    T = pose_vec_to_mat(TRUE_POSES, "euler").float()[None].expand(2, -1, -1, -1)
-    batch = Batch(tgt=plain.tgt, srcs=plain.srcs, K=plain.K, gt_depth=gt, moving_mask=moving,
-                  gt_T_src_from_tgt=T)
-    cfg = Config(variant="attention")
-    cfg.loss.true_depth = True
-    cfg.loss.true_occlusion = True
-    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
-    _, masks = system.true_disparities(batch, [(H, W), (H // 2, W // 2)])
-    assert masks[0].shape == (2, 2, 1, H, W) and masks[1].shape == (2, 2, 1, H // 2, W // 2)
-    for s in range(2):
-        hidden = hidden_in_source(gt, T[:, s], plain.K.float())
-        assert 0 < hidden.sum() < 0.1 * hidden.numel()
-        torch.testing.assert_close(masks[0][:, s], (1 - moving) * (1 - hidden))
-    # the sources move the box opposite ways, so different strips are hidden
-    assert not torch.equal(masks[0][:, 0], masks[0][:, 1])
-    assert system(batch).total.isfinite()
-    cfg.loss.true_depth = False
-    with pytest.raises(ValueError, match="true_occlusion, true_residual_drop and "):
-        DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
-
-
-def test_true_residual_drop_masks_the_pixels_the_truth_explains_worst():
-    """loss.true_residual_drop = 0.1: per source, the tenth of the in-view pixels whose L1 at
-    the true depth and motion is largest is masked; a patch painted over one source's view
-    of the plane is what no pose explains, and it is what goes."""
-    plain = plane_scene()
-    srcs = plain.srcs.clone()
-    srcs[:, 0, :, 10:30, 40:100] = 1.0  # 20 x 60 = 10 % of the pixels, in view of source 0
-    T = pose_vec_to_mat(TRUE_POSES, "euler").float()[None].expand(2, -1, -1, -1)
-    batch = Batch(tgt=plain.tgt, srcs=srcs, K=plain.K, gt_depth=torch.full((2, 1, H, W), PLANE_Z),
-                  moving_mask=torch.zeros(2, 1, H, W), gt_T_src_from_tgt=T)
-    cfg = Config(variant="attention")
-    cfg.loss.true_depth = True
-    cfg.loss.true_residual_drop = 0.1
-    system = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
-    _, masks = system.true_disparities(batch, [(H, W)])
-    warped, valid = inverse_warp(srcs[:, 0], batch.gt_depth, T[:, 0], plain.K.float())
-    painted = (warped - plain.tgt).abs().mean(1, keepdim=True) > 0.2
-    dropped = (masks[0][:, 0] == 0) & (valid > 0)
-    assert painted.sum() > 0.05 * painted.numel()
-    # nearly all that is dropped is the patch, and a tenth of the in-view pixels goes
-    assert (dropped & painted).sum() >= 0.9 * dropped.sum()
-    assert float(dropped.sum()) == pytest.approx(0.1 * float(valid.sum()), rel=0.02)
-
-
-def test_true_depth_blur_smooths_the_edges_and_keeps_flat_regions():
-    batch = plane_scene()
-    gt = torch.full((2, 1, H, W), PLANE_Z)
-    gt[:, :, :, 100:] = 2 * PLANE_Z  # a step in depth at column 100
-    batch = Batch(tgt=batch.tgt, srcs=batch.srcs, K=batch.K, gt_depth=gt,
-                  moving_mask=torch.zeros(2, 1, H, W))
-    cfg = Config(variant="attention")
-    cfg.loss.true_depth = True
-    cfg.loss.normalize_depth = False
-    cfg.loss.true_depth_blur = 5
-    disp = DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg).true_disparities(
-        batch, [(H, W)])[0][0]
-    torch.testing.assert_close(disp[..., :97], torch.full_like(disp[..., :97], 1 / PLANE_Z))
-    torch.testing.assert_close(disp[..., 103:], torch.full_like(disp[..., 103:], 0.5 / PLANE_Z))
-    # across the step the box mixes the two: 3 of 5 near, 2 of 5 far at column 99
-    assert float(disp[0, 0, 30, 99]) == pytest.approx((3 / PLANE_Z + 2 * 0.5 / PLANE_Z) / 5)
-    cfg.loss.true_depth_blur = 4
-    with pytest.raises(ValueError, match="true_depth_blur: expected an odd width, got 4"):
-        DepthPoseSystem(NoDisp(), FixedPose(TRUE_POSES), cfg)
-
-
-def test_true_depth_trains_posenet_alone_and_needs_the_truth():
-    system = tiny_system("attention", true_depth=True)
-    batch = with_truth(plane_scene())
-    system(batch).total.backward()
-    assert all(p.grad is None for p in system.disp_net.parameters())
-    assert any(p.grad is not None and p.grad.abs().sum() > 0
-               for p in system.pose_net.parameters())
-    with pytest.raises(ValueError, match="loss.true_depth: the batch has no gt_depth"):
-        system(plane_scene())

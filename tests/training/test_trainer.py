@@ -314,13 +314,17 @@ def test_grad_clip_bounds_each_networks_gradient_apart(fake_data, tmp_path, monk
 
 
 @pytest.mark.parametrize("level,acted", [(1e-4, 2.0), (1e6, 0.0)])
-def test_steps_the_logit_barrier_acts_on_are_counted(fake_data, tmp_path, level, acted):
+def test_steps_the_logit_barrier_acts_on_are_counted(fake_data, tmp_path, monkeypatch, level,
+                                                     acted):
     # train/barrier_steps per log interval: every step for a band no logit stays in, none
     # for one every logit does; no tag without the barrier
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    from egodepth.training import system
+
+    monkeypatch.setattr(system, "LOGIT_BAND", level)
     train(tiny_config("baseline", "train.max_steps=3", "train.log_every=2",
-                      "loss.logit_barrier=1", f"loss.logit_barrier_level={level}"),
+                      "loss.logit_barrier=1"),
           tmp_path / "on", progress=False)
     events = EventAccumulator(str(tmp_path / "on")).Reload()
     assert [(e.step, e.value) for e in events.Scalars("train/barrier_steps")] == [(2, acted)]
@@ -382,8 +386,8 @@ def test_a_failed_resume_keeps_config_yaml_and_a_plain_resume_still_works(tmp_pa
     resume = ["train", "--resume", str(run), "--no-progress"]
     assert main([*resume, "model.width=0.5", "train.max_steps=3"]) == 2
     assert "model.width" in capsys.readouterr().err
-    assert main([*resume, "model.pose_coordinates=true", "train.max_steps=3"]) == 2
-    assert "model.pose_coordinates" in capsys.readouterr().err
+    assert main([*resume, "model.rotation=quat", "train.max_steps=3"]) == 2
+    assert "model.rotation" in capsys.readouterr().err
     assert (run / "config.yaml").read_bytes() == before
     assert main([*resume, "train.max_steps=3"]) == 0
     assert load_checkpoint(run / "last.pt")["step"] == 3

@@ -2,7 +2,7 @@
 
 Why: on a drive it never saw, PoseNet reads the turns at 0.6-0.8x the truth, while the
 training photometric loss, with the same checkpoint's depth, masks and translations, is least
-at 1.0-1.1x the true yaw (`benchmarks/yaw_landscape.py`, docs/learning.md section 17). The
+at 1.0-1.1x the true yaw (`studies/learning/yaw_landscape.py`, docs/learning.md section 17). The
 network does not reach the optimum of its own loss on new frames; a few steps of gradient
 descent on the rotations alone do.
 

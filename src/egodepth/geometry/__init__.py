@@ -29,7 +29,7 @@ from egodepth.geometry.pose import (
     pose_vec_to_mat,
     se3_inverse,
 )
-from egodepth.geometry.warp import hidden_in_source, inverse_warp, rotate_views
+from egodepth.geometry.warp import inverse_warp, rotate_views
 
 __all__ = [
     "POSE_DIMS",
@@ -37,7 +37,6 @@ __all__ = [
     "circular_sideways",
     "compose",
     "crop_intrinsics",
-    "hidden_in_source",
     "inverse_warp",
     "mat_to_pose_vec",
     "pixel_grid",

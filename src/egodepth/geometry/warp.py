@@ -75,33 +75,3 @@ def rotate_views(images: Tensor, R: Tensor, K: Tensor) -> Tensor:
     ones = images.new_ones(n, 1, *images.shape[-2:])
     turned, _ = inverse_warp(images, ones, T, K, padding_mode="border")
     return turned
-
-
-def hidden_in_source(tgt_depth: Tensor, T_src_from_tgt: Tensor, K: Tensor, *,
-                     ratio: float = 1.1) -> Tensor:
-    """Where a nearer point of the target's own depth map covers a target pixel in the source.
-
-    Every target pixel is moved into the source and splatted to its nearest source pixel, a
-    z-buffer keeping the nearest depth there; a pixel whose own depth is over `ratio` times
-    that buffer's is hidden (occluded) in the source. Only what the target sees can hide:
-    a surface out of the target's view, which would need the source's depth, is not tested.
-    A diagnostic for true depth and motion (loss.true_occlusion), not differentiable.
-
-    tgt_depth: [B,1,H,W], T_src_from_tgt: [B,4,4], K: [B,3,3] -> hidden [B,1,H,W] (0/1).
-    """
-    b, _, h, w = tgt_depth.shape
-    with torch.no_grad(), torch.autocast(device_type=tgt_depth.device.type, enabled=False):
-        T = T_src_from_tgt.float()
-        points = T[:, :3, :3] @ backproject(tgt_depth.float(), K.float()) + T[:, :3, 3:4]
-        uv, z = project(points, K.float())
-        u, v, z = uv[:, 0].round(), uv[:, 1].round(), z[:, 0]
-        inside = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1) & (z > 1e-3)
-        # pixels landing outside go to one spare bin past the image. One pixel a point: a
-        # surface seen larger in the source leaves holes in the buffer, so some occlusions
-        # are missed; splatting to the bilinear footprint instead flagged a third of the
-        # far rows, where a nearer row of the same road lands on the same pixel
-        index = torch.where(inside, v * w + u, torch.full_like(u, h * w)).long()
-        nearest = torch.full((b, h * w + 1), float("inf"), device=z.device)
-        nearest = nearest.scatter_reduce(1, index, torch.where(inside, z, torch.inf), "amin")
-        hidden = inside & (z > ratio * nearest.gather(1, index))
-    return hidden.reshape(b, 1, h, w).to(tgt_depth.dtype)

@@ -1,7 +1,7 @@
 """Learning curves of a preset on a synthetic world: does it collapse, does its pose beat the
 trivial motions, and when (issue #11: the paper presets at 128x416 over their first 3000 steps).
 
-  .venv/bin/python benchmarks/learning_curve.py --preset baseline --steps 3000 --every 500 \
+  .venv/bin/python studies/learning/learning_curve.py --preset baseline --steps 3000 --every 500 \
       [--world-seed 0] [--drives 4] [--frames 150] [--out runs/curve] [--refine-steps 50] \
       [key=value ...]
 

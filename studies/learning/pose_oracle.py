@@ -1,6 +1,6 @@
 """What the training loss itself says the motion is, given the TRUE depth: a ceiling for PoseNet.
 
-  .venv/bin/python benchmarks/pose_oracle.py KITTI_ODOMETRY [--sequence 03]
+  .venv/bin/python studies/learning/pose_oracle.py KITTI_ODOMETRY [--sequence 03]
       [--start truth|cv] [--mask static|none] [--depth true|CHECKPOINT] [--steps 300]
       [--lr 1e-3] [--preset cpu_small] [key=value ...]
 
@@ -46,7 +46,9 @@ from egodepth.evaluation._net import load_image
 from egodepth.evaluation.motion import motion_diagnostics
 from egodepth.geometry import mat_to_pose_vec, pose_vec_to_mat, scale_intrinsics
 from egodepth.models import build_disp_net, build_pose_net
-from egodepth.training.system import SKY_DEPTH, DepthPoseSystem
+from egodepth.training.system import DepthPoseSystem
+
+SKY_DEPTH = 1000.0  # metres, where the ground truth has none (the sky): far, not infinite
 
 OFFSETS = (-2, -1, 1, 2)
 

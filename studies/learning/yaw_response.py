@@ -1,6 +1,7 @@
 """Does a trained PoseNet measure a turn? Its answer to an extra turn added to real snippets.
 
-  .venv/bin/python benchmarks/yaw_response.py CHECKPOINT PREPARED [--split train] [--snippets 40]
+  .venv/bin/python studies/learning/yaw_response.py CHECKPOINT PREPARED \
+      [--split train] [--snippets 40]
 
 Every source of evenly spaced snippets of PREPARED is re-rendered as if the camera had turned
 at an extra rate r (degrees a frame; `data.transforms.rotate_sources`, the extra-turn

@@ -1,6 +1,6 @@
 """Replay a stretch of a training run step by step: where does it break (docs/learning.md 38)
 
-  .venv/bin/python benchmarks/replay_steps.py RUN_DIR CHECKPOINT --until STEP [key=value ...]
+  .venv/bin/python studies/learning/replay_steps.py RUN_DIR CHECKPOINT --until STEP [key=value ...]
 
 Training resumes exactly (same batches, same RNG streams), so a run's saved checkpoint
 (`best.pt`, `last.pt`) replays the steps after it as they went. This copies CHECKPOINT and

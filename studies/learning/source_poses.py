@@ -1,6 +1,6 @@
 """How well PoseNet reads each source of a snippet, and what the loss says there.
 
-  .venv/bin/python benchmarks/source_poses.py KITTI_ODOMETRY CHECKPOINT [CHECKPOINT ...]
+  .venv/bin/python studies/learning/source_poses.py KITTI_ODOMETRY CHECKPOINT [CHECKPOINT ...]
       [--sequence 05] [--height 64] [--width 208]
 
 KITTI_ODOMETRY is a synthetic world's odometry folder (its sequences carry egodepth_gt/ with

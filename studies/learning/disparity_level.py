@@ -1,7 +1,8 @@
 """Where a checkpoint's disparity level sits in DispNet's sigmoid (docs/learning.md, section 34)
 
-  .venv/bin/python benchmarks/disparity_level.py CHECKPOINT IMAGE_DIR [--every 10]
-  .venv/bin/python benchmarks/disparity_level.py --fresh PRESET IMAGE_DIR [--seed 0] [key=value]
+  .venv/bin/python studies/learning/disparity_level.py CHECKPOINT IMAGE_DIR [--every 10]
+  .venv/bin/python studies/learning/disparity_level.py --fresh PRESET IMAGE_DIR \
+      [--seed 0] [key=value]
 
 DispNet's disparity is alpha sigmoid + beta (10 and 0.01). Under loss.normalize_depth no
 loss term sees the map's overall level, so where it sits is the network's start and drift,
@@ -77,7 +78,7 @@ def main() -> None:
     with torch.no_grad():
         depth, _ = predict(disp_net, images)
     floor = disp_net.floor_level()
-    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, disp_net.activation, floor)
+    out = level(1.0 / depth, disp_net.alpha, disp_net.beta, "linear", floor)
     print(json.dumps({"frames": len(paths), **out}))
     if a.largest:
         act = torch.cat(deepest)

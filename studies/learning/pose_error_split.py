@@ -1,7 +1,8 @@
 """Where does a snippet ATE come from? Swap parts of the predicted motion for the truth.
 
-  .venv/bin/python benchmarks/pose_error_split.py EVAL_POSE_OUT KITTI_ODOMETRY [--sequence 03]
-  .venv/bin/python benchmarks/pose_error_split.py --truth-only KITTI_ODOMETRY|POSES [--sequence 03]
+  .venv/bin/python studies/learning/pose_error_split.py EVAL_POSE_OUT KITTI_ODOMETRY [--sequence 03]
+  .venv/bin/python studies/learning/pose_error_split.py --truth-only KITTI_ODOMETRY|POSES \
+      [--sequence 03]
 
 EVAL_POSE_OUT is an `egodepth eval-pose` output folder (its snippets/NN/ files). Each
 snippet is taken apart into its four steps T_{k from k+1}; one part of every step is

@@ -1,6 +1,6 @@
 """PoseNet alone, trained through the TRUE depth: how fast can it learn each motion axis?
 
-  .venv/bin/python benchmarks/pose_probe.py PREPARED [--steps 1500] [--every 100]
+  .venv/bin/python studies/learning/pose_probe.py PREPARED [--steps 1500] [--every 100]
       [--depth true|constant|CKPT] [key=value ...]
 
 PREPARED is a prepared synthetic world (it carries dense depth and poses). The photometric

@@ -1,6 +1,6 @@
 """Which yaw does the training loss itself prefer? The photometric loss against a yaw scale.
 
-  .venv/bin/python benchmarks/yaw_landscape.py CHECKPOINT PREPARED [--split val]
+  .venv/bin/python studies/learning/yaw_landscape.py CHECKPOINT PREPARED [--split val]
       [--first 0 --last 99] [--json OUT]
 
 For every snippet of PREPARED (targets from --first to --last) the photometric term of the
@@ -9,7 +9,7 @@ evaluated with the yaw of every source (the euler angle about the camera's y axi
 k x the true yaw, for k from 0.3 to 1.7; the k of least loss (parabola through the grid's
 best three) is the yaw the loss, with this depth and these translations, asks for. The same
 with the true depth and the true translations (4 scales, unmasked L1, as
-benchmarks/pose_probe.py) says what the frames themselves ask for (1 up to resampling and
+studies/learning/pose_probe.py) says what the frames themselves ask for (1 up to resampling and
 moving objects). Beside them PoseNet's own yaw on the truth (least squares over the slots).
 If PoseNet under-turns where the loss's best k is near 1, the network does not reach the
 loss's optimum; if the best k itself is low, something in the loss (depth, translation,

@@ -1,7 +1,7 @@
 """What a held-out drive's yaw error follows: the true motion, cars that move on their own,
 the other runs.
 
-  .venv/bin/python benchmarks/yaw_error_sources.py WORLD EVAL_POSE_OUT [EVAL_POSE_OUT ...] \
+  .venv/bin/python studies/learning/yaw_error_sources.py WORLD EVAL_POSE_OUT [EVAL_POSE_OUT ...] \
       [--sequence 03]
 
 WORLD is a synthetic world folder (`egodepth synth` / `reproduce`'s world/: odometry/ and
