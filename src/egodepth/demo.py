@@ -35,7 +35,7 @@ class DemoSettings:
     # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps
     # (attention, 3 worlds x 3 seeds): mean AbsRel 0.238 -> 0.223 (demo world), 0.176 ->
     # 0.156, 0.207 -> 0.190; yaw correlation as good or better on all nine runs; the demo
-    # world and world 2 then meet every target of issue #11 on every seed
+    # world and world 2 then meet every learning target on every seed
     # (docs/learning.md section 31).
     drives: int = 8
     # held-out drives; None: DEFAULT_TEST_DRIVE, or the last drive of a smaller world

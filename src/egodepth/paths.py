@@ -16,7 +16,7 @@ def output_dir(path: str | Path, option: str = "--out") -> Path:
     """Create `path` (and its parents) as an output folder, or raise InputError naming it.
 
     Called before any work, so an --out that is an existing file (or under one, or not
-    writable) is one line and exit 2 instead of a FileExistsError traceback (issue #12),
+    writable) is one line and exit 2 instead of a FileExistsError traceback,
     and the file is left as it was.
     """
     path = Path(path)

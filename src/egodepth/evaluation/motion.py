@@ -1,4 +1,4 @@
-"""Diagnostics that say why a pose or depth result is what it is (issue #11).
+"""Diagnostics that say why a pose or depth result is what it is.
 
 A snippet ATE says how wrong the motion is, not how: these numbers do. For every axis of the
 per-frame motion (tx, ty, tz in the camera frame; yaw, pitch, roll about the camera's y, x, z

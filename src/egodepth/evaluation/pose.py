@@ -139,7 +139,7 @@ def relative_from_snippets(
     `inference.chain_snippet_poses`): its middle frame is PoseNet's target, so the pair is
     the network's own prediction rather than a product through a third frame. The snippets
     are all a checkpoint run writes, so chaining only from them makes re-scoring those files
-    with --predictions give the same trajectory (issue #12).
+    with --predictions give the same trajectory.
     """
     if n_frames < length:
         raise ValueError(f"n_frames: expected >= {length}, got {n_frames}")

@@ -2,8 +2,8 @@
 
 Why: on a drive it never saw, PoseNet reads the turns at 0.6-0.8x the truth, while the
 training photometric loss, with the same checkpoint's depth, masks and translations, is least
-at 1.0-1.1x the true yaw (`studies/learning/yaw_landscape.py`, docs/learning.md section 17). The
-network does not reach the optimum of its own loss on new frames; a few steps of gradient
+at 1.0-1.1x the true yaw (`studies/learning/yaw_landscape.py`, docs/learning.md section 17).
+The network does not reach the optimum of its own loss on new frames; a few steps of gradient
 descent on the rotations alone do.
 
 Depth and masks stay the network's (DispNet and, for the explainability variants, ExpNet, run
