@@ -31,13 +31,14 @@ rate is known.
 
 Video: animated GIFs are read with Pillow; other formats (mp4, avi, ...) need the optional
 `imageio[ffmpeg]` dependency (`pip install "egodepth[video]"`).
+
+Reading the inputs is `inference_inputs`, the PNG and trajectory writers `inference_outputs`.
 """
 
 from __future__ import annotations
 
 import json
-import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,30 +47,38 @@ import torch
 from torch import Tensor
 
 from egodepth.errors import InputError
+from egodepth.errors import exception_detail as _detail
+from egodepth.inference_inputs import (
+    IMAGE_EXTENSIONS,
+    VIDEO_EXTENSIONS,
+    Frame,
+    FrameSource,
+    _batched,
+    load_image,
+    open_inputs,
+)
+from egodepth.inference_outputs import PNG16_SCALE, _write_trajectory, read_png16, write_png16
 
-PNG16_SCALE = 256.0  # KITTI depth PNGs: uint16 value = metres * 256
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
-VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".gif")
-
-
-@dataclass
-class Frame:
-    """One input frame, resized for the network."""
-
-    name: str  # output file stem
-    image: Tensor  # [3,H,W] float32 RGB in [0,1] at the network resolution
-    source: str  # the file it came from
-    size: tuple[int, int]  # (width, height) of the original image
-    timestamp: float  # frame index, or seconds for a video with a known frame rate
-
-
-@dataclass
-class FrameSource:
-    """Where frames come from: an iterator, its length if known, and whether it is ordered."""
-
-    frames: Iterator[Frame]
-    count: int | None
-    is_sequence: bool
+# what other modules import from here, some of it from the modules this one is split into
+__all__ = [
+    "IMAGE_EXTENSIONS",
+    "PNG16_SCALE",
+    "VIDEO_EXTENSIONS",
+    "Frame",
+    "FrameSource",
+    "InferResult",
+    "chain_snippet_poses",
+    "infer",
+    "load_image",
+    "load_networks",
+    "open_inputs",
+    "predict",
+    "predict_depth",
+    "predict_snippet_poses",
+    "read_png16",
+    "resolve_device",
+    "write_png16",
+]
 
 
 @dataclass
@@ -158,15 +167,6 @@ def _checkpoint_config(raw, where: str):
         if value < 1:
             raise InputError(f"{where}: data.{key}={value}, expected >= 1")
     return cfg
-
-
-def _detail(exc: Exception) -> str:
-    """The first informative line of an exception (load_state_dict puts it second)."""
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    if not lines:
-        return type(exc).__name__
-    line = lines[1] if len(lines) > 1 and lines[0].startswith("Error(s) in") else lines[0]
-    return line if len(line) <= 200 else line[:197] + "..."
 
 
 def _check_images(images: Tensor, name: str = "images") -> None:
@@ -278,190 +278,6 @@ def _se3_inv(T: np.ndarray) -> np.ndarray:
     inv[:3, :3] = T[:3, :3].T
     inv[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return inv
-
-
-def _natural_key(path: Path) -> list:
-    return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", path.name)]
-
-
-def _to_tensor(img, height: int, width: int) -> Tensor:
-    """PIL image -> [3,H,W] float32 in [0,1] at the network size (bilinear, antialiased)."""
-    from PIL import Image
-
-    img = img.convert("RGB")
-    if img.size != (width, height):
-        img = img.resize((width, height), Image.Resampling.BILINEAR)
-    arr = np.asarray(img, dtype=np.float32) / 255.0
-    return torch.from_numpy(arr).permute(2, 0, 1).contiguous()
-
-
-def load_image(path: str | Path, height: int, width: int) -> tuple[Tensor, tuple[int, int]]:
-    """(image [3,height,width] float32 in [0,1], original (width, height)); InputError if bad."""
-    from PIL import Image, UnidentifiedImageError
-
-    path = Path(path)
-    try:
-        with Image.open(path) as img:
-            img.load()
-            return _to_tensor(img, height, width), img.size
-    except FileNotFoundError:
-        raise InputError(f"{path}: image not found") from None
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable image ({type(exc).__name__})") from None
-
-
-def _image_frames(paths: list[Path], height: int, width: int) -> Iterator[Frame]:
-    names = [p.stem for p in paths]
-    if len(set(names)) != len(names):  # same stem in two folders: keep outputs apart
-        names = [f"{i:06d}_{n}" for i, n in enumerate(names)]
-    for i, (path, name) in enumerate(zip(paths, names, strict=True)):
-        image, size = load_image(path, height, width)
-        yield Frame(name=name, image=image, source=str(path), size=size, timestamp=float(i))
-
-
-def _gif_frames(path: Path, height: int, width: int) -> FrameSource:
-    from PIL import Image, ImageSequence, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as img:
-            count = getattr(img, "n_frames", 1)
-            duration_ms = img.info.get("duration") or 0
-            # Decode every frame once up front (cheap for a GIF): a truncated file fails
-            # here, before any depth map is written, not after its first frames (#12).
-            for frame in ImageSequence.Iterator(img):
-                frame.load()
-    except (UnidentifiedImageError, OSError, EOFError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable GIF ({_detail(exc)})") from None
-
-    def frames() -> Iterator[Frame]:
-        with Image.open(path) as img:
-            for i, frame in enumerate(ImageSequence.Iterator(img)):
-                stamp = i * duration_ms / 1000.0 if duration_ms else float(i)
-                yield Frame(f"{i:06d}", _to_tensor(frame, height, width), str(path),
-                            frame.size, stamp)
-
-    return FrameSource(frames(), count, is_sequence=True)
-
-
-def _video_frames(path: Path, height: int, width: int) -> FrameSource:
-    try:
-        import imageio.v3 as iio
-    except ImportError:
-        raise InputError(
-            f"{path}: reading video needs the optional dependency imageio[ffmpeg] "
-            "(pip install 'egodepth[video]'), or extract the frames to a folder of images"
-        ) from None
-    from PIL import Image
-
-    try:
-        meta = iio.immeta(path)
-    except Exception as exc:  # imageio raises plugin-specific errors
-        raise InputError(f"{path}: not a readable video ({type(exc).__name__})") from None
-    fps = meta.get("fps") or 0.0
-    duration = meta.get("duration") or 0.0
-    count = round(fps * duration) if fps and duration else None
-
-    def frames() -> Iterator[Frame]:
-        try:
-            for i, arr in enumerate(iio.imiter(path)):
-                img = Image.fromarray(np.asarray(arr)[..., :3])
-                stamp = i / fps if fps else float(i)
-                yield Frame(f"{i:06d}", _to_tensor(img, height, width), str(path), img.size,
-                            stamp)
-        except InputError:
-            raise
-        except Exception as exc:
-            raise InputError(f"{path}: video decoding failed ({type(exc).__name__})") from None
-
-    return FrameSource(frames(), count, is_sequence=True)
-
-
-def open_inputs(
-    inputs: str | Path | Sequence[str | Path], *, height: int, width: int
-) -> FrameSource:
-    """Frames from one image, a list of images, a folder of images or a video file.
-
-    A folder's images are sorted by name with numbers compared as numbers; a folder or a
-    video is a sequence, a list of image files is not (the caller may say otherwise).
-    """
-    paths = [Path(inputs)] if isinstance(inputs, (str, Path)) else [Path(p) for p in inputs]
-    if not paths:
-        raise InputError("no input given: expected images, a folder or a video")
-    for p in paths:
-        if not p.exists():
-            raise InputError(f"{p}: input not found")
-    if len(paths) == 1 and paths[0].is_dir():
-        folder = paths[0]
-        images = sorted(
-            (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS),
-            key=_natural_key,
-        )
-        if not images:
-            raise InputError(
-                f"{folder}: no images in folder (expected {', '.join(IMAGE_EXTENSIONS)})"
-            )
-        return FrameSource(_image_frames(images, height, width), len(images), is_sequence=True)
-    if len(paths) == 1 and paths[0].suffix.lower() in VIDEO_EXTENSIONS:
-        if paths[0].suffix.lower() == ".gif":
-            return _gif_frames(paths[0], height, width)
-        return _video_frames(paths[0], height, width)
-    for p in paths:
-        if p.is_dir():
-            raise InputError(f"{p}: a folder among several inputs; give one folder or files")
-        if p.suffix.lower() not in IMAGE_EXTENSIONS:
-            raise InputError(
-                f"{p}: not an image file (expected {', '.join(IMAGE_EXTENSIONS)})"
-            )
-    return FrameSource(_image_frames(paths, height, width), len(paths), is_sequence=False)
-
-
-def _batched(frames: Iterable[Frame], n: int) -> Iterator[list[Frame]]:
-    chunk: list[Frame] = []
-    for f in frames:
-        chunk.append(f)
-        if len(chunk) == n:
-            yield chunk
-            chunk = []
-    if chunk:
-        yield chunk
-
-
-def write_png16(path: str | Path, depth: np.ndarray) -> Path:
-    """depth [H,W] metres -> KITTI 16-bit PNG (uint16 = round(depth * 256), 0 = invalid).
-
-    Non-finite or non-positive depth is written as 0; depth beyond 65535/256 m saturates.
-    """
-    from PIL import Image
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    depth = np.asarray(depth, dtype=np.float64)
-    valid = np.isfinite(depth) & (depth > 0)
-    value = np.where(valid, np.clip(np.rint(depth * PNG16_SCALE), 1, 65535), 0).astype(np.uint16)
-    Image.fromarray(value).save(path)
-    return path
-
-
-def read_png16(path: str | Path) -> np.ndarray:
-    """KITTI 16-bit depth PNG -> float32 [H,W] metres, 0 where invalid."""
-    from PIL import Image
-
-    with Image.open(path) as img:
-        value = np.asarray(img, dtype=np.float64)
-    return (value / PNG16_SCALE).astype(np.float32)
-
-
-def _write_trajectory(out_dir: Path, poses: np.ndarray, stamps: np.ndarray) -> tuple[Path, Path]:
-    from evo.core.trajectory import PosePath3D, PoseTrajectory3D
-    from evo.tools import file_interface
-
-    kitti, tum = out_dir / "trajectory_kitti.txt", out_dir / "trajectory_tum.txt"
-    se3 = list(poses)
-    file_interface.write_kitti_poses_file(str(kitti), PosePath3D(poses_se3=se3))
-    file_interface.write_tum_trajectory_file(
-        str(tum), PoseTrajectory3D(poses_se3=se3, timestamps=stamps)
-    )
-    return kitti, tum
 
 
 def infer(
