@@ -115,7 +115,7 @@ def load_networks(checkpoint: str | Path, device: str | torch.device = "cpu"):
     What eval-depth, eval-pose, infer and export load. A file that passes
     `torch.load(weights_only=True)` can still be the wrong data: a config outside the
     schema, no 'disp_net', weights of another width, NaN weights (which gave all-NaN depth
-    maps with exit 0). Each is an InputError naming the checkpoint (issue #12).
+    maps with exit 0). Each is an InputError naming the checkpoint.
     """
     from egodepth.checkpoint import load_checkpoint
     from egodepth.models import build_disp_net, build_pose_net
@@ -203,15 +203,14 @@ def predict_depth(disp_net: torch.nn.Module, images: Tensor) -> Tensor:
 @torch.inference_mode()
 def predict_snippet_poses(
     pose_net: torch.nn.Module, snippets: Tensor, rotation: str, *, passes: int = 1,
-    K: Tensor | None = None, translation: str = "first",
+    K: Tensor | None = None,
 ) -> Tensor:
     """T_src_from_tgt [B,L-1,4,4] for snippets [B,L,3,H,W] of L consecutive frames.
 
     The target is the middle frame (index L // 2); the sources are the others in temporal
     order, as in training (SfMLearner's snippet layout). passes > 1 reads PoseNet again on
     the sources turned back by the rotation so far (model.pose_passes), which needs K [3,3],
-    the camera at the snippets' size; translation says which pass's translation is kept
-    (model.pose_pass_translation).
+    the camera at the snippets' size; the translations stay the first reading's.
     """
     from egodepth.evaluation.derotate import derotated_poses
     from egodepth.geometry import pose_vec_to_mat
@@ -227,8 +226,7 @@ def predict_snippet_poses(
         if K is None:
             raise ValueError(f"passes={passes}: needs K, the camera at the snippets' size")
         Kb = K.to(tgt).expand(len(tgt), 3, 3)
-        vec = derotated_poses(pose_net, tgt, srcs, Kb, vec, passes=passes,
-                              translation=translation)
+        vec = derotated_poses(pose_net, tgt, srcs, Kb, vec, passes=passes)
     return pose_vec_to_mat(vec, rotation)
 
 
@@ -339,8 +337,7 @@ def infer(
     def run_snippets(n: int) -> None:
         snippets = torch.stack([torch.stack(window[i : i + length]) for i in range(n)])
         T = predict_snippet_poses(pose_net, snippets.to(dev), cfg.model.rotation,
-                                  passes=passes, K=K,
-                                  translation=cfg.model.pose_pass_translation)
+                                  passes=passes, K=K)
         rel.extend(T.double().cpu().unbind(0))
         del window[:n]
 

@@ -22,7 +22,7 @@ def gt_cache_key(velo_path: Path, P_velo_to_img: np.ndarray, shape: tuple[int, i
     The scan's bytes, the projection matrix (from calib_cam_to_cam.txt and
     calib_velo_to_cam.txt), the image size, the GT mode and GT_CACHE_VERSION: a cached map
     is reused only when none of them changed. A size + mtime stamp of the scan alone let an
-    edited calibration reuse the old maps and report wrong metrics silently (issue #12).
+    edited calibration reuse the old maps and report wrong metrics silently.
     The crop, depth cap and scaling are applied to the map afterwards, so they are not in it.
     """
     h = hashlib.sha256(f"v{GT_CACHE_VERSION}|{mode}|{shape[0]}x{shape[1]}|".encode())
