@@ -23,7 +23,7 @@ from functools import cache
 from importlib import resources
 from pathlib import Path
 
-from egodepth import config as config_module
+from egodepth.config import schema as config_module
 
 COMMAND = "python -m egodepth.config_reference > docs/configuration.md"
 _PRAGMAS = ("noqa", "type:", "pragma", "fmt:")
