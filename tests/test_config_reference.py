@@ -1,4 +1,5 @@
-"""docs/configuration.md is generated from config.py's dataclasses and comments: keep it current."""
+"""docs/configuration.md is generated from config/schema.py's dataclasses and comments: keep it
+current."""
 
 from pathlib import Path
 
@@ -22,7 +23,7 @@ def test_every_field_has_a_comment():
     ]
     assert not missing, (
         "config fields without a `#` comment (on their line or directly above) in "
-        "src/egodepth/config.py: " + ", ".join(missing)
+        "src/egodepth/config/schema.py: " + ", ".join(missing)
     )
 
 

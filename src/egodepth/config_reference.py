@@ -1,4 +1,5 @@
-"""docs/configuration.md, generated from the dataclasses of `egodepth.config` and their comments.
+"""docs/configuration.md, generated from the dataclasses of `egodepth.config.schema` and their
+comments.
 
   python -m egodepth.config_reference > docs/configuration.md
   python -m egodepth.config_reference --check docs/configuration.md   # exit 1 if stale
@@ -257,8 +258,8 @@ def _field_entry(f: FieldDoc, checks: dict[str, str]) -> str:
     if f.key in checks:
         meta += f"; accepted: {checks[f.key]}"
     text = f.comment or (
-        f"(no comment of its own in config.py; see `{f.after}` above)" if f.after
-        else "(no comment in config.py)"
+        f"(no comment of its own in schema.py; see `{f.after}` above)" if f.after
+        else "(no comment in schema.py)"
     )
     return f"- **`{f.key}`** ({meta}). {text}"
 
@@ -272,12 +273,12 @@ def render() -> str:
     lines = [
         "# Configuration reference",
         "",
-        "<!-- Generated from the dataclasses of src/egodepth/config.py and their comments;",
+        "<!-- Generated from the dataclasses of src/egodepth/config/schema.py and their comments;",
         f"     do not edit by hand. Regenerate: {COMMAND} -->",
         "",
-        "Generated from the dataclasses in `src/egodepth/config.py` and their comments by "
+        "Generated from the dataclasses in `src/egodepth/config/schema.py` and their comments by "
         f"`{COMMAND}`; `tests/test_config_reference.py` fails when this file is stale. "
-        "Edit the comments in config.py, not this file.",
+        "Edit the comments in schema.py, not this file.",
         "",
         "## How configs work",
         "",
