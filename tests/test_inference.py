@@ -338,3 +338,12 @@ def test_infer_reads_in_the_checkpoints_passes_only_with_intrinsics(frames, tmp_
     assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "x"),
                  "--intrinsics", "0", "77", "43.5", "19.5"]) == 2
     assert "--intrinsics 0 77 43.5 19.5: expected" in capsys.readouterr().err
+
+
+def test_a_16_bit_frame_reads_by_its_bit_depth(tmp_path):
+    """infer clipped 99.6 % of a 16-bit greyscale frame to 1.0 (Pillow's convert clips)."""
+    from egodepth.inference import load_image
+
+    Image.fromarray(np.full((8, 16), 30000, dtype=np.uint16)).save(tmp_path / "g.png")
+    image, size = load_image(tmp_path / "g.png", 8, 16)
+    assert size == (16, 8) and torch.allclose(image, torch.full_like(image, 117 / 255))

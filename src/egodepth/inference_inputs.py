@@ -43,11 +43,14 @@ def _natural_key(path: Path) -> list:
     return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", path.name)]
 
 
-def _to_tensor(img, height: int, width: int) -> Tensor:
-    """PIL image -> [3,H,W] float32 in [0,1] at the network size (bilinear, antialiased)."""
+def _to_tensor(img, height: int, width: int, source: str | Path = "frame") -> Tensor:
+    """PIL image -> [3,H,W] float32 in [0,1] at the network size (bilinear, antialiased);
+    16-bit greyscale by its real bit depth (`data.images.rgb8`)."""
     from PIL import Image
 
-    img = img.convert("RGB")
+    from egodepth.data.images import rgb8
+
+    img = rgb8(img, source)
     if img.size != (width, height):
         img = img.resize((width, height), Image.Resampling.BILINEAR)
     arr = np.asarray(img, dtype=np.float32) / 255.0
@@ -62,7 +65,7 @@ def load_image(path: str | Path, height: int, width: int) -> tuple[Tensor, tuple
     try:
         with Image.open(path) as img:
             img.load()
-            return _to_tensor(img, height, width), img.size
+            return _to_tensor(img, height, width, path), img.size
     except FileNotFoundError:
         raise InputError(f"{path}: image not found") from None
     except (UnidentifiedImageError, OSError, ValueError) as exc:

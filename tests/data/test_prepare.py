@@ -320,3 +320,22 @@ def test_size_order_follows_the_source_orientation(tmp_path):
     with pytest.raises(InputError, match="expected WIDTHxHEIGHT; that is landscape"):
         prepare_images(tmp_path / "up", tmp_path / "o2", intrinsics=K, size=(10, 20))
     assert not (tmp_path / "o2").exists()
+
+
+def test_a_16_bit_frame_is_read_by_its_bit_depth_not_clipped_white(raw_root, tmp_path):
+    """Pillow's convert("RGB") clips 16-bit greyscale at 255: such a frame came out white."""
+    from egodepth.data.images import rgb8
+
+    frame = raw_root / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data" / (
+        "0000000003.png")
+    w, h = Image.open(frame).size
+    grey = np.full((h, w), 30000, dtype=np.uint16)  # 30000 / 65535 of white: 117 of 255
+    Image.fromarray(grey).save(frame)
+    assert Image.open(frame).mode.startswith("I")
+    prepare_kitti_raw(raw_root, tmp_path / "out", size=SIZE)
+    out = np.asarray(Image.open(tmp_path / "out" / "2011_09_26_drive_0001_sync_02" /
+                                "000003.png"))
+    assert out.shape[-1] == 3 and np.all(out == 117)
+    with pytest.raises(InputError, match=r"^x.tif: a floating-point image"):
+        rgb8(Image.fromarray(np.zeros((2, 2), np.float32)), "x.tif")
+    assert rgb8(Image.new("L", (2, 2), 9), "x").getpixel((0, 0)) == (9, 9, 9)

@@ -13,6 +13,7 @@ import numpy as np
 from PIL import Image
 
 from egodepth.data import kitti_odometry as odo
+from egodepth.data.images import rgb8
 from egodepth.errors import InputError
 
 
@@ -72,6 +73,11 @@ def _load_image(path: Path) -> Image.Image:
     return img
 
 
+def _load_frame(path: Path) -> Image.Image:
+    """The camera frame at `path` as 8-bit RGB, by its real bit depth; InputError naming it."""
+    return rgb8(_load_image(path), path)
+
+
 def _frame_ids(paths: list[Path]) -> list[int] | None:
     try:
         return [int(p.stem) for p in paths]
@@ -112,7 +118,7 @@ def _prepare_sequence(job: _Job) -> SequenceResult:
     first_size = None
     for i, path in enumerate(job.images):
         try:
-            img = _load_image(path)
+            img = _load_frame(path)
         except InputError as exc:
             result.reason = str(exc)
             return result
@@ -124,7 +130,7 @@ def _prepare_sequence(job: _Job) -> SequenceResult:
                 f"{first_size[0]}x{first_size[1]} like {job.images[0].name}"
             )
             return result
-        img = img.convert("RGB").resize((w, h), Image.Resampling.BILINEAR)
+        img = img.resize((w, h), Image.Resampling.BILINEAR)
         img.save(out / f"{i:06d}.png", compress_level=1)
 
     if job.depth is not None:
