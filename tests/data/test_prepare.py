@@ -149,6 +149,18 @@ def test_missing_oxts_warns_and_prepares_without_poses(raw_root, tmp_path):
     assert not (tmp_path / "out" / r.name / "poses.txt").exists()
 
 
+def test_a_nan_in_oxts_leaves_the_poses_out_with_a_warning(raw_root, tmp_path):
+    d1 = raw_root / "2011_09_26" / "2011_09_26_drive_0001_sync"
+    record = d1 / "oxts" / "data" / "0000000004.txt"
+    values = record.read_text().split()
+    record.write_text(" ".join(["nan", *values[1:]]) + "\n")  # the latitude
+    s = prepare_kitti_raw(raw_root, tmp_path / "out", size=SIZE)
+    r = {r.name: r for r in s.sequences}["2011_09_26_drive_0001_sync_02"]
+    assert r.status == "prepared" and not r.poses
+    assert any("0000000004.txt: lat is nan" in w and "poses left out" in w for w in s.warnings)
+    assert not (tmp_path / "out" / r.name / "poses.txt").exists()
+
+
 def test_errors_before_anything_is_written(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="no KITTI raw drives"):

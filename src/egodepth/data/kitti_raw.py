@@ -224,6 +224,10 @@ def read_oxts(path: str | Path) -> OxtsPacket:
         raise InputError(f"{path}: expected 30 numbers (an oxts record)") from None
     if len(values) != len(OXTS_FIELDS):
         raise InputError(f"{path}: expected 30 numbers (an oxts record), got {len(values)}")
+    bad = [name for name, v in zip(OXTS_FIELDS, values, strict=True) if not np.isfinite(v)]
+    if bad:  # float() parses "nan": one such record made 9 of 12 pose rows nan
+        raise InputError(f"{path}: {bad[0]} is {values[OXTS_FIELDS.index(bad[0])]} (expected "
+                         "finite numbers in an oxts record)")
     kwargs = {
         name: (int(v) if f.type in (int, "int") else v)
         for name, v, f in zip(OXTS_FIELDS, values, fields(OxtsPacket), strict=True)
