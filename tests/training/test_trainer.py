@@ -457,3 +457,39 @@ def test_lr_factor_warms_up_linearly_then_decays_in_steps():
     assert [lr_factor(o, s) for s in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
     assert lr_factor(o, 10) == 0.5 and lr_factor(o, 25) == 0.25
     assert lr_factor(OptimConfig(), 12345) == 1.0
+
+
+def test_a_resume_applies_the_optimizer_settings_its_config_records(tmp_path, capsys):
+    """config.yaml edited (or an optim override) before --resume: the optimizer trains at
+    the recorded rate, where load_state_dict had brought the saved one back."""
+    data = write_prepared(tmp_path / "data")
+    for name in ("plain", "edited"):
+        assert _cli_train(data, tmp_path / name, "train.max_steps=2") == 0
+    config = tmp_path / "edited" / "config.yaml"
+    config.write_text(config.read_text().replace("lr: 0.0002", "lr: 0.05"))
+    resume = ["train", "--no-progress", "train.max_steps=3", "--resume"]
+    assert main([*resume, str(tmp_path / "plain")]) == 0
+    capsys.readouterr()
+    assert main([*resume, str(tmp_path / "edited")]) == 0
+    assert "optim.lr 0.0002 -> 0.05 (applied from the config)" in capsys.readouterr().out
+    plain, edited = (load_checkpoint(tmp_path / n / "last.pt") for n in ("plain", "edited"))
+    assert [g["lr"] for g in edited["optimizer"]["param_groups"]] == [0.05]
+    assert [g["lr"] for g in plain["optimizer"]["param_groups"]] == [2e-4]
+    assert _differences({n: plain[n] for n in ("disp_net", "pose_net")},
+                        {n: edited[n] for n in ("disp_net", "pose_net")}) != []
+    assert load_config(config).optim.lr == 0.05
+
+
+def test_a_second_training_into_a_busy_run_folder_is_refused(tmp_path, capsys):
+    from egodepth.training.run_lock import run_folder_lock
+
+    data, run = write_prepared(tmp_path / "data"), tmp_path / "run"
+    with run_folder_lock(run):  # another process training there
+        assert _cli_train(data, run, "train.max_steps=1") == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"{run}: another egodepth train is writing" in err[0]
+        assert f"pid {os.getpid()}" in err[0]
+        assert sorted(p.name for p in run.iterdir()) == [".lock"]  # nothing of the second
+    assert not run.exists() or list(run.iterdir()) == []
+    assert _cli_train(data, run, "train.max_steps=1") == 0  # the lock goes with its holder
+    assert not (run / ".lock").exists()

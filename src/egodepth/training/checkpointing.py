@@ -86,10 +86,12 @@ class Checkpointing:
             raise InputError(
                 f"{path}: no {missing[0]!r} entry (expected a last.pt written by egodepth train)"
             )
-        self._check_architecture(checkpoint_config(p, path))
+        saved = checkpoint_config(p, path)
+        self._check_architecture(saved)
         self._load_networks(p, path)
         try:
             self._load_training_state(p)
+            self._apply_optim_config(saved)
             rng = self._saved_rng(p)
         except (KeyError, IndexError, TypeError, ValueError, RuntimeError) as exc:
             detail = " ".join(str(exc).split())[:200] or type(exc).__name__
@@ -117,6 +119,28 @@ class Checkpointing:
                     f"{self.last_path}: the run was trained with {key}={old!r}, not {new!r}; "
                     "resume keeps the networks (drop the override, or train into a new --out)"
                 )
+
+    def _apply_optim_config(self, saved: Config) -> None:
+        """The optimizer as the run's config says now. load_state_dict brings back the saved
+        learning rate, betas and weight decay, so a resume whose config.yaml or command line
+        changed them trained with the old values while config.yaml recorded the new ones.
+        An unchanged config gives the same numbers bit for bit (the rate is recomputed as
+        the scheduler computes it)."""
+        from egodepth.training.trainer import lr_factor
+
+        o = self.cfg.optim
+        self.scheduler.base_lrs = [o.lr for _ in self.optimizer.param_groups]
+        for group in self.optimizer.param_groups:
+            group["initial_lr"] = o.lr
+            group["lr"] = o.lr * lr_factor(o, self.scheduler.last_epoch)
+            group["betas"] = (o.beta1, o.beta2)
+            group["weight_decay"] = o.weight_decay
+        changed = [f"optim.{k} {getattr(saved.optim, k)} -> {getattr(o, k)}"
+                   for k in ("lr", "beta1", "beta2", "weight_decay", "warmup_steps",
+                             "lr_decay_steps", "lr_decay_gamma")
+                   if getattr(saved.optim, k) != getattr(o, k)]
+        if changed and self.info.is_main:
+            print(f"resume: {', '.join(changed)} (applied from the config)")
 
     def _load_training_state(self, p: dict) -> None:
         if p.get("system_extra"):

@@ -24,6 +24,7 @@ Run folder:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import threading
@@ -51,6 +52,7 @@ from egodepth.training.distributed import (
 from egodepth.training.loading import _batches
 from egodepth.training.precision import autocast, autocast_dtype
 from egodepth.training.rng import get_rng_state, seed_everything, set_rng_state
+from egodepth.training.run_lock import run_folder_lock
 from egodepth.training.sampler import EpochBatchSampler
 from egodepth.training.validation import Validation
 
@@ -451,8 +453,10 @@ def train(
     if device.type == "cuda" and device.index is not None:
         torch.cuda.set_device(device)
     created = init_process_group(info, device)
+    lock = run_folder_lock(out_dir) if info.is_main else contextlib.nullcontext()
     try:
-        return _Trainer(cfg, out_dir, info, device, progress).run(resume)
+        with lock:
+            return _Trainer(cfg, out_dir, info, device, progress).run(resume)
     finally:
         if created:
             torch.distributed.destroy_process_group()
