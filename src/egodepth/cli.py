@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 
 from egodepth import __version__
@@ -55,10 +56,50 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
+    raise KeyError(command)
+
+
+# options that seed a random stream: numpy's streams take no negative seed
+_SEEDS = ("seed", "seeds", "world_seed")
+
+
+def _option_problem(action: argparse.Action, value) -> str | None:
+    """What is wrong with one parsed option value, or None: every number finite, every seed
+    >= 0, no list option naming an entry twice (these hold for every command, so they are
+    checked here, before a command has written anything)."""
+    values = value if isinstance(value, (list, tuple)) else [value]
+    for v in values:
+        if isinstance(v, float) and not math.isfinite(v):
+            return "expected a finite number"
+        if action.dest in _SEEDS and isinstance(v, int) and v < 0:
+            return "expected a seed >= 0"
+    if isinstance(value, list) and len({repr(v) for v in value}) != len(value):
+        return "names an entry twice"
+    return None
+
+
+def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """InputError for the first option of `args` that breaks `_option_problem`'s rules,
+    named as typed (`--max-depth nan: expected a finite number`)."""
+    for action in parser._actions:
+        value = getattr(args, action.dest, None)
+        if not action.option_strings or value is None or value == action.default:
+            continue
+        problem = _option_problem(action, value)
+        if problem:
+            shown = " ".join(map(str, value)) if isinstance(value, list) else value
+            raise InputError(f"{action.option_strings[-1]} {shown}: {problem}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_options(_subparser(parser, args.command), args)
         with removed_if_empty_on_failure():
             return int(args._run(args) or 0)
     except InputError as exc:

@@ -388,7 +388,49 @@ def export_opset_too_low(tmp_path: Path) -> Call:
                  "--onnx", str(onnx), "--opset", "3"], names="--opset 3", keep=[onnx])
 
 
+def option(argv: list[str], names: str):
+    """A command whose option breaks a rule every command keeps (finite numbers, seeds >= 0,
+    no entry twice): refused before anything is read or written."""
+
+    def setup(tmp_path: Path) -> Call:
+        out = tmp_path / "out"
+        full = [a.replace("OUT", str(out)).replace("CKPT", str(tmp_path / "model.pt"))
+                for a in argv]
+        return Call(full, names=names, keep=[out])
+
+    return setup
+
+
+def earlier_export_kept(tmp_path: Path) -> Call:
+    """An impossible opset is refused before the earlier export in --onnx is overwritten."""
+    onnx = tmp_path / "onnx"
+    onnx.mkdir()
+    (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                 "--onnx", str(onnx), "--atol", "nan"], names="--atol nan", keep=[onnx])
+
+
 CASES: list[Case] = [
+    Case("synth --seed negative", option(["synth", "--out", "OUT", "--seed=-5"], "--seed -5")),
+    Case("reproduce --world-seed negative",
+         option(["reproduce", "--out", "OUT", "--world-seed=-3"], "--world-seed -3")),
+    Case("reproduce --seeds twice", option(["reproduce", "--out", "OUT", "--seeds", "1", "1"],
+                                           "--seeds 1 1: names an entry twice")),
+    Case("eval-depth --max-depth nan",
+         option(["eval-depth", "--checkpoint", "CKPT", "--kitti-raw", "OUT", "--out", "OUT",
+                 "--max-depth", "nan"], "--max-depth nan: expected a finite number")),
+    Case("eval-pose --refine-lr inf",
+         option(["eval-pose", "--checkpoint", "CKPT", "--kitti-odometry", "OUT", "--out",
+                 "OUT", "--refine-lr", "inf"], "--refine-lr inf")),
+    Case("eval-pose --sequences twice",
+         option(["eval-pose", "--checkpoint", "CKPT", "--kitti-odometry", "OUT", "--out",
+                 "OUT", "--sequences", "09", "09"], "--sequences 09 09")),
+    Case("infer --device cuda without CUDA",
+         option(["infer", "--checkpoint", "CKPT", "OUT", "--out", "OUT", "--device", "cuda"],
+                "--device cuda: CUDA is not available")),
+    Case("infer --device mps", option(["infer", "--checkpoint", "CKPT", "OUT", "--out", "OUT",
+                                       "--device", "mps"], "--device mps: expected auto")),
+    Case("export --atol nan keeps an earlier export", earlier_export_kept),
     Case("eval-depth --out is a file", depth_out_is_a_file),
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
