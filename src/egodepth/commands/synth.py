@@ -15,6 +15,9 @@ from pathlib import Path
 from egodepth import sizes
 from egodepth.errors import InputError
 
+# the names of synth.world.TRAFFIC_PRESETS (kept here: importing egodepth.synth imports torch)
+TRAFFIC_NAMES = ("default", "kitti-city", "light")
+
 
 def _size(text: str) -> tuple[int, int]:
     from egodepth.synth.calib import KITTI_SIZE  # lazily: egodepth.synth imports torch
@@ -67,15 +70,49 @@ def add_arguments(parser) -> None:
                         help="0-based drives (= sequence numbers) held out as the test split "
                         "(default: the last quarter); drive I is the same in any world of "
                         "the same --seed, whatever --drives")
+    traffic = parser.add_argument_group(
+        "traffic", "what moves and stands on the street (synth.world.Traffic); a preset, then "
+        "the options given on top of it")
+    traffic.add_argument("--traffic", choices=TRAFFIC_NAMES, default="default",
+                         help="default: the traffic every world has always had; kitti-city: "
+                         "a lead car in half the drives, twice the parked cars; light: a lead "
+                         "car in a quarter, half the parked and oncoming cars (both write "
+                         "pace masks)")
+    traffic.add_argument("--lead-car", type=float, default=None, metavar="P",
+                         help="probability that a drive has a car keeping pace ahead in the "
+                         "ego lane for the whole drive (stopping and starting with the ego car)")
+    traffic.add_argument("--parked", type=float, default=None, metavar="X",
+                         help="multiplier of the parked-car density (1 = default)")
+    traffic.add_argument("--oncoming", type=float, default=None, metavar="X",
+                         help="multiplier of the number of oncoming cars (1 = default)")
+    traffic.add_argument("--pace-mask", action="store_true", default=None,
+                         help="write egodepth_gt/pace_0C masks: pixels of vehicles moving "
+                         "with the camera (eval-depth's pace split)")
     parser.add_argument("--force", action="store_true", help="write into a non-empty folder")
     parser.add_argument("--preview", action="store_true",
                         help="write OUT/synth_preview.png: frames, depth, motion masks")
+
+
+def traffic_from_args(args):
+    """The --traffic preset with --lead-car / --parked / --oncoming / --pace-mask on top."""
+    from dataclasses import replace
+
+    from egodepth.synth.world import TRAFFIC_PRESETS
+
+    given = {k: getattr(args, k) for k in ("lead_car", "parked", "oncoming", "pace_mask")
+             if getattr(args, k, None) is not None}
+    try:
+        return replace(TRAFFIC_PRESETS[args.traffic], **given)
+    except ValueError as exc:
+        flag = str(exc).split(":")[0].replace("_", "-")
+        raise InputError(f"--{flag}: {str(exc).split(': ', 1)[1]}") from None
 
 
 def run(args) -> int:
     from egodepth.synth import synthesize
 
     size = _size(args.size)
+    traffic = traffic_from_args(args)
     for name in ("drives", "frames", "supersample", "threads"):
         if getattr(args, name) < 1:
             raise InputError(f"--{name}: expected >= 1, got {getattr(args, name)}")
@@ -86,7 +123,7 @@ def run(args) -> int:
         seed=args.seed, trajectory=args.trajectory, stereo=args.stereo, force=args.force,
         progress=True, velodyne=not args.no_velodyne, velo_azimuth_step=args.velo_azimuth_step,
         depth_png=args.depth_png, supersample=args.supersample, preview=args.preview,
-        threads=args.threads, test_drives=args.test_drives,
+        threads=args.threads, test_drives=args.test_drives, traffic=traffic,
     )
     for label, root in (("raw", s.raw_root), ("odometry", s.odometry_root)):
         if root is not None:

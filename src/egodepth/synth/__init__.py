@@ -9,6 +9,8 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
                                  0 = no depth (sky)
             depth_02/%010d.png   optional (depth_png=True): uint16 millimetres, 0 = sky
             motion_02/%010d.png  uint8 0/255, 255 = a moving vehicle
+            pace_02/%010d.png    only with Traffic(pace_mask=True): uint8 0/255, 255 = a
+                                 vehicle moving with the camera (pace.PACE_SPEED_MPS)
             poses_02.txt         T_world_from_cam02 per frame (12 floats), world = the
                                  drive's first camera-02 frame (first line = identity)
             (_03 likewise: both cameras are written unless stereo=False)
@@ -18,10 +20,12 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
           poses_2.txt; <root>/poses/NN.txt = rectified cam 0 poses in its first frame;
           <root>/test_sequences.txt (the held-out sequences; prepare reads it).
 
-Modules: trajectory (drives, oxts encoding), world (the street), render (ray caster),
-calib (the 2011_09_26 rig), writers (file formats), preview (contact sheet).
+Modules: trajectory (drives, oxts encoding), world (the street, its Traffic options),
+render (ray caster), pace (vehicles moving with the camera), calib (the 2011_09_26 rig),
+writers (file formats), preview (contact sheet).
 """
 
 from egodepth.synth.generate import LAYOUTS, SynthSummary, synthesize
+from egodepth.synth.world import TRAFFIC_PRESETS, Traffic
 
-__all__ = ["LAYOUTS", "SynthSummary", "synthesize"]
+__all__ = ["LAYOUTS", "TRAFFIC_PRESETS", "SynthSummary", "Traffic", "synthesize"]

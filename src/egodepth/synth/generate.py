@@ -15,7 +15,8 @@ from egodepth.synth import render as R
 from egodepth.synth import trajectory as tr
 from egodepth.synth import writers as wr
 from egodepth.synth.calib import kitti_rig
-from egodepth.synth.world import build_world
+from egodepth.synth.pace import pace_pixels, pace_vehicles
+from egodepth.synth.world import Traffic, build_world
 
 LAYOUTS = ("raw", "odometry", "both")
 # SfMLearner never uses a frame where the car stands as a training target (the warp is the
@@ -49,9 +50,15 @@ class SynthSummary:
     stereo: bool = True
     velodyne: bool = True
     preview: Path | None = None
+    # only in worlds with traffic options (a default world's summary is what it always was)
+    traffic: dict | None = None
+    trajectory_starts: list[int] | None = None  # first pose of each drive in the file
 
     def to_json(self) -> dict:
         d = asdict(self)
+        for k in ("traffic", "trajectory_starts"):
+            if d[k] is None:
+                del d[k]
         for k, v in d.items():
             if isinstance(v, Path):
                 d[k] = str(v.relative_to(self.out)) if v != self.out else "."
@@ -106,19 +113,25 @@ def synthesize(
     preview: bool = False,
     threads: int = 1,
     test_drives: Sequence[int] | None = None,
+    traffic: Traffic | None = None,
 ) -> SynthSummary:
     """Render `drives` drives of `frames` frames at `size` = (W, H) and write them.
 
     layout "raw" writes the KITTI raw layout in `out`, "odometry" the odometry layout in
     `out`, "both" writes `out/raw` and `out/odometry` from the same renderings.
     trajectory: a KITTI odometry poses file to drive along (drive i starts at pose
-    i * frames); default procedural. stereo: render cameras 2 and 3 (KITTI raw has both;
-    False renders camera 2 only). velo_azimuth_step: degrees between velodyne firings
-    (KITTI 0.08; coarser makes tiny test worlds fast). Deterministic in `seed`.
+    i * frames, or where the file is too short for that, the drives' starts are spread
+    evenly over it: `trajectory_start`); default procedural. stereo: render cameras 2 and
+    3 (KITTI raw has both; False renders camera 2 only). velo_azimuth_step: degrees
+    between velodyne firings (KITTI 0.08; coarser makes tiny test worlds fast).
+    Deterministic in `seed`.
     test_drives: 0-based drive indices (= odometry sequence numbers) held out as the test
     split; default the last quarter (at least one when drives >= 2). Each drive is drawn from
     its own generator, so drive d is the same whatever the number of drives: an 8-drive
     world holding out drive 3 tests on the 4-drive world's test drive with 7 to train on.
+    traffic: world.Traffic options (default Traffic(): the traffic every world had; other
+    options draw from the generator [seed, drive, 7], never the drive's own). With
+    traffic.pace_mask, egodepth_gt/pace_0C masks mark the vehicles moving with the camera.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
     10x when another job holds a core, so one is the default.
@@ -134,14 +147,15 @@ def synthesize(
                            seed=seed, trajectory=trajectory, stereo=stereo, force=force,
                            progress=progress, velodyne=velodyne,
                            velo_azimuth_step=velo_azimuth_step, depth_png=depth_png,
-                           supersample=supersample, preview=preview, test_drives=test_drives)
+                           supersample=supersample, preview=preview, test_drives=test_drives,
+                           traffic=Traffic() if traffic is None else traffic)
     finally:
         torch.set_num_threads(previous)
 
 
 def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, force,
                 progress, velodyne, velo_azimuth_step, depth_png, supersample, preview,
-                test_drives):
+                test_drives, traffic):
     out = Path(out)
     _check(layout, drives, frames, tuple(size), supersample, velo_azimuth_step)
     held_out = _test_drives(drives, test_drives)
@@ -170,6 +184,11 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
     summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
                            odometry_root=_abs(odo_root), frames=frames, size=size, seed=seed,
                            stereo=stereo, velodyne=velodyne)
+    if not traffic.is_default:
+        summary.traffic = asdict(traffic)
+    if file_poses is not None and not traffic.is_default:
+        summary.trajectory_starts = [trajectory_start(d, drives, frames, len(file_poses))
+                                     for d in range(drives)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -182,12 +201,13 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         if file_poses is None:
             T_imu = tr.procedural_trajectory(frames, rng)
         else:
-            n_avail = len(file_poses) - frames + 1
-            start = (d * frames) % n_avail
+            start = trajectory_start(d, drives, frames, len(file_poses))
             T_imu = tr.trajectory_from_kitti_poses(file_poses, rig.T_cam_from_imu(0), start,
                                                    frames)
-        world = build_world(T_imu, rng)
+        world = build_world(T_imu, rng, traffic, None if traffic.is_default
+                            else np.random.default_rng([seed, d, 7]))
         T_cam = {c: T_imu @ np.linalg.inv(rig.T_cam_from_imu(c)) for c in (0, 2, 3)}
+        pace = {c: pace_vehicles(world, T_cam[c]) for c in cams} if traffic.pace_mask else None
         T_velo = T_imu @ np.linalg.inv(rig.T_velo_from_imu)
         drive = f"{wr.DATE}_drive_{d + 1:04d}_sync"
         seq = f"{d:02d}"
@@ -206,6 +226,10 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
                                        supersample=supersample)
                 png = wr.png_bytes(wr.to_uint8(view.image))
                 mask = wr.png_bytes(np.where(view.motion, 255, 0).astype(np.uint8))
+                if pace is not None:
+                    with_cam = pace_pixels(world, f, T_cam[c][f], rig.K, view.depth,
+                                           view.motion, pace[c][:, f], supersample)
+                    mask = (mask, wr.png_bytes(np.where(with_cam, 255, 0).astype(np.uint8)))
                 if raw_dir is not None:
                     _write_gt(raw_dir / "egodepth_gt", f"{f:010d}", f"_0{c}", view, mask,
                               depth_png)
@@ -277,6 +301,17 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
     return summary
 
 
+def trajectory_start(drive: int, drives: int, frames: int, n_poses: int) -> int:
+    """First pose of `drive` in a poses file of n_poses: drive * frames, back-to-back
+    stretches, while the file holds all the drives; where it is shorter, the starts are
+    spread evenly from its first pose to its last possible one, so the drives overlap as
+    little as the file allows (before, they wrapped around: (drive * frames) mod
+    (n_poses - frames + 1), which could start two drives a few poses apart)."""
+    if drives * frames <= n_poses:
+        return drive * frames
+    return int(round(drive * (n_poses - frames) / (drives - 1)))  # drives >= 2 here
+
+
 def static_frame_ids(T_world_from_cam: np.ndarray) -> list[int]:
     """Frames [F] of a drive where the camera moved under STATIC_STEP_M from the previous
     frame and to the next one (only the one neighbour at either end)."""
@@ -296,11 +331,15 @@ def _preview_ids(frames: int) -> set[int]:
     return {int(round(x)) for x in np.linspace(0, frames - 1, min(4, frames))}
 
 
-def _write_gt(gt: Path, name: str, suffix: str, view, mask: bytes, depth_png: bool) -> None:
+def _write_gt(gt: Path, name: str, suffix: str, view, mask, depth_png: bool) -> None:
+    """mask: the motion PNG's bytes, or (motion, pace) PNG bytes in a world with pace masks."""
     wr.write_npy(gt / f"depth{suffix}" / f"{name}.npy", view.depth)
     if depth_png:
         mm = np.clip(np.round(view.depth * 1000.0), 0, 65535).astype(np.uint16)
         wr.write_png(gt / f"depth{suffix}" / f"{name}.png", mm)
+    if isinstance(mask, tuple):
+        mask, pace = mask
+        wr.atomic_write(gt / f"pace{suffix}" / f"{name}.png", pace)
     wr.atomic_write(gt / f"motion{suffix}" / f"{name}.png", mask)
 
 
