@@ -4,7 +4,10 @@ Ground truth: velodyne points projected into image 02, nearest point per pixel, 
 velodyne x (--gt-depth velo-x, SfMLearner and monodepth2, the default) or projected camera
 z (proj-z, SfmLearner-Pytorch). Garg crop, 1e-3 < gt < --max-depth, per-image median
 scaling, clip to [1e-3, max-depth]; metrics averaged over images. Writes metrics.json,
-per_frame.csv, table.md and figures/ to --out; GT maps are cached in --cache.
+per_frame.csv, table.md and figures/ to --out; GT maps are cached in --cache. Synthetic
+worlds add dense-GT rows: all, static and moving pixels, and pace pixels (vehicles moving
+with the camera) where the world has pace masks; for moving and pace, beyond_2x (the
+fraction predicted beyond twice the true depth, the hole detector).
 """
 
 from __future__ import annotations
@@ -129,6 +132,11 @@ def run(args) -> int:
     for part, m in result.dense.items():
         rows[f"{args.name} dense GT, {part} pixels"] = m
     table = depth_table(rows)
+    holes = [f"{part} {100 * result.dense[part]['beyond_2x']:.1f} %"
+             for part in ("moving", "pace") if "beyond_2x" in result.dense.get(part, {})]
+    if holes:  # the hole detector: cars the photometric loss explained as far away
+        table += (f"\n\nPixels predicted beyond {D.HOLE_FACTOR:g}x their true depth (holes): "
+                  + ", ".join(holes) + ".")
     (out / "table.md").write_text(table + "\n")
     print(f"KITTI Eigen split, {len(frames)} frames; protocol: {result.protocol['name']}, "
           f"GT {args.gt_depth}, scaling {args.scaling}")

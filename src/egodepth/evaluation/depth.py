@@ -33,6 +33,10 @@ from egodepth.errors import InputError
 from egodepth.evaluation.gt_cache import _read_cached_gt, _write_cached_gt, gt_cache_key
 
 MIN_DEPTH = 1e-3
+# The hole detector of the moving and pace splits: the fraction of pixels predicted beyond
+# this many times their true depth after scaling (a car moving with the camera that the
+# photometric loss explains as infinitely far; see egodepth.synth.pace).
+HOLE_FACTOR = 2.0
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 GT_MODES = ("velo-x", "proj-z")
 # Garg et al. (ECCV 2016) crop as fractions of the image size (SfMLearner's eval_depth.py).
@@ -342,6 +346,18 @@ def read_dense_gt(root: str | Path, frame: EigenFrame) -> tuple[np.ndarray, np.n
     return depth, moving
 
 
+def read_pace_mask(root: str | Path, frame: EigenFrame) -> np.ndarray | None:
+    """Synthetic worlds with pace masks: bool [H,W], the pixels of vehicles moving with the
+    camera (egodepth_gt/pace_02, egodepth.synth.pace); None where the world has none."""
+    from PIL import Image
+
+    mp = frame.gt_dir(Path(root)) / "pace_02" / f"{frame.frame:010d}.png"
+    if not mp.is_file():
+        return None
+    pace = np.asarray(Image.open(mp)) > 127
+    return pace[..., 0] if pace.ndim == 3 else pace
+
+
 @dataclass
 class DepthEvaluation:
     """The Eigen-split result: mean metrics plus one row per frame."""
@@ -349,28 +365,38 @@ class DepthEvaluation:
     protocol: dict
     mean: dict[str, float]
     per_frame: list[dict] = field(default_factory=list)
-    dense: dict[str, dict[str, float]] = field(default_factory=dict)  # all / static / moving
+    # all / static / moving, and pace where the world has pace masks
+    dense: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 def evaluate_dense(
-    depth: np.ndarray, moving: np.ndarray, pred: np.ndarray, max_depth: float, scaling: str
+    depth: np.ndarray, moving: np.ndarray, pred: np.ndarray, max_depth: float, scaling: str,
+    pace: np.ndarray | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Dense-GT metrics of one image, split into all / static / moving pixels.
+    """Dense-GT metrics of one image, split into all / static / moving pixels, and pace
+    pixels (vehicles moving with the camera, a part of the moving ones) where given.
 
-    depth: [H,W] (0 = none); moving: bool [H,W]; pred: [h,w]. Same crop, mask, median
-    scaling (ratio from all valid pixels) and clip as the velodyne protocol.
+    depth: [H,W] (0 = none); moving, pace: bool [H,W]; pred: [h,w]. Same crop, mask, median
+    scaling (ratio from all valid pixels) and clip as the velodyne protocol. The moving and
+    pace splits add beyond_2x: the fraction of their pixels predicted beyond HOLE_FACTOR
+    times the true depth (after scaling and the clip at max_depth).
     """
     pred = resize_bilinear(pred, *depth.shape)
     mask = eval_mask(depth, max_depth, crop=True)
     _, _, ratio = scale_and_clip(depth, pred, mask, max_depth, scaling)
     p_all = np.clip(pred * ratio, MIN_DEPTH, max_depth)
+    splits = [("all", mask), ("static", mask & ~moving), ("moving", mask & moving)]
+    if pace is not None:
+        splits.append(("pace", mask & pace))
     out = {}
-    for name, m in (("all", mask), ("static", mask & ~moving), ("moving", mask & moving)):
+    for name, m in splits:
         if m.any():
             out[name] = compute_depth_metrics(depth[m], p_all[m])
+            if name in ("moving", "pace"):
+                out[name]["beyond_2x"] = float(np.mean(p_all[m] > HOLE_FACTOR * depth[m]))
     return out
 
 
@@ -390,7 +416,8 @@ def evaluate_eigen(
 
     predictions: a sequence (array [N,h,w] or iterable) of depth maps in the order of
     `frames`; `source` names them in errors (the --predictions file, say). Synthetic worlds
-    (egodepth_gt/ present) add dense and static/moving metrics.
+    (egodepth_gt/ present) add dense and static/moving metrics, and the pace split where
+    they have pace masks (egodepth_gt/pace_02).
     """
     from tqdm import tqdm
 
@@ -404,7 +431,8 @@ def evaluate_eigen(
         raise InputError(f"{source}: expected {len(frames)} depth maps, got {len(predictions)}")
     root = Path(root)
     per_frame, per_metrics = [], []
-    dense_acc: dict[str, list[dict[str, float]]] = {"all": [], "static": [], "moving": []}
+    dense_acc: dict[str, list[dict[str, float]]] = {
+        "all": [], "static": [], "moving": [], "pace": []}
     it = zip(frames, predictions, strict=False)
     n = 0
     # updated by hand: a bar iterated over is closed, and kept, by the loop's own unwinding
@@ -428,7 +456,9 @@ def evaluate_eigen(
             row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
             dense = read_dense_gt(root, frame)
             if dense is not None:
-                for name, m in evaluate_dense(*dense, pred, max_depth, scaling).items():
+                pace = read_pace_mask(root, frame)
+                for name, m in evaluate_dense(*dense, pred, max_depth, scaling,
+                                              pace).items():
                     dense_acc[name].append(m)
                     row.update({f"dense_{name}_{k}": v for k, v in m.items()})
             per_frame.append(row)
