@@ -52,19 +52,30 @@ class World:
 
 def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], seed: int,
                velo_azimuth_step: float = 0.08, progress: bool = True,
-               test_drives: list[int] | None = None) -> World:
+               test_drives: list[int] | None = None, traffic=None,
+               trajectory: Path | None = None) -> World:
     """Render (or reuse) a world in both KITTI layouts under `out` (test_drives: synthesize's
-    held-out drive indices, default the last quarter)."""
-    from egodepth.synth import synthesize
+    held-out drive indices, default the last quarter; traffic: a synth.Traffic, default
+    Traffic(); trajectory: a KITTI odometry poses file to drive along, default procedural).
+    A world already there with other traffic options is refused (InputError), not reused."""
+    from dataclasses import asdict
 
+    from egodepth.synth import Traffic, synthesize
+
+    traffic = Traffic() if traffic is None else traffic
     summary_path = out / "synth_summary.json"
     if not summary_path.is_file():
         # Camera 2 only: demo and reproduce train and evaluate on it, and a second camera
         # would double the render time and change the training set their reports describe.
         synthesize(out, layout="both", drives=drives, frames=frames, size=size, seed=seed,
                    velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress,
-                   stereo=False, test_drives=test_drives)
+                   stereo=False, test_drives=test_drives, traffic=traffic,
+                   trajectory=trajectory)
     s = json.loads(summary_path.read_text())
+    recorded = s.get("traffic") or asdict(Traffic())
+    if recorded != asdict(traffic):
+        raise InputError(f"{summary_path}: the world there has traffic {recorded}, asked for "
+                         f"{asdict(traffic)}; render it into another folder")
     if not s["test_sequences"]:
         raise InputError(f"{summary_path}: the world has no held-out test drive (drives >= 2)")
     return World(

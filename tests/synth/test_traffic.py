@@ -186,3 +186,19 @@ def test_cli_traffic_presets_and_overrides(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--lead-car" in err and "[0, 1]" in err
     assert not Path(tmp_path / "o").exists()
+
+
+def test_make_world_renders_traffic_and_refuses_a_world_of_other_traffic(tmp_path):
+    from egodepth import pipeline
+    from egodepth.errors import InputError
+
+    kw = dict(drives=2, frames=3, size=(48, 16), seed=0, velo_azimuth_step=4.0,
+              progress=False)
+    city = TRAFFIC_PRESETS["kitti-city"]
+    world = pipeline.make_world(tmp_path / "w", **kw, traffic=city)
+    assert list(world.raw_root.rglob("pace_02/*.png"))
+    assert pipeline.make_world(tmp_path / "w", **kw, traffic=city) == world  # reused
+    with pytest.raises(InputError, match="traffic"):
+        pipeline.make_world(tmp_path / "w", **kw)
+    with pytest.raises(InputError, match="traffic"):
+        pipeline.make_world(tmp_path / "w", **kw, traffic=replace(city, lead_car=1.0))
