@@ -347,3 +347,21 @@ def test_a_16_bit_frame_reads_by_its_bit_depth(tmp_path):
     Image.fromarray(np.full((8, 16), 30000, dtype=np.uint16)).save(tmp_path / "g.png")
     image, size = load_image(tmp_path / "g.png", 8, 16)
     assert size == (16, 8) and torch.allclose(image, torch.full_like(image, 117 / 255))
+
+
+def test_infer_into_a_reused_out_leaves_no_frame_of_the_previous_input(ckpt, tmp_path):
+    from egodepth.paths import OUTPUTS_RECORD
+
+    many, few, out = tmp_path / "many", tmp_path / "few", tmp_path / "out"
+    write_frames(many, n=5)
+    write_frames(few, n=3)
+    for f in few.iterdir():
+        f.rename(few / f"other_{f.name}")
+    infer(ckpt, many, out, progress=False, device="cpu")
+    (out / "mine.txt").write_text("mine\n")
+    infer(ckpt, few, out, progress=False, device="cpu")
+    names = sorted(p.stem for p in (out / "depth_npy").iterdir())
+    assert names == [f"other_frame_{i}" for i in range(3)]
+    assert (out / "mine.txt").exists()
+    record = json.loads((out / OUTPUTS_RECORD).read_text())
+    assert record["command"] == "infer" and "frames.json" in record["files"]

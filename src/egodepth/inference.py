@@ -316,7 +316,7 @@ def infer(
     """
     from tqdm import tqdm
 
-    from egodepth.paths import output_dir
+    from egodepth.paths import output_dir, owned_outputs
     from egodepth.progress import cleared_on_error
     from egodepth.visualize import colorize, save_png
 
@@ -371,48 +371,50 @@ def infer(
                         "size": list(frame.size), "timestamp": frame.timestamp})
         stamps.append(frame.timestamp)
 
-    bar = tqdm(total=source.count, unit="frame", disable=not progress, desc="infer")
-    with cleared_on_error(bar):
-        for chunk in _batched(source.frames, batch_size):
-            images = torch.stack([f.image for f in chunk]).to(dev)
-            depth, attention = predict(disp_net, images)
-            depth = depth * depth_scale
-            for b, frame in enumerate(chunk):
-                d = depth[b : b + 1]
-                if full_resolution and frame.size != (width, height):
-                    d = torch.nn.functional.interpolate(
-                        d, size=(frame.size[1], frame.size[0]), mode="bilinear",
-                        align_corners=False,
-                    )
-                alphas = [a[b, 0].cpu().numpy() for a in attention] if save_attention else []
-                save_frame(frame, d[0, 0].cpu().numpy().astype(np.float32), alphas)
-            if with_poses:
-                if K is None and intrinsics is not None:  # the first frame's size sets the scale
-                    passes, K = cfg.model.pose_passes, _network_camera(intrinsics, chunk[0].size,
-                                                                       width, height)
-                window.extend(f.image for f in chunk)
-                while len(window) >= length - 1 + batch_size:
-                    run_snippets(batch_size)
-            bar.update(len(chunk))
+    # the inputs opened and the checkpoint loaded: from here on this folder is written
+    with owned_outputs(out, "infer", str(checkpoint)):
+        bar = tqdm(total=source.count, unit="frame", disable=not progress, desc="infer")
+        with cleared_on_error(bar):
+            for chunk in _batched(source.frames, batch_size):
+                images = torch.stack([f.image for f in chunk]).to(dev)
+                depth, attention = predict(disp_net, images)
+                depth = depth * depth_scale
+                for b, frame in enumerate(chunk):
+                    d = depth[b : b + 1]
+                    if full_resolution and frame.size != (width, height):
+                        d = torch.nn.functional.interpolate(
+                            d, size=(frame.size[1], frame.size[0]), mode="bilinear",
+                            align_corners=False,
+                        )
+                    alphas = [a[b, 0].cpu().numpy() for a in attention] if save_attention else []
+                    save_frame(frame, d[0, 0].cpu().numpy().astype(np.float32), alphas)
+                if with_poses:
+                    if K is None and intrinsics is not None:  # the first frame's size
+                        passes = cfg.model.pose_passes  # sets the scale
+                        K = _network_camera(intrinsics, chunk[0].size, width, height)
+                    window.extend(f.image for f in chunk)
+                    while len(window) >= length - 1 + batch_size:
+                        run_snippets(batch_size)
+                bar.update(len(chunk))
 
-    num_frames = len(result.names)
-    if with_poses and len(window) >= length:
-        run_snippets(len(window) - length + 1)
-    if with_poses and num_frames >= length:
-        poses = chain_snippet_poses(torch.stack(rel), num_frames)
-        poses[:, :3, 3] *= depth_scale
-        result.poses, result.timestamps = poses, np.asarray(stamps, dtype=np.float64)
-        result.pose_passes = passes
-        result.trajectory_kitti, result.trajectory_tum = _write_trajectory(
-            out, poses, result.timestamps
-        )
-    (out / "frames.json").write_text(json.dumps({
-        "checkpoint": str(checkpoint), "network_size": [width, height],
-        "depth_scale": depth_scale, "full_resolution": full_resolution,
-        "png16_scale": PNG16_SCALE,
-        "trajectory": result.trajectory_kitti is not None,
-        # PoseNet's readings a snippet: the checkpoint's model.pose_passes with --intrinsics
-        "pose_passes": result.pose_passes if result.trajectory_kitti is not None else None,
-        "frames": records,
-    }, indent=1))
+        num_frames = len(result.names)
+        if with_poses and len(window) >= length:
+            run_snippets(len(window) - length + 1)
+        if with_poses and num_frames >= length:
+            poses = chain_snippet_poses(torch.stack(rel), num_frames)
+            poses[:, :3, 3] *= depth_scale
+            result.poses, result.timestamps = poses, np.asarray(stamps, dtype=np.float64)
+            result.pose_passes = passes
+            result.trajectory_kitti, result.trajectory_tum = _write_trajectory(
+                out, poses, result.timestamps
+            )
+        (out / "frames.json").write_text(json.dumps({
+            "checkpoint": str(checkpoint), "network_size": [width, height],
+            "depth_scale": depth_scale, "full_resolution": full_resolution,
+            "png16_scale": PNG16_SCALE,
+            "trajectory": result.trajectory_kitti is not None,
+            # PoseNet's readings a snippet: the checkpoint's model.pose_passes with --intrinsics
+            "pose_passes": result.pose_passes if result.trajectory_kitti is not None else None,
+            "frames": records,
+        }, indent=1))
     return result

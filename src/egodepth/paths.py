@@ -1,8 +1,10 @@
-"""The output folder a command writes into."""
+"""The output folder a command writes into, and the record of what it wrote there."""
 
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,8 +22,11 @@ def output_dir(path: str | Path, option: str = "--out") -> Path:
     and the file is left as it was.
     """
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{option} {path}: exists and is not a folder")
+    try:
+        if path.exists() and not path.is_dir():
+            raise InputError(f"{option} {path}: exists and is not a folder")
+    except OSError as exc:  # a name too long for the file system
+        raise InputError(f"{option} {path}: not a usable path ({exc.strerror})") from None
     missing = [p for p in (path, *path.parents) if not p.exists()]
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -54,3 +59,54 @@ def removed_if_empty_on_failure() -> Iterator[None]:
         raise
     finally:
         _created = outer
+
+
+# What a command wrote into its output folder last time (`owned_outputs`).
+OUTPUTS_RECORD = ".egodepth-outputs.json"
+
+
+def _files(folder: Path) -> dict[str, tuple[int, int]]:
+    """Relative path -> (mtime_ns, size) of every file under `folder`, the record aside."""
+    found = {}
+    for root, _, names in os.walk(folder):
+        for name in names:
+            path = Path(root) / name
+            rel = path.relative_to(folder).as_posix()
+            if rel != OUTPUTS_RECORD:
+                st = path.stat()
+                found[rel] = (st.st_mtime_ns, st.st_size)
+    return found
+
+
+def _recorded(out: Path) -> list[str]:
+    try:
+        files = json.loads((out / OUTPUTS_RECORD).read_text()).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [f for f in files if isinstance(f, str) and ".." not in Path(f).parts]
+
+
+@contextlib.contextmanager
+def owned_outputs(out: Path, command: str, source: str) -> Iterator[None]:
+    """A command owns what it writes into `out`: entering, the files its previous run there
+    recorded are removed (so a reused --out never mixes another checkpoint's or input's
+    snippets, maps or figures into this run's), and leaving, even by an error, the files
+    this block wrote are recorded in OUT/OUTPUTS_RECORD. Files it did not write (a user's
+    own) are never touched. Enter it after the inputs are checked, right before writing."""
+    out = Path(out)
+    for rel in _recorded(out):
+        path = out / rel
+        with contextlib.suppress(OSError):
+            path.unlink()
+        for parent in path.parents:  # the folders it leaves empty
+            if parent == out or out not in parent.parents:
+                break
+            with contextlib.suppress(OSError):
+                parent.rmdir()
+    before = _files(out)
+    try:
+        yield
+    finally:
+        written = sorted(rel for rel, st in _files(out).items() if before.get(rel) != st)
+        record = {"command": command, "source": source, "files": written}
+        (out / OUTPUTS_RECORD).write_text(json.dumps(record, indent=1) + "\n")

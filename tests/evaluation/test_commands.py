@@ -112,3 +112,41 @@ def test_rescoring_written_snippets_gives_the_same_trajectory(kitti_odometry, tm
     assert a["protocol"]["chaining"] == b["protocol"]["chaining"]
     assert "centred" in a["protocol"]["chaining"]
     assert "Trajectory chaining:" in (tmp_path / "a" / "table.md").read_text()
+
+
+def test_eval_pose_owns_its_outputs_in_a_reused_out(kitti_odometry, tmp_path):
+    """A reused --out: the previous run's snippets, trajectories and figures go (they were
+    another source's), a user's own file stays, and a refused run changes nothing."""
+    from egodepth.evaluation import pose as P
+    from egodepth.paths import OUTPUTS_RECORD
+
+    root, G = kitti_odometry
+    starts = P.snippet_starts(len(G))
+    pdir = tmp_path / "pred" / "09"
+    P.write_snippets(pdir, {s: P.gt_snippet(G, s) for s in starts}, np.arange(len(G)) * 0.1)
+    out = tmp_path / "out"
+    argv = ["eval-pose", "--kitti-odometry", str(root), "--sequences", "09", "--out", str(out)]
+    assert main([*argv, "--predictions", str(tmp_path / "pred")]) == 0
+    (out / "snippets" / "09" / "000099.txt").write_text("left by an older tool\n")  # not ours
+    (out / "notes.txt").write_text("mine\n")
+    ours = json.loads((out / OUTPUTS_RECORD).read_text())
+    assert ours["command"] == "eval-pose" and "snippets/09/000000.txt" in ours["files"]
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    # a refused run (a snippet past the sequence's end) changes nothing
+    bad = tmp_path / "bad" / "09"
+    P.write_snippets(bad, {s: P.gt_snippet(G, s) for s in starts}, np.arange(len(G)) * 0.1)
+    (bad / "000099.txt").write_text((bad / "000000.txt").read_text())
+    assert main([*argv, "--predictions", str(tmp_path / "bad")]) == 2
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+    # another source: only its own files remain, besides what it never wrote
+    other = tmp_path / "other" / "09"
+    P.write_snippets(other, {s: P.gt_snippet(G, s) for s in starts[:-1]} |
+                     {starts[-1]: P.gt_snippet(G, starts[-2])}, np.arange(len(G)) * 0.1)
+    assert main([*argv, "--predictions", str(tmp_path / "other")]) == 0
+    assert (out / "notes.txt").read_text() == "mine\n"
+    assert (out / "snippets" / "09" / "000099.txt").exists()  # never ours: kept
+    record = json.loads((out / OUTPUTS_RECORD).read_text())
+    assert record["source"] == str(tmp_path / "other")
+    assert sorted(record["files"]) == sorted(ours["files"])  # the same names, rewritten

@@ -62,9 +62,7 @@ def run(args) -> int:
     from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
-    from egodepth.evaluation.motion import diagnostics_table
-    from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
-    from egodepth.paths import output_dir
+    from egodepth.paths import output_dir, owned_outputs
 
     root = Path(args.kitti_odometry)
     if not root.is_dir():
@@ -96,6 +94,7 @@ def run(args) -> int:
     # last sequence leaves an earlier run's results in --out as they were.
     results = {seq: _score_sequence(root, seq, args, nets) for seq in sequences}
 
+    source = str(args.predictions or args.checkpoint)
     summary: dict = {"protocol": {
         "snippet": "snippet ATE (SfMLearner protocol): 5-frame snippets, first frame = origin, "
         "scale = sum(gt*pred)/sum(pred^2), sqrt(sum ||s*pred-gt||^2)/5, mean ± population std",
@@ -108,7 +107,20 @@ def run(args) -> int:
         "pose_passes": args.pose_passes,
         "model_pose_passes": args.model_passes,
         "motion_prior": args.motion_prior,
-    }, "source": str(args.predictions or args.checkpoint), "sequences": {}}
+    }, "source": source, "sequences": {}}
+    with owned_outputs(out, "eval-pose", source):  # everything is scored: now write
+        _write_results(out, args, sequences, results, summary)
+    print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")
+    return 0
+
+
+def _write_results(out: Path, args, sequences: list[str], results: dict, summary: dict) -> None:
+    """metrics.json, per_snippet.csv, table.md and every sequence's files; the tables to
+    standard output."""
+    from egodepth.evaluation import pose as P
+    from egodepth.evaluation.motion import diagnostics_table
+    from egodepth.evaluation.report import json_safe, pose_table, trajectory_table
+
     table_rows: dict = {}
     rmse_rows: dict = {}
     traj_rows: dict = {}
@@ -145,8 +157,6 @@ def run(args) -> int:
     print(chaining)
     print("\nPer-frame motion, predicted vs true: least-squares gain (correlation), heading change")
     print(t4)
-    print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")
-    return 0
 
 
 @dataclass

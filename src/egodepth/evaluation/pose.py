@@ -193,6 +193,13 @@ def evaluate_snippets(
             f"predictions for sequence {sequence}: {len(missing)} of {len(starts)} snippets "
             f"missing (first: {missing[0]:06d})"
         )
+    extra = sorted(set(pred_snippets) - set(starts))
+    if extra:  # a snippet past the sequence's end indexed past its poses (a traceback)
+        raise InputError(
+            f"predictions for sequence {sequence}: snippet {extra[0]:06d} starts past the "
+            f"last of its {n} frames' {len(starts)} snippets (expected {starts[0]:06d} to "
+            f"{starts[-1]:06d})"
+        )
     rows = []
     for s in starts:
         P = np.asarray(pred_snippets[s], dtype=np.float64)
@@ -254,6 +261,9 @@ def read_snippet_file(path: Path, length: int = SNIPPET_LENGTH) -> np.ndarray:
         data = np.array(rows, dtype=np.float64)
     except (UnicodeDecodeError, ValueError):  # binary, words, ragged lines
         raise InputError(f"{path}: {expected}") from None
+    except OSError as exc:  # a folder of that name, no permission
+        raise InputError(f"{path}: not a readable snippet file ({exc.strerror}); "
+                         f"{expected}") from None
     if data.ndim != 2 or data.shape[1] != 8:
         raise InputError(f"{path}: {expected}")
     if len(data) != length:
