@@ -379,13 +379,20 @@ def export_onnx_is_a_file(tmp_path: Path) -> Call:
                  "--onnx", str(onnx)], names=str(onnx), keep=[onnx])
 
 
-def export_opset_too_low(tmp_path: Path) -> Call:
-    """The dynamo exporter would fall back to opset 18 without an error: refused first."""
-    onnx = tmp_path / "onnx"
-    onnx.mkdir()
-    (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
-    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
-                 "--onnx", str(onnx), "--opset", "3"], names="--opset 3", keep=[onnx])
+def export_over_an_earlier_export(option: str, value: str):
+    """`export --OPTION VALUE` into an --onnx holding an earlier export, which must stay:
+    an opset the exporter would silently replace by 18, a tolerance that disables the
+    parity check."""
+
+    def setup(tmp_path: Path) -> Call:
+        onnx = tmp_path / "onnx"
+        onnx.mkdir()
+        (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+        return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                     "--onnx", str(onnx), option, value], names=f"{option} {value}",
+                    keep=[onnx])
+
+    return setup
 
 
 def option(argv: list[str], names: str):
@@ -399,15 +406,6 @@ def option(argv: list[str], names: str):
         return Call(full, names=names, keep=[out])
 
     return setup
-
-
-def earlier_export_kept(tmp_path: Path) -> Call:
-    """An impossible opset is refused before the earlier export in --onnx is overwritten."""
-    onnx = tmp_path / "onnx"
-    onnx.mkdir()
-    (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
-    return Call(["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
-                 "--onnx", str(onnx), "--atol", "nan"], names="--atol nan", keep=[onnx])
 
 
 CASES: list[Case] = [
@@ -430,7 +428,8 @@ CASES: list[Case] = [
                 "--device cuda: CUDA is not available")),
     Case("infer --device mps", option(["infer", "--checkpoint", "CKPT", "OUT", "--out", "OUT",
                                        "--device", "mps"], "--device mps: expected auto")),
-    Case("export --atol nan keeps an earlier export", earlier_export_kept),
+    Case("export --atol nan keeps an earlier export",
+         export_over_an_earlier_export("--atol", "nan")),
     Case("eval-depth --out is a file", depth_out_is_a_file),
     Case("eval-depth --cache is a file", depth_cache_is_a_file),
     Case("eval-depth --predictions .npz named .npy", depth_npz_named_npy),
@@ -474,7 +473,7 @@ CASES: list[Case] = [
          _infer_checkpoint(_zero_translation_scale)),
     Case("export --onnx is a file", export_onnx_is_a_file),
     Case("export checkpoint without disp_net, new --onnx", export_no_disp_net_new_onnx),
-    Case("export --opset below the exporter's", export_opset_too_low),
+    Case("export --opset below the exporter's", export_over_an_earlier_export("--opset", "3")),
     Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
     Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
     Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),
