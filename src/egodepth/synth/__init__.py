@@ -21,8 +21,9 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
           <root>/test_sequences.txt (the held-out sequences; prepare reads it).
 
 Modules: trajectory (drives, oxts encoding), world (the street, its Traffic options),
-render (ray caster), pace (vehicles moving with the camera), calib (the 2011_09_26 rig),
-writers (file formats), preview (contact sheet).
+render (the camera), raycast (the ray caster), shading (textures and light), velodyne (the
+scan), pace (vehicles moving with the camera), calib (the 2011_09_26 rig), writers (file
+formats), preview (contact sheet).
 """
 
 from egodepth.synth.generate import LAYOUTS, SynthSummary, synthesize

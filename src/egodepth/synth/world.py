@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-# material ids: they select the procedural texture in render.py
+# material ids: they select the procedural texture in shading.py
 M_FACADE, M_SIDEWALK, M_CAR, M_GLASS, M_POLE, M_SIGN, M_TRUNK, M_FOLIAGE = range(1, 9)
 # velodyne reflectance per material (index = material id, 0 = road)
 REFLECTANCE = np.array([0.25, 0.35, 0.3, 0.6, 0.1, 0.5, 0.9, 0.2, 0.15], dtype=np.float32)
