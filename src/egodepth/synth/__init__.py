@@ -20,13 +20,13 @@ and/or odometry layouts, plus ground truth KITTI lacks, per drive / sequence:
           poses_2.txt; <root>/poses/NN.txt = rectified cam 0 poses in its first frame;
           <root>/test_sequences.txt (the held-out sequences; prepare reads it).
 
-Modules: trajectory (drives, oxts encoding), world (the street, its Traffic options),
-render (the camera), raycast (the ray caster), shading (textures and light), velodyne (the
-scan), pace (vehicles moving with the camera), calib (the 2011_09_26 rig), writers (file
-formats), preview (contact sheet).
+Modules: trajectory (drives, oxts encoding), world (the street), traffic (its Traffic
+options and moving vehicles), render (the camera), raycast (the ray caster), shading
+(textures and light), velodyne (the scan), pace (vehicles moving with the camera), calib
+(the 2011_09_26 rig), writers (file formats), preview (contact sheet).
 """
 
 from egodepth.synth.generate import LAYOUTS, SynthSummary, synthesize
-from egodepth.synth.world import TRAFFIC_PRESETS, Traffic
+from egodepth.synth.traffic import TRAFFIC_PRESETS, Traffic
 
 __all__ = ["LAYOUTS", "TRAFFIC_PRESETS", "SynthSummary", "Traffic", "synthesize"]
