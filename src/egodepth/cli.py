@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval-pose": ("eval_pose", "KITTI odometry snippet ATE and full-trajectory metrics (Table 2)"),
     "infer": ("infer", "depth, attention maps and trajectory for images, a folder or a video"),
     "export": ("export", "export DispNet and PoseNet to ONNX"),
-    "demo": ("demo", "the whole chain on a small synthetic world, on a CPU, in minutes"),
+    "demo": ("demo", "the whole chain on a small synthetic world, on a CPU (~15 min)"),
     "reproduce": ("reproduce", "the paper's four-variant ablation on a synthetic benchmark"),
 }
 

@@ -28,8 +28,8 @@ class DemoSettings:
     out: Path
     # Training budget in optimizer steps, so that the schedule is the same on any machine
     # (the numbers too on the same CPU type and thread count; elsewhere rounding makes it
-    # another run, within the seed spread); the default is 8-14 minutes of training on a
-    # 2-core CPU (0.18-0.33 s a step on the two measured; docs/learning.md section 31).
+    # another run, within the seed spread); the default is 8-15 minutes of training on a
+    # 2-core CPU (0.18-0.37 s a step on the machines measured; docs/learning.md s. 31, 48).
     steps: int = DEFAULT_STEPS
     minutes: float = 0.0  # optional wall-time cap on training (0 = none; machine-dependent)
     # Rendered drives: 7 to train on and drive 3 held out. Against 4 drives and 1500 steps

@@ -18,7 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     parser.add_argument("--steps", type=int, default=None,
-                        help=f"training steps (default {DEFAULT_STEPS}, 8-14 min on a 2-core CPU; "
+                        help=f"training steps (default {DEFAULT_STEPS}: 13 min of training, 15 in "
+                        "all, on 2 cores of an AMD EPYC, measured 2026-12-25; "
                         "the same schedule on any machine: the same numbers on the same CPU "
                         "type and thread count, another run within the seed spread elsewhere, "
                         "as rounding differs)")
