@@ -607,3 +607,32 @@ def test_chosen_test_drives_keep_each_drive_as_it_is(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["synth", "--out", str(tmp_path / "y"), "--test-drives", "a"])
     assert exc.value.code == 2
+
+
+def test_force_removes_only_what_synth_wrote(tmp_path, capsys):
+    """--force cleared by folder name: a KITTI raw root's other drives went with it."""
+    from egodepth.cli import main
+
+    kitti = tmp_path / "kitti"
+    mine = kitti / "2011_09_26" / "2011_09_26_drive_0093_sync" / "image_02" / "data"
+    mine.mkdir(parents=True)
+    (mine / "0000000000.png").write_bytes(b"a user's frame")
+    (kitti / "README").write_text("my KITTI copy\n")
+    argv = ["synth", "--layout", "raw", "--drives", "1", "--frames", "10", "--size", "64x32",
+            "--no-velodyne", "--mono", "--force"]
+    assert main([*argv, "--out", str(kitti)]) == 2  # no world synth wrote: refused
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no world synth wrote" in err[0]
+    assert (mine / "0000000000.png").read_bytes() == b"a user's frame"
+
+    world = tmp_path / "world"
+    assert main([*argv, "--out", str(world)]) == 0
+    theirs = world / "2011_09_26" / "2011_09_26_drive_0093_sync"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("kept\n")
+    (world / "README").write_text("kept too\n")
+    before = sorted(p.relative_to(world) for p in world.rglob("*"))
+    assert main([*argv, "--out", str(world), "--seed", "3"]) == 0
+    assert (theirs / "notes.txt").read_text() == "kept\n"
+    assert (world / "README").read_text() == "kept too\n"
+    assert sorted(p.relative_to(world) for p in world.rglob("*")) == before  # same files

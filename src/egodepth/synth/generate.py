@@ -344,15 +344,50 @@ def _write_gt(gt: Path, name: str, suffix: str, view, mask, depth_png: bool) -> 
 
 
 def _clear_own(out: Path) -> None:
-    """--force: remove only what a previous synth run writes here."""
-    for sub in ("raw", "odometry"):
-        if (out / sub / wr.DATE).is_dir() or (out / sub / "sequences").is_dir():
-            shutil.rmtree(out / sub)
-    for name in (wr.DATE, "sequences", "poses"):
-        if (out / name).is_dir():
-            shutil.rmtree(out / name)
-    for name in ("test_files_eigen.txt", "test_scenes_eigen.txt", "static_frames.txt",
-                 "test_sequences.txt", "synth_summary.json",
-                 "synth_preview.png"):
-        if (out / name).exists():
-            (out / name).unlink()
+    """--force: remove what the previous synth run into `out` wrote, as its
+    synth_summary.json names it, and nothing else (a user's own drives, sequences or notes
+    beside it stay); InputError if `out` holds no synth world. Clearing by folder name
+    deleted a KITTI root's other drives."""
+    summary = out / "synth_summary.json"
+    try:
+        s = json.loads(summary.read_text())
+        drives, sequences = [str(d) for d in s["drives"]], [str(q) for q in s["sequences"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputError(f"{out}: holds no world synth wrote (no readable synth_summary.json); "
+                         "--force overwrites only a synth world: give an empty or new --out"
+                         ) from None
+    root = out.resolve()
+
+    def own(rel) -> Path | None:  # a path the summary names, if it lies inside `out`
+        if not rel:
+            return None
+        path = (out / rel).resolve()
+        return path if path == root or root in path.parents else None
+
+    def remove(path: Path | None) -> None:
+        if path is None or not (path == root or root in path.parents):
+            return
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+
+    raw, odo = own(s.get("raw_root")), own(s.get("odometry_root"))
+    if raw is not None:
+        date = raw / wr.DATE
+        for d in drives:
+            remove(date / Path(d).name)
+        if date.is_dir() and all(p.name.startswith("calib_") for p in date.iterdir()):
+            remove(date)  # nothing but the date's calibration, which synth wrote, is left
+    if odo is not None:
+        for q in sequences:
+            remove(odo / "sequences" / Path(q).name)
+            remove(odo / "poses" / f"{Path(q).name}.txt")
+    for key in ("test_files", "test_scenes", "static_frames", "test_sequence_list", "preview"):
+        remove(own(s.get(key)))
+    summary.unlink()
+    for folder in (odo / "sequences" if odo else None, odo / "poses" if odo else None, raw,
+                   odo):
+        if folder is not None and folder != root and folder.is_dir() and not any(
+                folder.iterdir()):
+            folder.rmdir()
