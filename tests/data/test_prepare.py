@@ -351,3 +351,16 @@ def test_a_16_bit_frame_is_read_by_its_bit_depth_not_clipped_white(raw_root, tmp
     with pytest.raises(InputError, match=r"^x.tif: a floating-point image"):
         rgb8(Image.fromarray(np.zeros((2, 2), np.float32)), "x.tif")
     assert rgb8(Image.new("L", (2, 2), 9), "x").getpixel((0, 0)) == (9, 9, 9)
+
+
+def test_a_camera_without_png_frames_is_named_in_a_warning(raw_root, tmp_path):
+    """image_02 holding .jpg frames: the camera was left out without a word."""
+    frames = raw_root / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data"
+    for p in frames.glob("*.png"):
+        p.rename(p.with_suffix(".jpg"))
+    s = prepare_kitti_raw(raw_root, tmp_path / "out", size=SIZE)
+    names = [r.name for r in s.prepared]
+    assert "2011_09_26_drive_0001_sync_02" not in names
+    assert "2011_09_26_drive_0001_sync_03" in names
+    (warning,) = [w for w in s.warnings if str(frames) in w]
+    assert "holds .jpg files but no .png frames" in warning and "camera 2" in warning

@@ -177,6 +177,7 @@ def prepare_kitti_raw(
         for cam in cameras:
             job = _raw_job(drive, cam, calibs[drive.parent], out, size, drive_static)
             if job is None:
+                warnings.append(_no_frames(drive / f"image_{cam:02d}" / "data", cam))
                 continue
             found = True
             reason = _too_short(job.images)
@@ -196,6 +197,16 @@ def prepare_kitti_raw(
         warnings, val_fraction=val_fraction, val_sequences=val_sequences, seed=seed,
         notes=notes,
     )
+
+
+def _no_frames(folder: Path, cam: int) -> str:
+    """Why camera `cam` of a drive has no frames, for the warning that it is left out."""
+    if not folder.is_dir():
+        return f"{folder}: not found; camera {cam} of this drive left out"
+    others = sorted({p.suffix or p.name for p in folder.iterdir()})
+    found = f"holds {', '.join(others)} files but" if others else "is empty:"
+    return (f"{folder}: {found} no .png frames (KITTI raw frames are lowercase .png); "
+            f"camera {cam} of this drive left out")
 
 
 def _too_short(images: list[Path]) -> str:
