@@ -150,3 +150,21 @@ def test_eval_pose_owns_its_outputs_in_a_reused_out(kitti_odometry, tmp_path):
     record = json.loads((out / OUTPUTS_RECORD).read_text())
     assert record["source"] == str(tmp_path / "other")
     assert sorted(record["files"]) == sorted(ours["files"])  # the same names, rewritten
+
+
+def test_eval_depth_finds_a_synthetic_worlds_own_test_list(tmp_path, capsys):
+    """Without --files, a world's drives are not the shipped list's real KITTI drives."""
+    from egodepth.synth import synthesize
+
+    root = tmp_path / "world"
+    synthesize(root, layout="raw", drives=2, frames=10, size=(64, 32), seed=0, stereo=False,
+               velo_azimuth_step=2.0, progress=False)
+    n = len((root / "test_files_eigen.txt").read_text().split())
+    pred = np.full((n, 32, 64), 10.0, dtype=np.float32)
+    np.save(tmp_path / "pred.npy", pred)
+    out = tmp_path / "out"
+    assert main(["eval-depth", "--predictions", str(tmp_path / "pred.npy"), "--kitti-raw",
+                 str(root), "--out", str(out)]) == 0
+    assert f"test files from {root / 'test_files_eigen.txt'}" in capsys.readouterr().out
+    assert json.loads((out / "metrics.json").read_text())["files"] == str(
+        root / "test_files_eigen.txt")

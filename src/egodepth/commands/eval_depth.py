@@ -17,6 +17,8 @@ import csv
 import json
 from pathlib import Path
 
+WORLD_FILES = "test_files_eigen.txt"  # a KITTI raw root's own list (egodepth synth writes it)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
@@ -26,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--kitti-raw", required=True, help="KITTI raw root (DATE/DRIVE/...)")
     parser.add_argument(
-        "--files", help="test file list (default: the 697 Eigen test files shipped with egodepth)"
+        "--files", help="test file list (default: the root's own test_files_eigen.txt, which a "
+        "synthetic world carries, else the 697 Eigen test files shipped with egodepth)"
     )
     parser.add_argument("--gt-depth", choices=("velo-x", "proj-z"), default="velo-x")
     parser.add_argument("--max-depth", type=float, default=80.0)
@@ -54,9 +57,15 @@ def run(args) -> int:
     if args.max_depth <= D.MIN_DEPTH:
         raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
     at_least(args, batch_size=1)
-    frames = D.load_file_list(args.files)
+    files = args.files
+    if files is None and (root / WORLD_FILES).is_file():
+        # a synthetic world's own list: its drive names collide with real KITTI's, so the
+        # shipped list would name frames it does not have
+        files = root / WORLD_FILES
+    print(f"eval-depth: test files from {files or 'the shipped Eigen list (697 frames)'}")
+    frames = D.load_file_list(files)
     if not frames:
-        raise InputError(f"{args.files}: the file list is empty")
+        raise InputError(f"{files}: the file list is empty")
     out = output_dir(args.out)
     cache = output_dir(args.cache, "--cache") if args.cache else out / "gt_cache"
 
@@ -110,6 +119,7 @@ def run(args) -> int:
     summary = result.to_dict()
     per_frame = summary.pop("per_frame")
     summary["source"] = str(args.predictions or args.checkpoint)
+    summary["files"] = str(files) if files else "shipped: egodepth/splits/test_files_eigen.txt"
     if cfg is not None:
         summary["variant"] = getattr(cfg, "variant", None)
     if at_cap:
