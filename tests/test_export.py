@@ -105,3 +105,29 @@ def test_cli_export_torchscript(tmp_path, capsys):
     assert "max |diff|" in capsys.readouterr().out
     inp = _session(tmp_path / "onnx" / "disp_net.onnx").get_inputs()[0]
     assert inp.name == "image" and inp.shape[1:] == [3, 16, 32]
+
+
+@pytest.mark.parametrize("exporter", ["dynamo", "torchscript"])
+def test_a_mirrored_posenet_exports_with_a_free_batch(tmp_path, exporter):
+    """cpu_small's mirrored PoseNet halved its batch by a size the trace fixed: the exported
+    graph ran at the example's batch of 2 only. The parity check now runs batches 1-3."""
+    from egodepth.export import PARITY_BATCHES
+
+    cfg = Config(variant="attention")
+    cfg.model.width, cfg.model.pose_mirrored = 0.25, True
+    cfg.model.pose_input_norm, cfg.loss.mirror_consistency = "local_contrast", 0.3
+    cfg.data.height, cfg.data.width, cfg.data.snippet_length = H, W, 5
+    torch.manual_seed(0)
+    disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, {"config": cfg.to_dict(), "disp_net": disp_net.state_dict(),
+                           "pose_net": pose_net.state_dict()})
+    result = export_onnx(ckpt, tmp_path / "onnx", exporter=exporter)
+    assert PARITY_BATCHES == (1, 2, 3) and max(result.max_abs_diff.values()) <= 1e-4
+    srcs = torch.rand(3, 4, 3, H, W, generator=torch.Generator().manual_seed(1))
+    tgt = srcs[:, 0].flip(-2)
+    with torch.no_grad():
+        vec = pose_net.eval()(tgt, srcs).pose_vec
+    got_vec, _ = _session(result.pose_net).run(None, {"target": tgt.numpy(),
+                                                      "sources": srcs.numpy()})
+    np.testing.assert_allclose(got_vec, vec.numpy(), atol=1e-4, rtol=0)

@@ -145,6 +145,25 @@ def _run_onnx(path: Path, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
     return session.run(None, feeds)
 
 
+PARITY_BATCHES = (1, 2, 3)  # batch sizes the parity check runs both files at
+
+
+def _record_parity(result, path: Path, feeds: dict, names: list[str], refs: list) -> None:
+    """The largest |onnxruntime - torch| of each output so far into result.max_abs_diff;
+    RuntimeError naming the file and batch if onnxruntime cannot run it at that batch."""
+    net, batch = path.stem, len(next(iter(feeds.values())))
+    try:
+        got = _run_onnx(path, feeds)
+    except Exception as exc:  # onnxruntime's shape errors, one line
+        detail = " ".join(str(exc).split())[:160]
+        raise RuntimeError(f"ONNX parity check failed: {net}.onnx does not run at batch "
+                           f"{batch} ({detail})") from None
+    for name, ref, val in zip(names, refs, got, strict=True):
+        key = f"{net}.{name}"
+        result.max_abs_diff[key] = max(result.max_abs_diff.get(key, 0.0),
+                                       float(np.abs(ref - val).max()))
+
+
 def export_onnx(
     checkpoint: str | Path,
     out_dir: str | Path,
@@ -159,8 +178,9 @@ def export_onnx(
     """Write disp_net.onnx and pose_net.onnx under out_dir (see the module docstring).
 
     height/width: the fixed input size (default: the checkpoint's data.height/width).
-    check: run both files in onnxruntime on random batch-2 inputs and raise RuntimeError if
-    any output differs from PyTorch's by more than atol (the files are kept for inspection).
+    check: run both files in onnxruntime on random inputs of batches 1, 2 and 3 and raise
+    RuntimeError if any output differs from PyTorch's by more than atol (the files are
+    kept for inspection).
     """
     from egodepth import __version__
     from egodepth.inference import load_networks
@@ -215,12 +235,19 @@ def export_onnx(
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
     if check:
-        got = _run_onnx(disp_path, {"image": image.numpy()})
-        for name, ref, val in zip(disp_outputs, disp_ref, got, strict=True):
-            result.max_abs_diff[f"disp_net.{name}"] = float(np.abs(ref - val).max())
-        got = _run_onnx(pose_path, {"target": target.numpy(), "sources": sources.numpy()})
-        for name, ref, val in zip(pose_outputs, pose_ref, got, strict=True):
-            result.max_abs_diff[f"pose_net.{name}"] = float(np.abs(ref - val).max())
+        # batches 1 to 3, not only the example's 2: a size taken from a traced shape fixes
+        # the exported batch (the mirrored PoseNet's once did) and only another size shows it
+        for n in PARITY_BATCHES:
+            image = torch.rand(n, 3, h, w, generator=gen)
+            target = torch.rand(n, 3, h, w, generator=gen)
+            sources = torch.rand(n, num_sources, 3, h, w, generator=gen)
+            with torch.inference_mode():
+                disp_ref = [t.numpy() for t in disp_module(image)]
+                pose_ref = [t.numpy() for t in pose_module(target, sources)]
+            _record_parity(result, disp_path, {"image": image.numpy()}, disp_outputs, disp_ref)
+            _record_parity(result, pose_path, {"target": target.numpy(),
+                                               "sources": sources.numpy()},
+                           pose_outputs, pose_ref)
         worst = max(result.max_abs_diff, key=result.max_abs_diff.get)
         if result.max_abs_diff[worst] > atol:
             raise RuntimeError(

@@ -181,9 +181,11 @@ class PoseNet(nn.Module):
         pose = self.pose_pred(x).mean((2, 3)).reshape(-1, s, self.pose_dims)
         gap = None
         if self.mirrored:  # the mean of the plain reading and the mirrored one, mapped back
-            # (kept off the plain path, so an exported graph keeps a free batch size)
-            feats = [f[:b] for f in feats]
-            plain, flipped = pose.split(b)
+            # halves by reshape(2, -1, ...), not split(b) or chunk(2): the exporters cannot
+            # prove those give two halves at every batch and fix the graph's batch at the
+            # example's (onnxruntime then ran the exported PoseNet at batch 2 only)
+            feats = [f.reshape(2, -1, *f.shape[1:])[0] for f in feats]
+            plain, flipped = pose.reshape(2, -1, s, self.pose_dims).unbind(0)
             mirror = pose.new_tensor(MIRROR_SIGNS[self.rotation]) * flipped
             pose, gap = (plain + mirror) / 2, self._scaled((plain - mirror) / 2)
         pose_vec = self._scaled(pose)
