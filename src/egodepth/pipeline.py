@@ -64,13 +64,14 @@ def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], se
 
     traffic = Traffic() if traffic is None else traffic
     summary_path = out / "synth_summary.json"
-    if not summary_path.is_file():
+    if not summary_path.is_file() or json.loads(summary_path.read_text()).get("in_progress"):
         # Camera 2 only: demo and reproduce train and evaluate on it, and a second camera
         # would double the render time and change the training set their reports describe.
+        # Scans for the held-out drives only: eval-depth reads nothing else of them.
         synthesize(out, layout="both", drives=drives, frames=frames, size=size, seed=seed,
                    velo_azimuth_step=velo_azimuth_step, force=out.exists(), progress=progress,
                    stereo=False, test_drives=test_drives, traffic=traffic,
-                   trajectory=trajectory)
+                   trajectory=trajectory, velodyne_drives="test")
     s = json.loads(summary_path.read_text())
     recorded = s.get("traffic") or asdict(Traffic())
     if recorded != asdict(traffic):

@@ -1,5 +1,6 @@
 """The synthetic world: formats as real KITTI, exact geometry, photometric consistency."""
 
+import json
 import re
 from pathlib import Path
 
@@ -636,3 +637,22 @@ def test_force_removes_only_what_synth_wrote(tmp_path, capsys):
     assert (theirs / "notes.txt").read_text() == "kept\n"
     assert (world / "README").read_text() == "kept too\n"
     assert sorted(p.relative_to(world) for p in world.rglob("*")) == before  # same files
+
+
+def test_scans_for_the_held_out_drives_only_leave_every_other_file_alone(tmp_path):
+    """velodyne_drives="test": the demo's world without the training drives' scans, which
+    nothing reads (217 MB a drive); everything else byte for byte the full world's."""
+    kw = dict(layout="raw", drives=3, frames=10, size=(64, 32), seed=2, stereo=False,
+              velo_azimuth_step=2.0, test_drives=[1])
+    full, lean = tmp_path / "full", tmp_path / "lean"
+    synthesize(full, **kw)
+    synthesize(lean, **kw, velodyne_drives="test")
+    files = {p.relative_to(full) for p in full.rglob("*") if p.is_file()}
+    kept = {p.relative_to(lean) for p in lean.rglob("*") if p.is_file()}
+    scans = {p for p in files if "velodyne_points" in p.parts}
+    assert scans and {p.parts[1] for p in scans & kept} == {"2011_09_26_drive_0002_sync"}
+    assert kept == files - {p for p in scans if p.parts[1] != "2011_09_26_drive_0002_sync"}
+    for rel in kept - {Path("synth_summary.json")}:
+        assert (full / rel).read_bytes() == (lean / rel).read_bytes(), rel
+    summary = json.loads((lean / "synth_summary.json").read_text())
+    assert summary["velodyne_drives"] == "test" and "in_progress" not in summary

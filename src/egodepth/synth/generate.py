@@ -53,10 +53,12 @@ class SynthSummary:
     # only in worlds with traffic options (a default world's summary is what it always was)
     traffic: dict | None = None
     trajectory_starts: list[int] | None = None  # first pose of each drive in the file
+    # only where the scans were rendered for the held-out drives alone ("test")
+    velodyne_drives: str | None = None
 
     def to_json(self) -> dict:
         d = asdict(self)
-        for k in ("traffic", "trajectory_starts"):
+        for k in ("traffic", "trajectory_starts", "velodyne_drives"):
             if d[k] is None:
                 del d[k]
         for k, v in d.items():
@@ -114,6 +116,7 @@ def synthesize(
     threads: int = 1,
     test_drives: Sequence[int] | None = None,
     traffic: Traffic | None = None,
+    velodyne_drives: str = "all",
 ) -> SynthSummary:
     """Render `drives` drives of `frames` frames at `size` = (W, H) and write them.
 
@@ -132,6 +135,9 @@ def synthesize(
     traffic: world.Traffic options (default Traffic(): the traffic every world had; other
     options draw from the generator [seed, drive, 7], never the drive's own). With
     traffic.pace_mask, egodepth_gt/pace_0C masks mark the vehicles moving with the camera.
+    velodyne_drives: "all", or "test" for the held-out drives only, the ones eval-depth
+    scores: the scans are 217 MB and about half the render time of a 100-frame drive, and
+    the training drives' are read by nothing (demo, reproduce); every other file is the same.
     threads: torch intra-op threads while rendering (restored afterwards); the per-tile
     tensors are small: two threads gain about 10 % on an idle 2-core machine and lose up to
     10x when another job holds a core, so one is the default.
@@ -148,14 +154,15 @@ def synthesize(
                            progress=progress, velodyne=velodyne,
                            velo_azimuth_step=velo_azimuth_step, depth_png=depth_png,
                            supersample=supersample, preview=preview, test_drives=test_drives,
-                           traffic=Traffic() if traffic is None else traffic)
+                           traffic=Traffic() if traffic is None else traffic,
+                           velodyne_drives=velodyne_drives)
     finally:
         torch.set_num_threads(previous)
 
 
 def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, force,
                 progress, velodyne, velo_azimuth_step, depth_png, supersample, preview,
-                test_drives, traffic):
+                test_drives, traffic, velodyne_drives):
     out = Path(out)
     _check(layout, drives, frames, tuple(size), supersample, velo_azimuth_step)
     held_out = _test_drives(drives, test_drives)
@@ -179,11 +186,24 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
         raw_root = out if layout == "raw" else None
         odo_root = out if layout == "odometry" else None
 
+    # What this run will write, before it writes it: a killed render leaves a world that a
+    # later --force (demo's and reproduce's resume) can still clear without touching
+    # anything else; the complete summary replaces it at the end.
+    planned = {"out": ".", "layout": layout, "in_progress": True,
+               "raw_root": _rel(raw_root, out), "odometry_root": _rel(odo_root, out),
+               "drives": [f"{wr.DATE}_drive_{d + 1:04d}_sync" for d in range(drives)],
+               "sequences": [f"{d:02d}" for d in range(drives)]}
+    wr.write_text(out / "synth_summary.json", json.dumps(planned, indent=2) + "\n")
+
     rig = kitti_rig(size)
     cams = (2, 3) if stereo else (2,)
     summary = SynthSummary(out=out.resolve(), layout=layout, raw_root=_abs(raw_root),
                            odometry_root=_abs(odo_root), frames=frames, size=size, seed=seed,
                            stereo=stereo, velodyne=velodyne)
+    if velodyne_drives not in ("all", "test"):
+        raise ValueError(f"velodyne_drives: expected all or test, got {velodyne_drives!r}")
+    if velodyne and velodyne_drives != "all":
+        summary.velodyne_drives = velodyne_drives
     if not traffic.is_default:
         summary.traffic = asdict(traffic)
     if file_poses is not None and not traffic.is_default:
@@ -218,6 +238,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
             summary.test_drives.append(drive[:-5])
             summary.test_sequences.append(seq)
         raw_dir = raw_root / wr.DATE / drive if raw_root is not None else None
+        scans = velodyne and (velodyne_drives == "all" or d in held_out)
         odo_dir = odo_root / "sequences" / seq if odo_root is not None else None
         for f in range(frames):
             prims = world.primitives(f)
@@ -240,7 +261,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
                     wr.atomic_write(odo_dir / f"image_{c}" / f"{f:06d}.png", png)
                 if c == 2 and d == 0 and preview and f in _preview_ids(frames):
                     preview_frames.append(view)
-            if raw_dir is not None and velodyne:
+            if raw_dir is not None and scans:
                 pts = R.render_velodyne(world, f, T_velo[f], prims=prims,
                                         azimuth_step_deg=velo_azimuth_step)
                 wr.atomic_write(raw_dir / "velodyne_points" / "data" / f"{f:010d}.bin",
@@ -259,7 +280,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
                               wr.timestamps_text(frames))
                 rel = np.linalg.inv(T_cam[c][0]) @ T_cam[c]
                 wr.write_text(raw_dir / "egodepth_gt" / f"poses_0{c}.txt", wr.poses_text(rel))
-            if velodyne:
+            if scans:
                 vdir = raw_dir / "velodyne_points"
                 wr.write_text(vdir / "timestamps.txt", wr.timestamps_text(frames))
                 wr.write_text(vdir / "timestamps_start.txt", wr.timestamps_text(frames, -0.05))
@@ -341,6 +362,10 @@ def _write_gt(gt: Path, name: str, suffix: str, view, mask, depth_png: bool) -> 
         mask, pace = mask
         wr.atomic_write(gt / f"pace{suffix}" / f"{name}.png", pace)
     wr.atomic_write(gt / f"motion{suffix}" / f"{name}.png", mask)
+
+
+def _rel(path: Path | None, out: Path) -> str | None:
+    return None if path is None else (str(path.relative_to(out)) if path != out else ".")
 
 
 def _clear_own(out: Path) -> None:
