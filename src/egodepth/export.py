@@ -32,6 +32,9 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+import shutil
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -182,7 +185,6 @@ def export_onnx(
     RuntimeError if any output differs from PyTorch's by more than atol (the files are
     kept for inspection).
     """
-    from egodepth import __version__
     from egodepth.inference import load_networks
 
     if exporter not in EXPORTERS:
@@ -191,6 +193,11 @@ def export_onnx(
         lower = " (--exporter torchscript writes 7 or newer)" if exporter == "dynamo" else ""
         raise InputError(f"--opset {opset}: the {exporter} exporter writes opset "
                          f"{MIN_OPSET[exporter]} or newer{lower}")
+    import onnx
+
+    if opset > onnx.defs.onnx_opset_version():
+        raise InputError(f"--opset {opset}: the installed onnx {onnx.__version__} knows opsets "
+                         f"up to {onnx.defs.onnx_opset_version()}")
     disp_net, pose_net, cfg = load_networks(checkpoint, "cpu")
     h = cfg.data.height if height is None else height
     w = cfg.data.width if width is None else width
@@ -208,12 +215,36 @@ def export_onnx(
     sources = torch.rand(2, num_sources, 3, h, w, generator=gen)
 
     with torch.inference_mode():
-        disp_ref = [t.numpy() for t in disp_module(image)]
-        pose_ref = [t.numpy() for t in pose_module(target, sources)]
-    disp_outputs = ["disp"] + [f"alpha_{k}" for k in range(len(disp_ref) - 1)]
+        n_alphas = len(disp_module(image)) - 1  # the attention variants' gate maps
+    disp_outputs = ["disp"] + [f"alpha_{k}" for k in range(n_alphas)]
     pose_outputs = ["pose_vec", "T_src_from_tgt"]
 
-    disp_path, pose_path = out / "disp_net.onnx", out / "pose_net.onnx"
+    # written beside --onnx first and moved in once the opset is right: a refused export
+    # never replaces an earlier one
+    stage = Path(tempfile.mkdtemp(prefix=".export-", dir=out))
+    try:
+        disp_path, pose_path = _write_both(stage, disp_module, pose_module, image, target,
+                                           sources, disp_outputs, pose_outputs, cfg, h, w,
+                                           opset, exporter)
+        for path in (disp_path, pose_path):
+            os.replace(path, out / path.name)
+        disp_path, pose_path = out / disp_path.name, out / pose_path.name
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+    result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
+    return _checked(result, check, atol, disp_module, pose_module, disp_outputs, pose_outputs,
+                    h, w, num_sources, gen, out)
+
+
+def _write_both(stage: Path, disp_module, pose_module, image, target, sources,
+                disp_outputs, pose_outputs, cfg, h: int, w: int, opset: int,
+                exporter: str) -> tuple[Path, Path]:
+    """Both networks as ONNX files in `stage`, with their metadata; InputError if the
+    exporter wrote another opset than asked."""
+    from egodepth import __version__
+
+    disp_path, pose_path = stage / "disp_net.onnx", stage / "pose_net.onnx"
     _export(disp_module, (image,), disp_path, input_names=["image"],
             output_names=disp_outputs, opset=opset, exporter=exporter)
     _export(pose_module, (target, sources), pose_path, input_names=["target", "sources"],
@@ -231,9 +262,15 @@ def export_onnx(
     written = {_add_metadata(disp_path, disp_meta), _add_metadata(pose_path, pose_meta)}
     if written != {opset}:  # the exporter fell back to another opset without an error
         raise InputError(f"--opset {opset}: the {exporter} exporter wrote opset "
-                         f"{', '.join(map(str, sorted(written)))} instead ({out})")
+                         f"{', '.join(map(str, sorted(written)))} instead")
+    return disp_path, pose_path
 
-    result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
+
+def _checked(result: ExportResult, check: bool, atol: float, disp_module, pose_module,
+             disp_outputs, pose_outputs, h: int, w: int, num_sources: int, gen,
+             out: Path) -> ExportResult:
+    """`result` after the parity check (see export_onnx), or RuntimeError."""
+    disp_path, pose_path = result.disp_net, result.pose_net
     if check:
         # batches 1 to 3, not only the example's 2: a size taken from a traced shape fixes
         # the exported batch (the mirrored PoseNet's once did) and only another size shows it

@@ -428,6 +428,8 @@ CASES: list[Case] = [
                 "--device cuda: CUDA is not available")),
     Case("infer --device mps", option(["infer", "--checkpoint", "CKPT", "OUT", "--out", "OUT",
                                        "--device", "mps"], "--device mps: expected auto")),
+    Case("export --opset past onnx's keeps an earlier export",
+         export_over_an_earlier_export("--opset", "99")),
     Case("export --atol nan keeps an earlier export",
          export_over_an_earlier_export("--atol", "nan")),
     Case("eval-depth --out is a file", depth_out_is_a_file),
