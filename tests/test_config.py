@@ -93,6 +93,7 @@ def test_round_trip_through_dict_and_yaml(tmp_path):
         "train.log_every=0",
         "train.minutes=-1",
         "train.seed=-1",
+        "loss.automask=true",  # needs loss.min_reprojection
         "loss.mirror_consistency=0.3",  # needs model.pose_mirrored
     ],
 )

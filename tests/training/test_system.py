@@ -312,6 +312,13 @@ def test_min_reprojection_trains_the_pose_of_every_source():
     assert (pose_vec.grad.abs().sum(1) > 0).all(), pose_vec.grad
 
 
+def test_automask_needs_min_reprojection():
+    cfg = Config(variant="baseline")
+    cfg.loss.automask = True
+    with pytest.raises(ValueError, match="min_reprojection"):
+        DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)
+
+
 def test_normalized_depth_reconstructs_with_translations_in_mean_depth_units():
     """loss.normalize_depth: any depth scale warps as depth / mean, so the true pose with its
     translation divided by the mean depth reconstructs the target, whatever the disparity."""
@@ -450,20 +457,3 @@ class SeenBy(nn.Module):
         self.seen.append(images)
         return self.net(*images, **kwargs)
 
-
-
-def test_automask_without_the_minimum_drops_what_an_unwarped_source_explains():
-    """loss.automask on the paper's sum: a source identical to the target (everything moving
-    with the camera) has no parallax, and its term goes; the other source's stays."""
-    batch = plane_scene()
-    still = Batch(tgt=batch.tgt, srcs=torch.stack([batch.srcs[:, 0], batch.tgt], 1), K=batch.K)
-    cfg = Config(variant="baseline")
-    plain = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg)
-    cfg_masked = Config(variant="baseline")
-    cfg_masked.loss.automask = True
-    masked = DepthPoseSystem(FixedDisp(PLANE_Z), FixedPose(TRUE_POSES), cfg_masked)
-    both, still_plain = plain(batch).terms["photometric"], plain(still).terms["photometric"]
-    still_masked = masked(still).terms["photometric"]
-    assert still_plain > 5 * both  # the unmoved source cannot be explained by the motion
-    assert still_masked < 1.1 * both / 2 + 1e-6  # its term is gone, source 0's is kept
-    assert masked(batch).terms["photometric"] <= both + 1e-7  # moving sources: kept

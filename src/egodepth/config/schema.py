@@ -124,8 +124,7 @@ class LossConfig:
     # minimum over all four leaves t±2's poses untrained, docs/learning.md section 42)
     min_reprojection: bool = False
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
-    # a static camera, objects moving with it, which the warp explains as infinitely far);
-    # with min_reprojection over the minimum, as monodepth2, else per source from the sum
+    # a static camera, objects moving with it); needs min_reprojection
     automask: bool = False
 
 
@@ -304,6 +303,8 @@ def _problem(cfg: Config) -> tuple[str, str] | None:
     for key, ok, expected in _CHECKS:
         if not ok(_get(cfg, key)):
             return key, expected
+    if cfg.loss.automask and not cfg.loss.min_reprojection:
+        return "loss.automask", "false without loss.min_reprojection=true"
     if cfg.loss.mirror_consistency > 0 and not cfg.model.pose_mirrored:
         return "loss.mirror_consistency", "0 without model.pose_mirrored=true"
     # Every loss scale halves the input (rounding up); a 1-pixel coarsest scale has no

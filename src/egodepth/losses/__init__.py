@@ -3,7 +3,6 @@
 from egodepth.losses.consistency import backward_forward_loss
 from egodepth.losses.explainability import mask_regularizer
 from egodepth.losses.photometric import (
-    automask_per_source,
     distance_pairs,
     min_reprojection,
     photometric_error,
@@ -17,7 +16,6 @@ from egodepth.losses.smoothness import (
 )
 
 __all__ = [
-    "automask_per_source",
     "backward_forward_loss",
     "distance_pairs",
     "edge_aware_smoothness",

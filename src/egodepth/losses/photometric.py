@@ -108,17 +108,6 @@ def min_reprojection(
     return torch.where(keep > 0, best, torch.zeros_like(best)), keep, index
 
 
-def automask_per_source(valid: Tensor, error: Tensor, identity_error: Tensor) -> Tensor:
-    """monodepth2's auto-mask for the paper's sum over sources: valid [B,S,1,H,W] less, per
-    source, the pixels its unwarped frame already matches at least as well as the warp
-    (error, identity_error [B,S,1,H,W]): no parallax to learn from there, as on a car that
-    moves with the camera, which the warp otherwise explains as infinitely far."""
-    if error.shape != valid.shape or identity_error.shape != valid.shape:
-        raise ValueError(f"error, identity_error: expected {list(valid.shape)}, got "
-                         f"{list(error.shape)}, {list(identity_error.shape)}")
-    return valid * (error < identity_error).to(valid)
-
-
 def photometric_loss(tgt: Tensor, warped: Tensor, valid: Tensor, mask: Tensor | None = None,
                      *, ssim_weight: float = 0.0) -> Tensor:
     """Paper eq. (exp). tgt: [B,3,H,W], warped: [B,S,3,H,W], valid: [B,S,1,H,W],

@@ -10,8 +10,7 @@ SfMLearner does:
   With loss.min_reprojection (off by default; monodepth2, not the paper) the sum over sources
   becomes the sum over time distances of the per-pixel minimum over the two sources at that
   distance (t-1 / t+1, t-2 / t+2), and loss.automask also drops pixels that an unwarped
-  source matches at least as well (`losses.min_reprojection`); without the minimum,
-  loss.automask drops them per source from the sum (`losses.automask_per_source`).
+  source matches at least as well (`losses.min_reprojection`).
 - mask: ExpNet's E_k per source (baseline, bf) or the attention alpha of scale k
   (attention, bf_attention; `DispOutput.alpha_at_disp_scales`), one map of the target used for
   every source (paper III-C).
@@ -45,7 +44,6 @@ from egodepth.data.batch import Batch
 from egodepth.evaluation.derotate import derotated_poses
 from egodepth.geometry import inverse_warp, scale_intrinsics
 from egodepth.losses import (
-    automask_per_source,
     backward_forward_loss,
     distance_pairs,
     edge_aware_smoothness,
@@ -110,6 +108,8 @@ class DepthPoseSystem(nn.Module):
             )
         if not 1 <= cfg.loss.num_scales <= 4:
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
+        if cfg.loss.automask and not cfg.loss.min_reprojection:
+            raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -281,12 +281,7 @@ class DepthPoseSystem(nn.Module):
                     photo = photo + self._min_reprojection_loss(
                         error[j], valid[j], m, tgt_p[j], srcs_k[j])
                 else:
-                    keep = valid[j]
-                    if lw.automask:  # per source: the sum keeps every source's term
-                        identity = photometric_error(tgt_p[j], srcs_k[j],
-                                                     ssim_weight=lw.ssim_weight)
-                        keep = automask_per_source(keep, error[j], identity)
-                    photo = photo + reduce_photometric(error[j], keep, m,
+                    photo = photo + reduce_photometric(error[j], valid[j], m,
                                                        over_valid=lw.photometric_over_valid)
             if k == 0:
                 finest = (warped, error * valid, valid, mask)
