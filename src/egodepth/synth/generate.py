@@ -389,8 +389,8 @@ def _clear_own(out: Path) -> None:
         path = (out / rel).resolve()
         return path if path == root or root in path.parents else None
 
-    def remove(path: Path | None) -> None:
-        if path is None or not (path == root or root in path.parents):
+    def remove(path: Path | None) -> None:  # paths under own()'s, or None
+        if path is None:
             return
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)
@@ -411,8 +411,6 @@ def _clear_own(out: Path) -> None:
     for key in ("test_files", "test_scenes", "static_frames", "test_sequence_list", "preview"):
         remove(own(s.get(key)))
     summary.unlink()
-    for folder in (odo / "sequences" if odo else None, odo / "poses" if odo else None, raw,
-                   odo):
-        if folder is not None and folder != root and folder.is_dir() and not any(
-                folder.iterdir()):
-            folder.rmdir()
+    for folder in ([odo / "sequences", odo / "poses"] if odo else []) + [raw, odo]:
+        if folder not in (None, root) and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()  # the folders it leaves empty
