@@ -144,3 +144,14 @@ def kitti_rig(size: tuple[int, int]) -> Rig:
         T_cam0_from_velo=_rt(VELO_TO_CAM["R"], VELO_TO_CAM["T"]),
         T_velo_from_imu=_rt(IMU_TO_VELO["R"], IMU_TO_VELO["T"]),
     )
+
+
+def camera_height(cam: int = 2) -> float:
+    """Metres from rectified camera `cam` to the world's road (the plane z = 0) with the
+    vehicle level: the IMU at trajectory.IMU_HEIGHT plus the rig's offset (1.659 m for
+    camera 2; KITTI's setup page gives 1.65 m). Pitch and roll (at most 3 degrees) move it by
+    up to a few centimetres a frame."""
+    from egodepth.synth.trajectory import IMU_HEIGHT
+
+    T_imu_from_cam = np.linalg.inv(kitti_rig(KITTI_SIZE).T_cam_from_imu(cam))
+    return float(IMU_HEIGHT + T_imu_from_cam[2, 3])
