@@ -93,28 +93,42 @@ def test_infer_writes_depth_readable_back(ckpt, frames, inferred):
     images = torch.stack([load_image(p, NET_H, NET_W)[0] for p in paths])
     expected = predict_depth(disp_net, images)[:, 0].numpy()
     assert inferred.names == [f"frame_{i}" for i in range(5)]
+    meta = json.loads((inferred.out_dir / "frames.json").read_text())
+    # no scale given: the folders and frames.json say the depth is not in metres
+    assert inferred.depth_unit == "scale-free" and meta["depth"]["unit"].startswith("scale-free")
+    factor = meta["depth"]["png16"]["factor"]
+    assert meta["depth"]["png16"]["folder"] == "depth_png16_scale_free" and factor == 512
+    assert not (inferred.out_dir / "depth_png16").exists()
     for i, name in enumerate(inferred.names):
-        npy = np.load(inferred.out_dir / "depth_npy" / f"{name}.npy")
+        npy = np.load(inferred.out_dir / "depth_npy_scale_free" / f"{name}.npy")
         assert npy.dtype == np.float32 and npy.shape == (NET_H, NET_W)
         np.testing.assert_allclose(npy, expected[i], rtol=1e-5, atol=1e-6)
-        png = read_png16(inferred.out_dir / "depth_png16" / f"{name}.png")
-        assert np.abs(png - npy).max() <= 1.0 / PNG16_SCALE
+        png = read_png16(inferred.out_dir / "depth_png16_scale_free" / f"{name}.png", factor)
+        assert np.abs(png - npy).max() <= 1.0 / factor
         with Image.open(inferred.out_dir / "depth_color" / f"{name}.png") as img:
             assert img.mode == "RGB" and img.size == (NET_W, NET_H)
-    meta = json.loads((inferred.out_dir / "frames.json").read_text())
     assert [f["size"] for f in meta["frames"]] == [[IMG_W, IMG_H]] * 5
+    assert meta["timestamps"].startswith("frame index")
 
 
 def test_infer_writes_attention_maps(ckpt, frames, inferred):
     disp_net, _, _ = load_models(ckpt, "cpu")
     image = load_image(frames / "frame_3.png", NET_H, NET_W)[0][None]
     _, alphas = predict(disp_net, image)
-    assert len(inferred.attention) == 5 and len(inferred.attention[3]) == len(alphas) == 6
-    for path, alpha in zip(inferred.attention[3], alphas, strict=True):
+    # six gates at 1/2 .. 1/64 of 32x64: those of 8 px a side or more, at the depth's size
+    wide = [k for k, a in enumerate(alphas) if min(a.shape[-2:]) >= 8]
+    assert wide == inferred.attention_gates == [0, 1]
+    assert len(inferred.attention) == 5 and len(inferred.attention[3]) == len(wide)
+    for path, k in zip(inferred.attention[3], wide, strict=True):
+        assert path.name == f"frame_3_a{k}.png"
         with Image.open(path) as img:
-            gray = np.asarray(img).astype(np.float64) / 255.0
-        assert gray.shape == tuple(alpha.shape[-2:])
-        assert np.abs(gray - alpha[0, 0].numpy()).max() <= 0.5 / 255 + 1e-6
+            gray = np.asarray(img).astype(np.float64) / 255.0  # white = high alpha
+        up = torch.nn.functional.interpolate(alphas[k], size=(NET_H, NET_W), mode="bilinear",
+                                             align_corners=False)[0, 0].numpy()
+        assert gray.shape == (NET_H, NET_W)
+        assert np.abs(gray - up).max() <= 0.5 / 255 + 1e-6
+    meta = json.loads((inferred.out_dir / "frames.json").read_text())
+    assert meta["attention"]["gates"]["1"]["native_size"] == [16, 8]
 
 
 def test_trajectory_files_parse_back_with_evo(inferred):
@@ -136,17 +150,20 @@ def test_batch_size_does_not_change_results(ckpt, frames, inferred, tmp_path):
                 save_color=False, save_attention=False, device="cpu")
     np.testing.assert_allclose(res.poses, inferred.poses, atol=1e-6)
     for name, path in zip(res.names, res.depth_npy, strict=True):
-        np.testing.assert_allclose(np.load(path),
-                                   np.load(inferred.out_dir / "depth_npy" / f"{name}.npy"),
-                                   rtol=1e-5)
+        np.testing.assert_allclose(
+            np.load(path), np.load(inferred.out_dir / "depth_npy_scale_free" / f"{name}.npy"),
+            rtol=1e-5)
 
 
 def test_full_resolution_depth_matches_input_size(ckpt, frames, tmp_path):
     res = infer(ckpt, [frames / "frame_0.png", frames / "frame_1.png"], tmp_path,
                 full_resolution=True, depth_scale=2.0, save_png16=False, progress=False)
     npy = np.load(res.depth_npy[0])
-    assert npy.shape == (IMG_H, IMG_W)
+    assert npy.shape == (IMG_H, IMG_W) and res.depth_npy[0].parent.name == "depth_npy"
     assert res.trajectory_kitti is None  # a list of images is not a sequence by default
+    for path in res.attention[0]:  # every map at the input's size
+        with Image.open(path) as img:
+            assert img.size == (IMG_W, IMG_H)
     net = np.load(infer(ckpt, [frames / "frame_0.png"], tmp_path / "net", save_png16=False,
                         progress=False).depth_npy[0])
     assert npy.mean() == pytest.approx(2.0 * net.mean(), rel=0.05)  # --scale applies
@@ -292,8 +309,8 @@ def test_cli_infer_and_one_line_errors(ckpt, frames, tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(["infer", "--checkpoint", str(ckpt), str(frames), "--out", str(out),
                  "--no-npy", "--no-progress", "--batch-size", "4"]) == 0
-    assert len(list((out / "depth_png16").glob("*.png"))) == 5
-    assert not (out / "depth_npy").exists()
+    assert len(list((out / "depth_png16_scale_free").glob("*.png"))) == 5
+    assert not (out / "depth_npy_scale_free").exists()
     assert (out / "trajectory_kitti.txt").is_file()
     capsys.readouterr()
     assert main(["infer", "--checkpoint", str(tmp_path / "missing.pt"), str(frames),
@@ -322,11 +339,15 @@ def test_predict_snippet_poses_in_passes_is_the_derotated_reading(ckpt):
 
 def test_infer_reads_in_the_checkpoints_passes_only_with_intrinsics(frames, tmp_path, capsys):
     path = make_checkpoint(tmp_path / "model.pt", pose_passes=2)
-    once = infer(path, frames, tmp_path / "once", save_color=False, progress=False)
-    camera = ["--intrinsics", "51", "77", "43.5", "19.5"]
-    assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "two"),
-                 "--no-progress", *camera]) == 0
-    assert "checkpoint's" not in capsys.readouterr().out
+    warned = []
+    once = infer(path, frames, tmp_path / "once", save_color=False, progress=False,
+                 warn=warned.append)
+    assert len(warned) == 1 and "2 passes" in warned[0] and "3.43 deg" in warned[0]
+    camera = ["--intrinsics", "51,77,43.5,19.5"]  # before the folder: it is given back
+    assert main(["infer", "--checkpoint", str(path), *camera, str(frames), "--out",
+                 str(tmp_path / "two"), "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "checkpoint's" not in captured.out and "warning" not in captured.err
     two = json.loads((tmp_path / "two" / "frames.json").read_text())
     assert (once.pose_passes, once.model_pose_passes, two["pose_passes"]) == (1, 2, 2)
     assert json.loads((tmp_path / "once" / "frames.json").read_text())["pose_passes"] == 1
@@ -334,10 +355,19 @@ def test_infer_reads_in_the_checkpoints_passes_only_with_intrinsics(frames, tmp_
                            np.loadtxt(once.trajectory_kitti))
     assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "o2"),
                  "--no-progress"]) == 0
-    assert "give --intrinsics" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "give --intrinsics" in captured.out
+    assert "warning: no camera" in captured.err and "2.46 deg" in captured.err
+    # the old form still reads, with a warning, and gives the same trajectory
+    assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "old"),
+                 "--no-progress", "--intrinsics", "51", "77", "43.5", "19.5"]) == 0
+    assert "deprecated; write --intrinsics 51,77,43.5,19.5" in capsys.readouterr().err
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "old" / "trajectory_kitti.txt"),
+                               np.loadtxt(tmp_path / "two" / "trajectory_kitti.txt"))
     assert main(["infer", "--checkpoint", str(path), str(frames), "--out", str(tmp_path / "x"),
-                 "--intrinsics", "0", "77", "43.5", "19.5"]) == 2
-    assert "--intrinsics 0 77 43.5 19.5: expected" in capsys.readouterr().err
+                 "--intrinsics", "0,77,43.5,19.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--intrinsics '0,77,43.5,19.5'" in err[0] and "fx=0" in err[0]
 
 
 def test_a_16_bit_frame_reads_by_its_bit_depth(tmp_path):
@@ -360,8 +390,111 @@ def test_infer_into_a_reused_out_leaves_no_frame_of_the_previous_input(ckpt, tmp
     infer(ckpt, many, out, progress=False, device="cpu")
     (out / "mine.txt").write_text("mine\n")
     infer(ckpt, few, out, progress=False, device="cpu")
-    names = sorted(p.stem for p in (out / "depth_npy").iterdir())
+    names = sorted(p.stem for p in (out / "depth_npy_scale_free").iterdir())
     assert names == [f"other_frame_{i}" for i in range(3)]
     assert (out / "mine.txt").exists()
     record = json.loads((out / OUTPUTS_RECORD).read_text())
     assert record["command"] == "infer" and "frames.json" in record["files"]
+
+
+def test_intrinsics_are_scaled_to_the_network_input():
+    """A point seen at pixel (u, v) of the input is seen at (u + .5) s - .5 of the network's
+    image (pixel centres at integers): K is scaled per axis, its principal point too."""
+    from egodepth.inference import camera_matrix, network_camera
+
+    K_in = camera_matrix([721.5377, 721.5377, 609.5593, 172.854])  # KITTI P_rect_02
+    K = network_camera(K_in, (1242, 375), 416, 128).double().numpy()
+    sx, sy = 416 / 1242, 128 / 375
+    X = np.array([[2.0, 1.5, 10.0], [-4.0, 0.3, 25.0]]).T
+    u_in, u_net = K_in @ X, K @ X
+    u_in, u_net = u_in[:2] / u_in[2], u_net[:2] / u_net[2]
+    np.testing.assert_allclose(u_net[0], (u_in[0] + 0.5) * sx - 0.5, atol=1e-4)
+    np.testing.assert_allclose(u_net[1], (u_in[1] + 0.5) * sy - 0.5, atol=1e-4)
+    np.testing.assert_allclose(K[[0, 1], [0, 1]], [721.5377 * sx, 721.5377 * sy], rtol=1e-6)
+
+
+def test_calib_reads_kitti_calib_and_a_prepared_cam_txt(ckpt, frames, tmp_path):
+    calib = tmp_path / "calib_cam_to_cam.txt"
+    calib.write_text("calib_time: 09-Jan-2012 13:57:47\nP_rect_02: 51 0 43.5 44.8 0 77 19.5 "
+                     "0.2 0 0 1 0.003\n")
+    cam = tmp_path / "cam.txt"
+    cam.write_text("51 0 43.5\n0 77 19.5\n0 0 1\n")
+    for name, source in (("kitti", ["--calib", str(calib)]), ("cam", ["--calib", str(cam)]),
+                         ("spec", ["--intrinsics", "51,77,43.5,19.5"])):
+        assert main(["infer", "--checkpoint", str(ckpt), str(frames), "--out",
+                     str(tmp_path / name), "--no-progress", "--no-color", *source]) == 0
+        meta = json.loads((tmp_path / name / "frames.json").read_text())
+        np.testing.assert_allclose(meta["intrinsics"], [[51, 0, 43.5], [0, 77, 19.5], [0, 0, 1]])
+
+
+def test_folder_times_become_the_tum_timestamps(ckpt, tmp_path):
+    # KITTI odometry: sequences/NN/times.txt beside image_2/
+    seq = tmp_path / "sequences" / "09"
+    write_frames(seq / "image_2", n=4)
+    (seq / "times.txt").write_text("".join(f"{0.1036 * i:e}\n" for i in range(4)))
+    res = infer(ckpt, seq / "image_2", tmp_path / "odo", progress=False, save_color=False)
+    np.testing.assert_allclose(res.timestamps, 0.1036 * np.arange(4))
+    meta = json.loads((tmp_path / "odo" / "frames.json").read_text())
+    assert meta["timestamps"] == f"seconds from {seq / 'times.txt'}"
+    # KITTI raw: image_02/timestamps.txt beside data/
+    cam = tmp_path / "drive" / "image_02"
+    write_frames(cam / "data", n=4)
+    (cam / "timestamps.txt").write_text("".join(
+        f"2011-09-26 13:02:25.{100000000 * i + 64389445:09d}\n" for i in range(4)))
+    res = infer(ckpt, cam / "data", tmp_path / "raw", progress=False, save_color=False)
+    np.testing.assert_allclose(np.diff(res.timestamps), 0.1, atol=1e-6)
+    # a times file of another length is not these frames': indices, and a warning
+    (cam / "timestamps.txt").write_text("2011-09-26 13:02:25.964389445\n")
+    warned = []
+    res = infer(ckpt, cam / "data", tmp_path / "raw2", progress=False, save_color=False,
+                warn=warned.append)
+    np.testing.assert_allclose(res.timestamps, np.arange(4.0))
+    assert len(warned) == 1 and "1 finite times for 4 frames" in warned[0]
+
+
+def test_mixed_frame_sizes_are_refused_before_anything_is_written(ckpt, tmp_path):
+    folder = tmp_path / "frames"
+    write_frames(folder, n=4)
+    Image.new("RGB", (IMG_W + 10, IMG_H)).save(folder / "frame_2.png")
+    with pytest.raises(InputError, match=rf"frame_2.png: {IMG_W + 10}x{IMG_H} among "
+                       rf"{IMG_W}x{IMG_H} frames"):
+        infer(ckpt, folder, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    files = sorted(folder.iterdir())  # separate images of two sizes: depth only, fine
+    assert len(infer(ckpt, files, tmp_path / "ok", progress=False).names) == 4
+    with pytest.raises(InputError, match="a trajectory needs frames of one size"):
+        infer(ckpt, files, tmp_path / "traj", trajectory=True, progress=False)
+
+
+def test_camera_height_makes_depth_and_trajectory_metric(ckpt, frames, tmp_path, monkeypatch):
+    """A network that sees a flat road 1.5 m below at 0.3 of the true scale: --camera-height
+    1.5 gives the road back in metres, and the trajectory by the same factor."""
+    import egodepth.inference as inference_module
+    from egodepth.inference import network_camera
+
+    K_in = np.array([[60.0, 0, IMG_W / 2 - 0.5], [0, 60.0, IMG_H / 2 - 0.5], [0, 0, 1]])
+    K = network_camera(K_in, (IMG_W, IMG_H), NET_W, NET_H).double().numpy()
+    v, u = np.mgrid[0:NET_H, 0:NET_W].astype(np.float64)
+    down = (np.linalg.inv(K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))[1]
+    road = np.where(down > 1e-3, 1.5 / np.maximum(down, 1e-3), 40.0).reshape(NET_H, NET_W)
+    road = np.minimum(road, 40.0)
+    real = inference_module.predict
+
+    def network_on_a_road(disp_net, images):
+        _, attention = real(disp_net, images)
+        depth = torch.from_numpy(0.3 * road).float().expand(len(images), 1, NET_H, NET_W)
+        return depth, attention
+
+    monkeypatch.setattr(inference_module, "predict", network_on_a_road)
+    free = infer(ckpt, frames, tmp_path / "free", progress=False, save_color=False)
+    res = infer(ckpt, frames, tmp_path / "metric", progress=False, save_color=False,
+                intrinsics=K_in, camera_height=1.5)
+    assert res.depth_unit == "metre" and res.depth_scale == pytest.approx(1 / 0.3, rel=0.01)
+    np.testing.assert_allclose(np.load(res.depth_npy[0]), road, rtol=0.011)
+    np.testing.assert_allclose(res.poses[:, :3, 3], free.poses[:, :3, 3] * res.depth_scale,
+                               rtol=1e-4, atol=1e-6)
+    meta = json.loads((tmp_path / "metric" / "frames.json").read_text())
+    assert meta["depth"]["unit"] == "metre" and meta["depth"]["png16"]["factor"] == PNG16_SCALE
+    assert "--camera-height 1.5 m" in meta["depth"]["scale_from"]
+    with pytest.raises(ValueError, match="camera_height: needs intrinsics"):
+        infer(ckpt, frames, tmp_path / "x", progress=False, camera_height=1.5)

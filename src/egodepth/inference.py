@@ -4,30 +4,39 @@
 every frame NAME (the image's file stem; `000000`, `000001`, ... for video frames):
 
     DIR/
-      depth_png16/NAME.png   depth as 16-bit PNG, KITTI's convention: uint16 value =
-                             depth in metres * 256 (so 1/256 m steps, at most 255.996 m),
-                             0 = no depth (never written for a valid prediction)
-      depth_npy/NAME.npy     depth, float32 [H,W], the exact network output
+      depth_npy_scale_free/NAME.npy    depth, float32 [H,W], in network units (scale-free)
+      depth_png16_scale_free/NAME.png  the same as 16-bit PNG: uint16 = round(depth * f),
+                                       f in frames.json (a power of two, 512 for the
+                                       presets' DispNet), 0 = no depth
+        or, where a metric scale is known (--camera-height, --scale):
+      depth_npy/NAME.npy               depth in metres
+      depth_png16/NAME.png             KITTI's convention: uint16 = metres * 256
       depth_color/NAME.png   disparity (1 / depth) through the magma colormap, 8-bit RGB
       attention/NAME_aK.png  attention models only: alpha of gate K (0 = finest), 8-bit
-                             gray (value = alpha * 255) at the gate's own resolution
+                             gray, value = alpha * 255 (white = high alpha, as in the eval
+                             figures); gates under 8 px on a side are not written
       trajectory_kitti.txt   sequences only: T_world_from_cam per frame, 12 floats a row
       trajectory_tum.txt     sequences only: "timestamp tx ty tz qx qy qz qw" per frame
-      frames.json            per frame: name, source file, input size, timestamp
+      frames.json            the depth's unit, scale and PNG factor, the attention gates,
+                             the camera, what the timestamps are; per frame: name, source
+                             file, input size, timestamp
 
-Depth maps are at the network resolution (the checkpoint's `data.height` x `data.width`,
-the size the network was trained at and the size its predictions are best at), unless
-`full_resolution=True` (`--full-res`), which resizes depth bilinearly back to each input
-image's size. Both the depth and the trajectory of a monocular network are only known up
-to one unknown scale factor per model (paper Section III): the metres in these files are
-the network's units times `depth_scale` (`--scale`), which you set from a known
-measurement (e.g. camera height or median ground-truth depth) to get real metres.
+Every map is at one size: the network resolution (the checkpoint's `data.height` x
+`data.width`, the size its predictions are best at), or with `full_resolution=True`
+(`--full-res`) each input image's size, depth and attention both resized bilinearly.
+Both the depth and the trajectory of a monocular network are known up to one scale factor
+per model (paper Section III). `camera_height` (`--camera-height`, metres) recovers it:
+the road plane is fitted in the lower image band of every frame's depth, through the
+camera (`intrinsics`), and scale = camera height / the plane's distance, the median over
+the frames (`evaluation.scale`); `depth_scale` (`--scale`) gives it by hand.
 
 A folder (frames sorted by name, numbers compared as numbers) or a video is a sequence:
 PoseNet runs on every snippet of `cfg.data.snippet_length` consecutive frames and the
 relative poses between neighbours are chained into T_world_from_cam, with the first frame
-at the origin. TUM timestamps are the frame index, or seconds for a video whose frame
-rate is known.
+at the origin. TUM timestamps are a folder's own times where KITTI keeps them (times.txt or
+timestamps.txt in the folder or beside it), a video's frame times, else frame indices;
+frames.json says which. A sequence's frames, and frames seen through one camera
+(`intrinsics`), must have one size.
 
 Video: animated GIFs are read with Pillow; other formats (mp4, avi, ...) need the optional
 `imageio[ffmpeg]` dependency (`pip install "egodepth[video]"`).
@@ -67,10 +76,12 @@ __all__ = [
     "Frame",
     "FrameSource",
     "InferResult",
+    "camera_matrix",
     "chain_snippet_poses",
     "infer",
     "load_image",
     "load_networks",
+    "network_camera",
     "open_inputs",
     "predict",
     "predict_depth",
@@ -97,6 +108,10 @@ class InferResult:
     timestamps: np.ndarray | None = None  # [N] float64
     pose_passes: int = 1  # PoseNet's readings a snippet (the checkpoint's with intrinsics)
     model_pose_passes: int = 1  # the checkpoint's model.pose_passes
+    depth_scale: float = 1.0  # metres per network unit where depth_unit is "metre"
+    depth_unit: str = "scale-free"  # or "metre" (--scale or --camera-height)
+    attention_gates: list[int] = field(default_factory=list)  # the gates written, finest 0
+    warnings: list[str] = field(default_factory=list)
 
 
 def resolve_device(device: str | torch.device | None) -> torch.device:
@@ -240,16 +255,6 @@ def predict_snippet_poses(
     return pose_vec_to_mat(vec, rotation)
 
 
-def _network_camera(intrinsics: Sequence[float], size: tuple[int, int], width: int,
-                    height: int) -> Tensor:
-    """K [3,3] at the network's width x height from fx, fy, cx, cy at an input of `size`."""
-    from egodepth.geometry import scale_intrinsics
-
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    K = torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    return scale_intrinsics(K, width / size[0], height / size[1])
-
-
 def chain_snippet_poses(rel: Tensor | np.ndarray, num_frames: int) -> np.ndarray:
     """Chain per-snippet relative poses into T_world_from_cam [N,4,4] (float64), frame 0 = I.
 
@@ -288,6 +293,38 @@ def _se3_inv(T: np.ndarray) -> np.ndarray:
     return inv
 
 
+def camera_matrix(intrinsics: Sequence[float] | np.ndarray) -> np.ndarray:
+    """[3,3] K from (fx, fy, cx, cy) or a [3,3] matrix; ValueError if neither."""
+    K = np.asarray(intrinsics, dtype=np.float64)
+    if K.shape == (4,):
+        fx, fy, cx, cy = K
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    if K.shape != (3, 3) or not np.isfinite(K).all() or min(K[0, 0], K[1, 1]) <= 0:
+        raise ValueError(f"intrinsics: expected fx, fy, cx, cy or a [3,3] K with fx, fy > 0, "
+                         f"got {np.asarray(intrinsics).tolist()}")
+    return K
+
+
+def network_camera(K: np.ndarray, size: tuple[int, int], width: int, height: int) -> Tensor:
+    """K [3,3] at the network's width x height from K [3,3] of an input of size (w, h)
+    (pixel centres at integers: c' = (c + 0.5) s - 0.5, `geometry.scale_intrinsics`)."""
+    from egodepth.geometry import scale_intrinsics
+
+    return scale_intrinsics(torch.as_tensor(K, dtype=torch.float32), width / size[0],
+                            height / size[1])
+
+
+# what a missing camera costs (issue #50, item 4: measured on ten held-out KITTI frames)
+SINGLE_PASS_COST = ("the yaw over 9 steps of ten held-out KITTI frames was 2.46 deg read "
+                    "once, 3.43 deg in 2 passes, 3.50 deg true")
+
+
+def _stderr_warning(message: str) -> None:
+    import sys
+
+    print(f"egodepth infer: warning: {message}", file=sys.stderr)
+
+
 def infer(
     checkpoint: str | Path,
     inputs: str | Path | Sequence[str | Path],
@@ -300,47 +337,117 @@ def infer(
     save_attention: bool = True,
     trajectory: bool | None = None,
     full_resolution: bool = False,
-    depth_scale: float = 1.0,
-    intrinsics: Sequence[float] | None = None,
+    depth_scale: float | None = None,
+    intrinsics: Sequence[float] | np.ndarray | None = None,
+    camera_height: float | None = None,
     device: str | torch.device | None = "auto",
     progress: bool = True,
+    warn=_stderr_warning,
 ) -> InferResult:
     """Depth (+ attention, + trajectory) for `inputs`, written under `out_dir`.
 
     See the module docstring for the files and their units. `trajectory=None` chains poses
     for sequences (a folder, a video) only; True forces it for a list of images (taken in
-    the given order), False turns it off. `depth_scale` multiplies depth and translations.
-    `intrinsics` (fx, fy, cx, cy in pixels of the input frames) lets PoseNet read in the
-    checkpoint's model.pose_passes, which turn the sources back with the camera; without
-    them it reads once, and frames.json says which.
+    the given order), False turns it off. `intrinsics` (fx, fy, cx, cy or a [3,3] K, in
+    pixels of the input frames) lets PoseNet read in the checkpoint's model.pose_passes,
+    which turn the sources back with the camera; without them it reads once and `warn`
+    says what that costs. Depth is metric where a scale is known: `depth_scale` (metres per
+    network unit, the user's) or `camera_height` (metres; needs `intrinsics`), which fits
+    the road plane in every frame (`evaluation.scale`) and takes the median of the frames'
+    scales, one factor for the run. Without either it is scale-free, and the folders say so.
+    `warn(message)` gets each warning (default: one line on stderr).
     """
     from tqdm import tqdm
 
+    from egodepth.evaluation.scale import camera_height_scale, sequence_scale
+    from egodepth.inference_outputs import (
+        MIN_ATTENTION_SIDE,
+        depth_folders,
+        scale_free_png16_factor,
+    )
     from egodepth.paths import output_dir, owned_outputs
     from egodepth.progress import cleared_on_error
     from egodepth.visualize import colorize, save_png
 
     if batch_size < 1:
         raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
-    if not depth_scale > 0:
+    if depth_scale is not None and not (np.isfinite(depth_scale) and depth_scale > 0):
         raise ValueError(f"depth_scale: expected > 0, got {depth_scale}")
+    if camera_height is not None:
+        if not (np.isfinite(camera_height) and camera_height > 0):
+            raise ValueError(f"camera_height: expected > 0 metres, got {camera_height}")
+        if depth_scale is not None:
+            raise ValueError("depth_scale, camera_height: give one scale, not both")
+        if intrinsics is None:
+            raise ValueError("camera_height: needs intrinsics (the road is fitted through K)")
+    K_in = camera_matrix(intrinsics) if intrinsics is not None else None
     dev = resolve_device(device)
     disp_net, pose_net, cfg = load_networks(checkpoint, dev)
     height, width, length = cfg.data.height, cfg.data.width, cfg.data.snippet_length
-    source = open_inputs(inputs, height=height, width=width)
+    why = ("a trajectory" if trajectory else
+           "one camera (--intrinsics / --calib)" if K_in is not None else None)
+
+    def open_source() -> FrameSource:
+        return open_inputs(inputs, height=height, width=width, one_size=why)
+
+    source = open_source()
     with_poses = source.is_sequence if trajectory is None else trajectory
     if trajectory and source.count is not None and source.count < length:
         raise InputError(
             f"{inputs}: a trajectory needs at least {length} frames "
             f"(data.snippet_length), got {source.count}"
         )
+    result = InferResult(out_dir=Path(out_dir), model_pose_passes=cfg.model.pose_passes)
+
+    def warning(message: str) -> None:
+        result.warnings.append(message)
+        if warn is not None:
+            warn(message)
+
+    for message in source.warnings:
+        warning(message)
+    if with_poses and K_in is None and cfg.model.pose_passes > 1:
+        warning(f"no camera (--intrinsics or --calib): PoseNet reads each snippet once, not "
+                f"in the checkpoint's {cfg.model.pose_passes} passes (model.pose_passes), "
+                f"which turn the sources back through K; {SINGLE_PASS_COST}")
+
+    scale_source = "--scale" if depth_scale is not None else None
+    if camera_height is not None:  # first pass: the road plane of every frame, no writes
+        ratios: list[float | None] = []
+        K_net = None
+        bar = tqdm(total=source.count, unit="frame", disable=not progress, desc="infer: scale")
+        with cleared_on_error(bar):
+            for chunk in _batched(source.frames, batch_size):
+                if K_net is None:
+                    K_net = network_camera(K_in, chunk[0].size, width, height).numpy()
+                depth = predict_depth(disp_net, torch.stack([f.image for f in chunk]).to(dev))
+                ratios += [camera_height_scale(d[0].cpu().numpy(), K_net, camera_height)
+                           for d in depth]
+                bar.update(len(chunk))
+        depth_scale, fitted = sequence_scale(ratios)
+        if depth_scale is None:
+            raise InputError(f"{inputs}: no road plane in the lower image band of any frame; "
+                             "--camera-height needs the road in view (or give --scale)")
+        if fitted < len(ratios) / 2:
+            warning(f"--camera-height: the road plane was found in {fitted} of {len(ratios)} "
+                    "frames only; the metric scale rests on those")
+        scale_source = (f"--camera-height {camera_height:g} m: the road plane fitted in the "
+                        f"lower band of {fitted} of {len(ratios)} frames, median scale")
+        source = open_source()
+    metric = depth_scale is not None
+    scale = float(depth_scale) if metric else 1.0
+    png_folder, npy_folder = depth_folders(metric)
+    # scale-free depth reaches 1 / beta (DispNet's smallest disparity) network units
+    png_factor = PNG16_SCALE if metric else scale_free_png16_factor(
+        1.0 / float(getattr(disp_net, "beta", 0.01)))
 
     out = output_dir(out_dir, "out_dir")
-    result = InferResult(out_dir=out, model_pose_passes=cfg.model.pose_passes)
+    result.out_dir = out
     records: list[dict] = []
     stamps: list[float] = []
     window: list[Tensor] = []  # frames not yet consumed by every snippet that needs them
     rel: list[Tensor] = []  # per snippet: T_src_from_tgt [L-1,4,4]
+    gates: dict = {}  # gate index -> native (w, h), of the gates written
 
     passes, K = 1, None
 
@@ -354,9 +461,10 @@ def infer(
     def save_frame(frame, d: np.ndarray, alphas: list[np.ndarray]) -> None:
         result.names.append(frame.name)
         if save_png16:
-            result.depth_png16.append(write_png16(out / "depth_png16" / f"{frame.name}.png", d))
+            result.depth_png16.append(
+                write_png16(out / png_folder / f"{frame.name}.png", d, png_factor))
         if save_npy:
-            path = out / "depth_npy" / f"{frame.name}.npy"
+            path = out / npy_folder / f"{frame.name}.npy"
             path.parent.mkdir(parents=True, exist_ok=True)
             np.save(path, d)
             result.depth_npy.append(path)
@@ -364,12 +472,20 @@ def infer(
             path = out / "depth_color" / f"{frame.name}.png"
             result.depth_color.append(save_png(path, colorize(1.0 / d, cmap="magma")))
         if alphas:
-            gray = [(np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8) for a in alphas]
+            gray = {k: (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+                    for k, a in alphas}
             result.attention.append([save_png(out / "attention" / f"{frame.name}_a{k}.png", g)
-                                     for k, g in enumerate(gray)])
+                                     for k, g in gray.items()])
         records.append({"name": frame.name, "source": frame.source,
                         "size": list(frame.size), "timestamp": frame.timestamp})
         stamps.append(frame.timestamp)
+
+    def resized(x: Tensor, size: tuple[int, int]) -> Tensor:
+        """x [1,1,h,w] -> [1,1,size[1],size[0]], bilinear (the maps' one output size)."""
+        if tuple(x.shape[-2:]) == (size[1], size[0]):
+            return x
+        return torch.nn.functional.interpolate(x, size=(size[1], size[0]), mode="bilinear",
+                                               align_corners=False)
 
     # the inputs opened and the checkpoint loaded: from here on this folder is written
     with owned_outputs(out, "infer", str(checkpoint)):
@@ -378,20 +494,21 @@ def infer(
             for chunk in _batched(source.frames, batch_size):
                 images = torch.stack([f.image for f in chunk]).to(dev)
                 depth, attention = predict(disp_net, images)
-                depth = depth * depth_scale
+                depth = depth * scale
                 for b, frame in enumerate(chunk):
-                    d = depth[b : b + 1]
-                    if full_resolution and frame.size != (width, height):
-                        d = torch.nn.functional.interpolate(
-                            d, size=(frame.size[1], frame.size[0]), mode="bilinear",
-                            align_corners=False,
-                        )
-                    alphas = [a[b, 0].cpu().numpy() for a in attention] if save_attention else []
+                    size = frame.size if full_resolution else (width, height)
+                    d = resized(depth[b : b + 1], size)
+                    alphas = []
+                    for k, a in enumerate(attention if save_attention else []):
+                        if min(a.shape[-2:]) < MIN_ATTENTION_SIDE:
+                            continue  # a 4x1 map says nothing; upsampled it would lie
+                        gates.setdefault(k, [int(a.shape[-1]), int(a.shape[-2])])
+                        alphas.append((k, resized(a[b : b + 1], size)[0, 0].cpu().numpy()))
                     save_frame(frame, d[0, 0].cpu().numpy().astype(np.float32), alphas)
                 if with_poses:
-                    if K is None and intrinsics is not None:  # the first frame's size
+                    if K is None and K_in is not None:  # the first frame's size
                         passes = cfg.model.pose_passes  # sets the scale
-                        K = _network_camera(intrinsics, chunk[0].size, width, height)
+                        K = network_camera(K_in, chunk[0].size, width, height)
                     window.extend(f.image for f in chunk)
                     while len(window) >= length - 1 + batch_size:
                         run_snippets(batch_size)
@@ -402,19 +519,41 @@ def infer(
             run_snippets(len(window) - length + 1)
         if with_poses and num_frames >= length:
             poses = chain_snippet_poses(torch.stack(rel), num_frames)
-            poses[:, :3, 3] *= depth_scale
+            poses[:, :3, 3] *= scale
             result.poses, result.timestamps = poses, np.asarray(stamps, dtype=np.float64)
             result.pose_passes = passes
             result.trajectory_kitti, result.trajectory_tum = _write_trajectory(
                 out, poses, result.timestamps
             )
+        result.depth_scale, result.depth_unit = scale, "metre" if metric else "scale-free"
+        result.attention_gates = sorted(gates)
+        size_rule = ("each input's size (--full-res)" if full_resolution
+                     else f"the network's {width}x{height}")
         (out / "frames.json").write_text(json.dumps({
             "checkpoint": str(checkpoint), "network_size": [width, height],
-            "depth_scale": depth_scale, "full_resolution": full_resolution,
-            "png16_scale": PNG16_SCALE,
+            "full_resolution": full_resolution,
+            "depth": {
+                "unit": "metre" if metric else
+                "scale-free network units (no --scale or --camera-height given)",
+                "scale": scale, "scale_from": scale_source,
+                "png16": {"folder": png_folder, "value": "round(depth * factor), 0 = invalid",
+                          "factor": png_factor} if save_png16 else None,
+                "npy": {"folder": npy_folder, "value": "float32 depth"} if save_npy else None,
+                "size": size_rule,
+            },
+            "attention": {
+                "value": "alpha * 255 (white = high alpha)",
+                "gates": {str(k): {"native_size": v} for k, v in sorted(gates.items())},
+                "size": f"{size_rule}, upsampled bilinearly; gates under "
+                        f"{MIN_ATTENTION_SIDE} px on a side are not written",
+            } if gates else None,
+            "intrinsics": K_in.tolist() if K_in is not None else None,
+            "camera_height": camera_height,
             "trajectory": result.trajectory_kitti is not None,
-            # PoseNet's readings a snippet: the checkpoint's model.pose_passes with --intrinsics
+            # PoseNet's readings a snippet: the checkpoint's model.pose_passes with a camera
             "pose_passes": result.pose_passes if result.trajectory_kitti is not None else None,
+            "timestamps": source.timestamps,
+            "warnings": result.warnings,
             "frames": records,
         }, indent=1))
     return result

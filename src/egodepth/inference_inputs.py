@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,9 @@ class FrameSource:
     frames: Iterator[Frame]
     count: int | None
     is_sequence: bool
+    # what Frame.timestamp is: "seconds from PATH", "seconds at the video's N fps", ...
+    timestamps: str = "frame index"
+    warnings: list[str] = field(default_factory=list)
 
 
 def _natural_key(path: Path) -> list:
@@ -72,13 +75,70 @@ def load_image(path: str | Path, height: int, width: int) -> tuple[Tensor, tuple
         raise InputError(f"{path}: not a readable image ({type(exc).__name__})") from None
 
 
-def _image_frames(paths: list[Path], height: int, width: int) -> Iterator[Frame]:
+def _image_frames(paths: list[Path], height: int, width: int,
+                  stamps: np.ndarray | None = None) -> Iterator[Frame]:
     names = [p.stem for p in paths]
     if len(set(names)) != len(names):  # same stem in two folders: keep outputs apart
         names = [f"{i:06d}_{n}" for i, n in enumerate(names)]
     for i, (path, name) in enumerate(zip(paths, names, strict=True)):
         image, size = load_image(path, height, width)
-        yield Frame(name=name, image=image, source=str(path), size=size, timestamp=float(i))
+        stamp = float(stamps[i]) if stamps is not None else float(i)
+        yield Frame(name=name, image=image, source=str(path), size=size, timestamp=stamp)
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) from an image file's header; InputError naming it if unreadable."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            return img.size
+    except FileNotFoundError:
+        raise InputError(f"{path}: image not found") from None
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable image ({type(exc).__name__})") from None
+
+
+def check_one_size(paths: Sequence[Path], why: str) -> tuple[int, int]:
+    """The frames' one (width, height), read from the headers before any frame is decoded;
+    InputError naming the first file of another size (issue #51: inputs that disagree)."""
+    first = image_size(paths[0])
+    for p in paths[1:]:
+        size = image_size(p)
+        if size != first:
+            raise InputError(
+                f"{p}: {size[0]}x{size[1]} among {first[0]}x{first[1]} frames ({paths[0].name} "
+                f"is {first[0]}x{first[1]}); {why} needs frames of one size"
+            )
+    return first
+
+
+TIMES_FILES = ("times.txt", "timestamps.txt")  # KITTI odometry's and KITTI raw's
+
+
+def folder_times(folder: Path, count: int) -> tuple[np.ndarray | None, str, list[str]]:
+    """(seconds [count] or None, what the stamps are, warnings) for a folder of frames.
+
+    KITTI keeps its times beside the frames: odometry's sequences/NN/times.txt (seconds from
+    the start) next to image_2/, raw's image_02/timestamps.txt (date and time) next to
+    data/. Looked for in the folder, then in its parent; a file with another count of lines
+    than there are frames is not theirs (warned), so the stamps are frame indices.
+    """
+    from egodepth.data.kitti_odometry import read_times
+    from egodepth.data.kitti_raw import read_timestamps
+
+    for where in (folder, folder.parent):
+        for name in TIMES_FILES:
+            path = where / name
+            if not path.is_file():
+                continue
+            stamps = read_times(path) if name == "times.txt" else read_timestamps(path)
+            if len(stamps) != count or not np.isfinite(stamps).all():
+                return None, "frame index", [
+                    f"{path}: {len(stamps)} finite times for {count} frames: not these "
+                    "frames' times, so the TUM timestamps are frame indices"]
+            return stamps, f"seconds from {path}", []
+    return None, "frame index (no times.txt or timestamps.txt beside the frames)", []
 
 
 def _gif_frames(path: Path, height: int, width: int) -> FrameSource:
@@ -102,7 +162,9 @@ def _gif_frames(path: Path, height: int, width: int) -> FrameSource:
                 yield Frame(f"{i:06d}", _to_tensor(frame, height, width), str(path),
                             frame.size, stamp)
 
-    return FrameSource(frames(), count, is_sequence=True)
+    what = (f"seconds at the GIF's {duration_ms} ms a frame" if duration_ms
+            else "frame index (the GIF gives no frame duration)")
+    return FrameSource(frames(), count, is_sequence=True, timestamps=what)
 
 
 def _video_frames(path: Path, height: int, width: int) -> FrameSource:
@@ -135,16 +197,21 @@ def _video_frames(path: Path, height: int, width: int) -> FrameSource:
         except Exception as exc:
             raise InputError(f"{path}: video decoding failed ({type(exc).__name__})") from None
 
-    return FrameSource(frames(), count, is_sequence=True)
+    what = f"seconds at the video's {fps:g} fps" if fps else "frame index (no frame rate)"
+    return FrameSource(frames(), count, is_sequence=True, timestamps=what)
 
 
 def open_inputs(
-    inputs: str | Path | Sequence[str | Path], *, height: int, width: int
+    inputs: str | Path | Sequence[str | Path], *, height: int, width: int,
+    one_size: str | None = None,
 ) -> FrameSource:
     """Frames from one image, a list of images, a folder of images or a video file.
 
     A folder's images are sorted by name with numbers compared as numbers; a folder or a
-    video is a sequence, a list of image files is not (the caller may say otherwise).
+    video is a sequence, a list of image files is not (the caller may say otherwise). A
+    folder's frames have one size (a sequence of one camera); a list's too where
+    `one_size` says why (e.g. "a trajectory"), checked from the headers before any frame
+    is read.
     """
     paths = [Path(inputs)] if isinstance(inputs, (str, Path)) else [Path(p) for p in inputs]
     if not paths:
@@ -162,7 +229,10 @@ def open_inputs(
             raise InputError(
                 f"{folder}: no images in folder (expected {', '.join(IMAGE_EXTENSIONS)})"
             )
-        return FrameSource(_image_frames(images, height, width), len(images), is_sequence=True)
+        check_one_size(images, one_size or "a folder (one camera's sequence)")
+        stamps, what, warnings = folder_times(folder, len(images))
+        return FrameSource(_image_frames(images, height, width, stamps), len(images),
+                           is_sequence=True, timestamps=what, warnings=warnings)
     if len(paths) == 1 and paths[0].suffix.lower() in VIDEO_EXTENSIONS:
         if paths[0].suffix.lower() == ".gif":
             return _gif_frames(paths[0], height, width)
@@ -174,7 +244,10 @@ def open_inputs(
             raise InputError(
                 f"{p}: not an image file (expected {', '.join(IMAGE_EXTENSIONS)})"
             )
-    return FrameSource(_image_frames(paths, height, width), len(paths), is_sequence=False)
+    if one_size:
+        check_one_size(paths, one_size)
+    return FrameSource(_image_frames(paths, height, width), len(paths), is_sequence=False,
+                       timestamps="frame index (a list of images)")
 
 
 def _batched(frames: Iterable[Frame], n: int) -> Iterator[list[Frame]]:
