@@ -18,10 +18,10 @@ def test_colorize_range_and_endpoints():
         vz.colorize(np.zeros((2, 2, 2)))
 
 
-def test_inverse_attention_white_is_low_alpha():
+def test_attention_image_white_is_high_alpha_as_infer_writes_it():
     a = np.array([[0.0, 1.0]])
-    inv = vz.inverse_attention(a)
-    assert inv[0, 0].tolist() == [255, 255, 255] and inv[0, 1].tolist() == [0, 0, 0]
+    img = vz.attention_image(a)
+    assert img[0, 0].tolist() == [0, 0, 0] and img[0, 1].tolist() == [255, 255, 255]
 
 
 def test_figures_written(tmp_path):

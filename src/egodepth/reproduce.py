@@ -298,5 +298,5 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
                  "moving objects, as the paper's Fig. 2 suggests.")
         for v in att:
             fig = f"{v}_seed{seeds[0]}/eval/depth/figures/attention.png"
-            doc.image(fig, f"{v}: images and inverse attention (white = low alpha)")
+            doc.image(fig, f"{v}: images and attention (white = high alpha)")
     return doc

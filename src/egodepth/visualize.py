@@ -76,12 +76,13 @@ def save_png(path: str | Path, img: np.ndarray) -> Path:
     return path
 
 
-def inverse_attention(alpha: np.ndarray) -> np.ndarray:
-    """alpha: [H,W] in [0,1] -> uint8 gray [H,W,3] with white = low alpha (paper Fig. 2)."""
+def attention_image(alpha: np.ndarray) -> np.ndarray:
+    """alpha: [H,W] in [0,1] -> uint8 gray [H,W,3], value = alpha * 255: white = high alpha,
+    the convention of infer's attention PNGs too (the paper's Fig. 2 draws 1 - alpha)."""
     alpha = np.asarray(alpha, dtype=np.float64)
     if alpha.ndim != 2:
         raise ValueError(f"alpha: expected [H,W], got shape {list(alpha.shape)}")
-    g = ((1.0 - np.clip(alpha, 0.0, 1.0)) * 255.0 + 0.5).astype(np.uint8)
+    g = (np.clip(alpha, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     return np.repeat(g[..., None], 3, axis=-1)
 
 
@@ -91,7 +92,8 @@ def attention_figure(
     alphas: Sequence[np.ndarray],
     disps: Sequence[np.ndarray] | None = None,
 ) -> Path:
-    """The paper's Fig. 2: each row an input image beside its inverse attention map.
+    """The paper's Fig. 2: each row an input image beside its attention map (white = high
+    alpha, as infer writes it; the paper draws 1 - alpha).
 
     images: list of [H,W,3] in [0,1] (or uint8); alphas: list of [h,w] attention
     coefficients in [0,1] (any resolution; shown stretched to the image); disps: optional
@@ -109,7 +111,7 @@ def attention_figure(
     )
     for i, (img, a) in enumerate(zip(images, alphas, strict=True)):
         img8 = to_uint8_image(img)
-        cols = [(img8, "input"), (inverse_attention(a), "1 - attention (white = low α)")]
+        cols = [(img8, "input"), (attention_image(a), "attention α (white = high α)")]
         if disps is not None:
             cols.append((colorize(np.asarray(disps[i], dtype=np.float64)), "disparity"))
         for j, (im, title) in enumerate(cols):
