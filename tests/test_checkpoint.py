@@ -99,3 +99,21 @@ def test_load_models_names_the_file_when_the_structure_is_wrong(tmp_path):
         save_checkpoint(tmp_path / name, payload)
         with pytest.raises(InputError, match=rf"{name}: .*{match}"):
             load_models(tmp_path / name)
+
+
+def test_a_run_folder_means_its_last_checkpoint_and_outputs_name_it(tmp_path):
+    from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
+
+    base = {"config": Config().to_dict(), "best_metric_name": "val/photometric",
+            "best_metric": 0.25}
+    save_checkpoint(tmp_path / "best.pt", {**base, "step": 4, "saved_as": "best"})
+    with pytest.raises(InputError, match="no last.pt.*best.pt"):  # never best.pt silently
+        resolve_checkpoint(tmp_path)
+    save_checkpoint(tmp_path / "last.pt", {**base, "step": 9, "saved_as": "last"})
+    assert resolve_checkpoint(tmp_path) == tmp_path / "last.pt"
+    assert load_checkpoint(tmp_path)["step"] == 9
+    assert checkpoint_record(tmp_path) == {
+        "file": str(tmp_path / "last.pt"), "step": 9, "saved_as": "last"}
+    assert checkpoint_record(tmp_path / "best.pt") == {
+        "file": str(tmp_path / "best.pt"), "step": 4, "saved_as": "best",
+        "selected_on": "val/photometric", "selected_value": 0.25}

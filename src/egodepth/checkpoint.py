@@ -40,17 +40,44 @@ def remove_partial_writes(path: str | Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _resolve(path: Path) -> Path:
-    if path.is_dir():  # a run folder: take its best, else its last checkpoint
-        for name in ("best.pt", "last.pt"):
-            if (path / name).is_file():
-                return path / name
-    return path
+# The checkpoint a run folder stands for, for every command: the state training ends with,
+# as monodepth2 evaluates its last epoch; no labels choose it. best.pt is scored only when
+# named (train.select_on says how it was chosen).
+RUN_FOLDER_CHECKPOINT = "last.pt"
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """The checkpoint file `path` names: a file as given, a run folder's last.pt.
+    InputError for a run folder without one (naming its best.pt if it has that)."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    last = path / RUN_FOLDER_CHECKPOINT
+    if last.is_file():
+        return last
+    hint = (f"; it has best.pt: pass {path / 'best.pt'} to score that"
+            if (path / "best.pt").is_file() else " (expected a run folder of egodepth train)")
+    raise InputError(f"{path}: no {RUN_FOLDER_CHECKPOINT} in this run folder{hint}")
+
+
+def checkpoint_record(path: str | Path, payload: dict | None = None) -> dict:
+    """What an output records about the checkpoint it scored: the file, its training
+    step, which of a run's files it is (last / best) and, for best.pt, the validation metric
+    that chose it (`payload`: the loaded checkpoint, read from `path` if None)."""
+    path = resolve_checkpoint(path)
+    if payload is None:
+        payload = load_checkpoint(path)
+    role = payload.get("saved_as") or {"last.pt": "last", "best.pt": "best"}.get(path.name)
+    record = {"file": str(path), "step": payload.get("step"), "saved_as": role}
+    if role == "best":
+        record["selected_on"] = payload.get("best_metric_name")
+        record["selected_value"] = payload.get("best_metric")
+    return record
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     """Read a checkpoint written by `save_checkpoint`; InputError if it is not one."""
-    path = _resolve(Path(path))
+    path = resolve_checkpoint(path)
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
     import warnings
@@ -108,7 +135,7 @@ def load_models(path: str | Path, device="cpu"):
     """(disp_net, pose_net, config) from a checkpoint, in eval mode on `device`."""
     from egodepth.models import build_disp_net, build_pose_net
 
-    path = _resolve(Path(path))
+    path = resolve_checkpoint(path)
     payload = load_checkpoint(path)
     cfg = checkpoint_config(payload, path)
     disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)

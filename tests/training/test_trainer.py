@@ -493,3 +493,31 @@ def test_a_second_training_into_a_busy_run_folder_is_refused(tmp_path, capsys):
     assert not run.exists() or list(run.iterdir()) == []
     assert _cli_train(data, run, "train.max_steps=1") == 0  # the lock goes with its holder
     assert not (run / ".lock").exists()
+
+
+@pytest.mark.parametrize("select_on, metric", [("photometric", "val/photometric"),
+                                               ("abs_rel", "val/abs_rel")])
+def test_best_pt_is_chosen_on_the_metric_train_select_on_names(tiny_world, tmp_path, select_on,
+                                                               metric):
+    cfg = tiny_config("baseline", "train.val_every=1", f"data.root={tiny_world}",
+                      f"train.select_on={select_on}")
+    train(cfg, tmp_path, progress=False)
+    best, last = load_checkpoint(tmp_path / "best.pt"), load_checkpoint(tmp_path / "last.pt")
+    assert (best["saved_as"], last["saved_as"]) == ("best", "last")
+    assert best["best_metric_name"] == metric and best["config"]["train"]["select_on"] == select_on
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    # best.pt holds the validation that scored lowest on that metric
+    events = EventAccumulator(str(tmp_path)).Reload().Scalars(metric)
+    lowest = min(events, key=lambda e: e.value)
+    assert best["step"] == lowest.step and math.isclose(best["best_metric"], lowest.value,
+                                                        rel_tol=1e-6)
+
+
+def test_selecting_on_abs_rel_without_ground_truth_depth_is_refused(tmp_path, capsys):
+    data = write_prepared(tmp_path / "data", depth=False)
+    shutil.rmtree(data / "seq_02" / "depth")
+    (data / "val.txt").write_text("seq_02 3\n")
+    assert _cli_train(data, tmp_path / "run", "train.select_on=abs_rel") == 2
+    err = capsys.readouterr().err
+    assert "train.select_on=abs_rel" in err and "ground-truth" in err

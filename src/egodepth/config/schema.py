@@ -18,6 +18,7 @@ from egodepth.errors import InputError
 VARIANTS = ("baseline", "bf", "attention", "bf_attention")
 ROTATIONS = ("euler", "quat", "axis_angle", "6d")
 SMOOTHNESS = ("edge_aware", "second_order")
+SELECT_ON = ("photometric", "abs_rel")  # train.select_on: what chooses best.pt
 MULTISCALES = ("downsample", "upsample")
 POSE_INPUT_NORMS = ("none", "local_contrast")
 PRESETS = ("baseline", "bf", "attention", "bf_attention", "cpu_small")
@@ -188,6 +189,10 @@ class TrainConfig:
     log_every: int = 50  # steps between scalar logs
     image_every: int = 1000  # steps between TensorBoard image summaries; 0: none
     checkpoint_every: int = 1000  # steps between `last` checkpoints; 0: only when the run stops
+    # what chooses best.pt among the validations: photometric (the val split's photometric
+    # loss, self-supervised) | abs_rel (its ground-truth depth AbsRel: model selection with
+    # labels, needs a val split with depth). A run folder given to a command means last.pt.
+    select_on: str = "photometric"
     precision: str = "32"  # 32 | bf16 | 16 (16 needs CUDA); networks only, losses in fp32
     device: str = "auto"  # auto (cuda if present) | cpu | cuda | cuda:N
     seed: int = 0  # seeds torch, numpy and the data order
@@ -287,6 +292,7 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("train.image_every", _at_least(0), "an integer >= 0 (0 = no image summaries)"),
     ("train.checkpoint_every", _at_least(0), "an integer >= 0 (0 = only when the run stops)"),
     ("train.precision", lambda v: v in ("32", "bf16", "16"), "32, bf16 or 16"),
+    ("train.select_on", lambda v: v in SELECT_ON, f"one of {', '.join(SELECT_ON)}"),
     ("train.seed", _at_least(0), "an integer >= 0"),
 )
 

@@ -68,6 +68,8 @@ class Checkpointing:
 
     def save(self, path: Path) -> None:
         payload = self.payload()  # every rank: the RNG gather is a collective
+        # which file of the run it is, for the outputs that name what they scored
+        payload["saved_as"] = "best" if path == self.best_path else "last"
         if self.info.is_main:
             save_checkpoint(path, payload)
             if path == self.last_path:

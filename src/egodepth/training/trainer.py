@@ -18,7 +18,9 @@ Run folder:
     environment.jsonl  one line per start (fresh or resumed): step, torch, CPU, threads,
                     device; runs compared must share one (training/environment.py)
     last.pt         the latest state (models, optimizer, scheduler, step, RNG, data position)
-    best.pt         the state with the best validation metric so far
+    best.pt         the state with the best validation metric so far, the one train.select_on
+                    names (photometric loss by default; abs_rel selects with depth labels).
+                    A run folder given to eval-depth, eval-pose, infer or export means last.pt
     events.out.*    TensorBoard scalars and images
 """
 
@@ -199,6 +201,15 @@ class _Trainer(Checkpointing, Validation):
         self.clipped_steps: dict[str, Tensor] = {}  # steps clipped since the last log
         self.barrier_steps: Tensor | int = 0  # steps loss.logit_barrier acted on, the same
         self.train_ds, self.val_ds = build_datasets(cfg)
+        val_sequences = getattr(self.val_ds, "sequences", None)  # None: no prepared folder
+        if cfg.train.select_on == "abs_rel" and val_sequences is not None and not any(
+            seq.has_depth for seq in val_sequences.values()
+        ):
+            raise InputError(
+                f"train.select_on=abs_rel: {cfg.data.root}'s val split has no ground-truth "
+                "depth to choose best.pt on (expected depth/ in its sequences); use "
+                "train.select_on=photometric"
+            )
         self.sampler = EpochBatchSampler(
             len(self.train_ds),
             cfg.optim.batch_size,

@@ -1,6 +1,7 @@
 """Validation during training and what it logs: the self-supervised terms on the val split,
 depth and pose errors where it has ground truth, collapse diagnostics, TensorBoard images,
-and best.pt when the chosen metric improves.
+and best.pt when the metric that train.select_on names improves (`SELECT_METRICS`). The
+depth metrics are eval-depth's (`evaluation.depth`), cap, crop and scaling included.
 """
 
 from __future__ import annotations
@@ -10,32 +11,36 @@ from collections import defaultdict
 
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from egodepth.training.distributed import all_gather_objects
 from egodepth.training.loading import _batches
 from egodepth.training.precision import autocast
 from egodepth.training.rng import get_rng_state, set_rng_state
 
+# train.select_on -> the validation metric that chooses best.pt (lower is better):
+# the photometric loss needs no labels; AbsRel is model selection with ground-truth depth.
+SELECT_METRICS = {"photometric": "val/photometric", "abs_rel": "val/abs_rel"}
+
 
 def _median_scaled_depth_metrics(gt: Tensor, disp: Tensor) -> list[dict[str, float]]:
-    """Per-image depth metrics of 1/disp against gt after median scaling (SfMLearner).
+    """Per-image depth metrics of 1/disp against gt by eval-depth's own code
+    (`evaluation.depth.evaluate_depth_image` with eval-depth's defaults: Garg crop,
+    1e-3 < gt < 80 m, median scaling, prediction clipped to [1e-3, 80]), so a validation
+    curve reads as the number eval-depth prints for the same frames and ground truth.
 
-    gt: [B,1,H,W] metres, 0 where unknown. disp: [B,1,h,w], resized to gt's size.
+    gt: [B,1,H,W] metres, 0 where unknown. disp: [B,1,h,w] (the prediction is resized
+    to gt's size as eval-depth resizes it). Images without a valid pixel are left out.
     """
-    from egodepth.evaluation.depth import compute_depth_metrics
+    from egodepth.evaluation.depth import evaluate_depth_image
 
-    if disp.shape[-2:] != gt.shape[-2:]:
-        disp = nn.functional.interpolate(disp, size=gt.shape[-2:], mode="bilinear")
-    pred = 1.0 / disp.clamp_min(1e-6)
+    pred = 1.0 / disp.double().clamp_min(1e-6)
     rows = []
-    for g, p in zip(gt.flatten(1), pred.flatten(1), strict=True):
-        valid = (g > 0) & torch.isfinite(g)
-        if valid.sum() < 1:
+    for g, p in zip(gt[:, 0].double().cpu().numpy(), pred[:, 0].cpu().numpy(), strict=True):
+        try:
+            rows.append(evaluate_depth_image(g, p).metrics)
+        except ValueError:  # no ground truth inside the crop and the depth range
             continue
-        g, p = g[valid], p[valid]
-        p = p * (g.median() / p.median())
-        rows.append(compute_depth_metrics(g.cpu().double().numpy(), p.cpu().double().numpy()))
     return rows
 
 
@@ -161,18 +166,18 @@ class Validation:
 
     def _validate_and_checkpoint(self) -> None:
         self.validated_at = self.step
+        name = SELECT_METRICS[self.cfg.train.select_on]
+        if self.best_metric_name != name:  # a fresh run, or a resume with another select_on
+            if self.best_metric_name and self.info.is_main:
+                print(f"train.select_on={self.cfg.train.select_on}: best.pt is chosen on "
+                      f"{name} from now on, no longer on {self.best_metric_name}")
+            self.best_metric_name, self.best_metric = name, math.inf
         if self.val_ds is None:
             return
         if self.info.is_main:
             rng = get_rng_state()
             self.metrics = self.validate()
             set_rng_state(rng)  # validation must not shift the training streams (exact resume)
-            if not self.best_metric_name:
-                # Depth error when the val split has ground truth (synthetic), else the
-                # self-supervised objective itself.
-                self.best_metric_name = (
-                    "val/abs_rel" if "val/abs_rel" in self.metrics else "val/total"
-                )
             for k, v in self.metrics.items():
                 self.writer.add_scalar(k, v, self.step)
         improved = self.info.is_main and self.metrics.get(self.best_metric_name, math.inf) < (
