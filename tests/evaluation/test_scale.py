@@ -63,3 +63,61 @@ def test_synthetic_world_camera_height_is_kittis_rig():
     from egodepth.synth.calib import camera_height
 
     assert camera_height() == pytest.approx(1.659, abs=1e-3)
+
+
+def _road_world(tmp_path, height=1.65, frames=3):
+    """A KITTI raw tree (tests/eval_trees.py's calibration) of a flat road `height` below
+    camera 02 and a wall 30 m ahead; returns (root, file list, true depth [H,W])."""
+    from eval_trees import DATE, DRIVE, _write_calib, scan_of_depth
+    from eval_trees import H as HT
+    from eval_trees import K as K_TREE
+    from eval_trees import W as WT
+    from PIL import Image
+
+    v, u = np.mgrid[0:HT, 0:WT].astype(np.float64)
+    down = (np.linalg.inv(K_TREE) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))[1]
+    depth = np.minimum(np.where(down > 1e-6, height / np.maximum(down, 1e-6), 30.0), 30.0)
+    depth = depth.reshape(HT, WT)
+    root = tmp_path / "raw"
+    _write_calib(root / DATE)
+    drive = root / DATE / DRIVE
+    (drive / "image_02" / "data").mkdir(parents=True)
+    (drive / "velodyne_points" / "data").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(frames):
+        sparse = depth * (rng.random(depth.shape) < 0.3)
+        scan_of_depth(sparse).tofile(drive / "velodyne_points" / "data" / f"{i:010d}.bin")
+        Image.fromarray((rng.random((HT, WT, 3)) * 255).astype(np.uint8)).save(
+            drive / "image_02" / "data" / f"{i:010d}.png")
+    files = tmp_path / "files.txt"
+    files.write_text("".join(f"{DATE}/{DRIVE}/image_02/data/{i:010d}.png\n"
+                             for i in range(frames)))
+    return root, files, depth
+
+
+def test_eval_depth_camera_height_scaling_is_metric_beside_median(tmp_path):
+    import json
+
+    from egodepth.cli import main
+
+    root, files, depth = _road_world(tmp_path)
+    pred = np.repeat((0.25 * depth)[None], 3, 0).astype(np.float32)  # scale-free: 1/4
+    pred[2, 40:50, 60:120] = 0.25 * 6.0  # a car on the road in the last frame's band
+    np.save(tmp_path / "pred.npy", pred)
+    out = tmp_path / "out"
+    assert main(["eval-depth", "--predictions", str(tmp_path / "pred.npy"), "--kitti-raw",
+                 str(root), "--files", str(files), "--gt-depth", "proj-z", "--out", str(out),
+                 "--scaling", "camera-height", "--camera-height", "1.65"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["protocol"]["scaling"] == "camera-height" and m["protocol"]["camera_height"] == 1.65
+    assert m["scale"]["road_plane_frames"] == 3 and m["scale"]["error_mean_abs"] < 0.01
+    # the car is not in the GT: both scalings pay for it alike
+    assert m["mean"]["abs_rel"] == pytest.approx(m["median_scaled"]["abs_rel"], rel=0.01)
+    assert m["mean"]["abs_rel"] < 0.02
+    assert "median-scaled" in (out / "table.md").read_text()
+    # a wrong height is a wrong scale, by the same factor
+    assert main(["eval-depth", "--predictions", str(tmp_path / "pred.npy"), "--kitti-raw",
+                 str(root), "--files", str(files), "--gt-depth", "proj-z", "--out", str(out),
+                 "--scaling", "camera-height", "--camera-height", "1.80"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scale"]["error_median"] == pytest.approx(1.80 / 1.65 - 1, abs=0.01)

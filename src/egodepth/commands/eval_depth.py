@@ -33,7 +33,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--gt-depth", choices=("velo-x", "proj-z"), default="velo-x")
     parser.add_argument("--max-depth", type=float, default=80.0)
-    parser.add_argument("--scaling", choices=("median", "none"), default="median")
+    parser.add_argument(
+        "--scaling", choices=("median", "none", "camera-height"), default="median",
+        help="median: per image by the GT's median (the protocol, default); camera-height: "
+        "metric, by the road plane fitted in the predicted depth (no GT), scored beside "
+        "median scaling with each image's scale error; none: as predicted")
+    parser.add_argument(
+        "--camera-height", default="auto", metavar="METRES",
+        help="for --scaling camera-height: the camera's height above the road (default "
+        "auto: a synthetic world's own, 1.659 m, else KITTI's 1.65 m)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--cache", help="GT cache folder (default: OUT/gt_cache)")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
@@ -57,6 +65,8 @@ def run(args) -> int:
     if args.max_depth <= D.MIN_DEPTH:
         raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
     at_least(args, batch_size=1)
+    camera_height = _camera_height(args.camera_height, root) \
+        if args.scaling == "camera-height" else None
     files = args.files
     if files is None and (root / WORLD_FILES).is_file():
         # a synthetic world's own list: its drive names collide with real KITTI's, so the
@@ -115,9 +125,14 @@ def run(args) -> int:
         root, frames, predictions, gt_mode=args.gt_depth, max_depth=args.max_depth,
         scaling=args.scaling, cache_dir=cache,
         source=args.predictions or f"the depth of {args.checkpoint}",
+        camera_height=camera_height[0] if camera_height else None,
     )
     summary = result.to_dict()
     per_frame = summary.pop("per_frame")
+    if camera_height is None:
+        del summary["median_scaled"], summary["scale"]
+    else:
+        summary["protocol"]["camera_height_from"] = camera_height[1]
     summary["source"] = str(args.predictions or args.checkpoint)
     summary["files"] = str(files) if files else "shipped: egodepth/splits/test_files_eigen.txt"
     if cfg is not None:
@@ -139,6 +154,11 @@ def run(args) -> int:
         w.writerows(per_frame)
 
     rows = {f"{args.name} ({args.gt_depth}, cap {args.max_depth:g} m)": result.mean}
+    if camera_height is not None:
+        rows = {f"{args.name} ({args.gt_depth}, cap {args.max_depth:g} m), metric: camera "
+                f"height {camera_height[0]:.3g} m": result.mean,
+                f"{args.name} ({args.gt_depth}, cap {args.max_depth:g} m), median-scaled":
+                result.median_scaled}
     for part, m in result.dense.items():
         rows[f"{args.name} dense GT, {part} pixels"] = m
     table = depth_table(rows)
@@ -147,6 +167,15 @@ def run(args) -> int:
     if holes:  # the hole detector: cars the photometric loss explained as far away
         table += (f"\n\nPixels predicted beyond {D.HOLE_FACTOR:g}x their true depth (holes): "
                   + ", ".join(holes) + ".")
+    if camera_height is not None:
+        sc = result.scale
+        table += (f"\n\nScale from the camera height ({camera_height[1]}): road plane found in "
+                  f"{sc['road_plane_frames']} of {sc['frames']} frames; scale error per image "
+                  f"(ratio / the median-scaling ratio - 1): median {100 * sc['error_median']:+.1f} "
+                  f"%, mean |error| {100 * sc['error_mean_abs']:.1f} %; metric AbsRel "
+                  f"{result.mean['abs_rel']:.3f} = "
+                  f"{result.mean['abs_rel'] / result.median_scaled['abs_rel']:.2f}x the "
+                  f"median-scaled {result.median_scaled['abs_rel']:.3f}.")
     (out / "table.md").write_text(table + "\n")
     print(f"KITTI Eigen split, {len(frames)} frames; protocol: {result.protocol['name']}, "
           f"GT {args.gt_depth}, scaling {args.scaling}")
@@ -163,6 +192,29 @@ def run(args) -> int:
         _figures(out / "figures", root, frames, samples)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")
     return 0
+
+
+def _camera_height(value: str, root: Path) -> tuple[float, str]:
+    """(metres, where from) for --camera-height: a number, or auto: a synthetic world's
+    camera (synth_summary.json at the root or above it), else KITTI's."""
+    import math
+
+    from egodepth.errors import InputError
+    from egodepth.evaluation.scale import KITTI_CAMERA_HEIGHT
+
+    if value != "auto":
+        try:
+            metres = float(value)
+        except ValueError:
+            metres = math.nan
+        if not (math.isfinite(metres) and metres > 0):
+            raise InputError(f"--camera-height {value}: expected auto or metres > 0")
+        return metres, f"--camera-height {value}"
+    if any((d / "synth_summary.json").is_file() for d in (root, root.parent)):
+        from egodepth.synth.calib import camera_height
+
+        return camera_height(), "the synthetic world's camera 02"
+    return KITTI_CAMERA_HEIGHT, "KITTI's camera 02"
 
 
 def _load_predictions(path: Path, n_frames: int):

@@ -16,7 +16,11 @@ which monodepth2 reproduces (`export_gt_depth.py`, `evaluate_depth.py`), number 
    see `resize_bilinear`).
 3. Garg crop (`garg_crop`) and 1e-3 < gt < max_depth.
 4. Per-image median scaling: pred *= median(gt) / median(pred) over the valid pixels
-   (monocular depth has no scale), then pred is clipped to [1e-3, max_depth].
+   (monocular depth has no scale), then pred is clipped to [1e-3, max_depth]. Or, with
+   scaling="camera-height" (not the published protocol, and no ground truth used), pred *=
+   camera height / the distance of the road plane fitted in pred's lower band through
+   P_rect_02's K (`evaluation.scale`): metric depth, scored beside the median-scaled
+   figures, with each image's scale error (the ratio over the median-scaling ratio, - 1).
 5. AbsRel, SqRel, RMSE, RMSE log (natural log), delta < 1.25, 1.25^2, 1.25^3 per image,
    averaged over images (`compute_depth_metrics`).
 """
@@ -118,21 +122,29 @@ def resize_bilinear(x: np.ndarray, height: int, width: int) -> np.ndarray:
     return out[0, 0].numpy()
 
 
+SCALINGS = ("median", "none", "camera-height")
+
+
 def scale_and_clip(
-    gt: np.ndarray, pred: np.ndarray, mask: np.ndarray, max_depth: float, scaling: str
+    gt: np.ndarray, pred: np.ndarray, mask: np.ndarray, max_depth: float, scaling: str,
+    ratio: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Valid-pixel (gt [M], pred [M], ratio) after median scaling and clipping.
+    """Valid-pixel (gt [M], pred [M], ratio) after scaling and clipping.
 
     gt, pred: [H,W]; mask: bool [H,W]. scaling: "median" (ratio = median(gt)/median(pred)
-    on the valid pixels) or "none" (ratio 1).
+    on the valid pixels), "none" (ratio 1) or "camera-height" (the given `ratio`, from the
+    road plane: `evaluation.scale.camera_height_scale`).
     """
-    if scaling not in ("median", "none"):
-        raise ValueError(f"scaling: expected 'median' or 'none', got {scaling!r}")
+    if scaling not in SCALINGS:
+        raise ValueError(f"scaling: expected one of {SCALINGS}, got {scaling!r}")
+    if scaling == "camera-height" and ratio is None:
+        raise ValueError("scaling='camera-height': needs the ratio")
     g = np.asarray(gt, dtype=np.float64)[mask]
     p = np.asarray(pred, dtype=np.float64)[mask]
     if g.size == 0:
         raise ValueError("mask: no valid ground-truth pixels")
-    ratio = float(np.median(g) / np.median(p)) if scaling == "median" else 1.0
+    if scaling != "camera-height":
+        ratio = float(np.median(g) / np.median(p)) if scaling == "median" else 1.0
     p = np.clip(p * ratio, MIN_DEPTH, max_depth)
     return g, p, ratio
 
@@ -142,7 +154,7 @@ class ImageDepthResult:
     """Metrics of one image plus what produced them."""
 
     metrics: dict[str, float]
-    ratio: float  # median-scaling factor applied to the prediction (1 with scaling=none)
+    ratio: float  # the scale applied to the prediction (1 with scaling=none)
     n_valid: int  # number of evaluated pixels
 
 
@@ -152,15 +164,16 @@ def evaluate_depth_image(
     max_depth: float = 80.0,
     scaling: str = "median",
     crop: bool = True,
+    ratio: float | None = None,
 ) -> ImageDepthResult:
     """One image by the protocol. gt: [H,W] metres (0 = none); pred: [h,w] depth, any size
-    (resized bilinearly to [H,W] first)."""
+    (resized bilinearly to [H,W] first); ratio: the scale of scaling="camera-height"."""
     gt = np.asarray(gt, dtype=np.float64)
     if gt.ndim != 2:
         raise ValueError(f"gt: expected [H,W], got {list(gt.shape)}")
     pred = resize_bilinear(pred, *gt.shape)
     mask = eval_mask(gt, max_depth, crop)
-    g, p, ratio = scale_and_clip(gt, pred, mask, max_depth, scaling)
+    g, p, ratio = scale_and_clip(gt, pred, mask, max_depth, scaling, ratio)
     return ImageDepthResult(compute_depth_metrics(g, p), ratio, int(g.size))
 
 
@@ -367,6 +380,9 @@ class DepthEvaluation:
     per_frame: list[dict] = field(default_factory=list)
     # all / static / moving, and pace where the world has pace masks
     dense: dict[str, dict[str, float]] = field(default_factory=dict)
+    # scaling="camera-height": the same frames median-scaled, and the scale's error
+    median_scaled: dict[str, float] = field(default_factory=dict)
+    scale: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -374,7 +390,7 @@ class DepthEvaluation:
 
 def evaluate_dense(
     depth: np.ndarray, moving: np.ndarray, pred: np.ndarray, max_depth: float, scaling: str,
-    pace: np.ndarray | None = None,
+    pace: np.ndarray | None = None, ratio: float | None = None,
 ) -> dict[str, dict[str, float]]:
     """Dense-GT metrics of one image, split into all / static / moving pixels, and pace
     pixels (vehicles moving with the camera, a part of the moving ones) where given.
@@ -386,7 +402,7 @@ def evaluate_dense(
     """
     pred = resize_bilinear(pred, *depth.shape)
     mask = eval_mask(depth, max_depth, crop=True)
-    _, _, ratio = scale_and_clip(depth, pred, mask, max_depth, scaling)
+    _, _, ratio = scale_and_clip(depth, pred, mask, max_depth, scaling, ratio)
     p_all = np.clip(pred * ratio, MIN_DEPTH, max_depth)
     splits = [("all", mask), ("static", mask & ~moving), ("moving", mask & moving)]
     if pace is not None:
@@ -400,6 +416,21 @@ def evaluate_dense(
     return out
 
 
+def camera_02(root: Path, frame: EigenFrame, shape: tuple[int, int]) -> np.ndarray:
+    """K [3,3] of rectified camera 02 (P_rect_02) at an image of shape (H, W)."""
+    from egodepth.data.kitti_raw import read_raw_calib
+    from egodepth.geometry import scale_intrinsics
+
+    calib = read_raw_calib(root / frame.date)
+    K = calib.K(2)
+    w0, h0 = calib.S_rect_02
+    if (h0, w0) != tuple(shape):
+        import torch
+
+        K = scale_intrinsics(torch.from_numpy(K), shape[1] / w0, shape[0] / h0).numpy()
+    return K
+
+
 def evaluate_eigen(
     root: str | Path,
     frames: list[EigenFrame],
@@ -411,28 +442,64 @@ def evaluate_eigen(
     cache_dir: str | Path | None = None,
     progress: bool = True,
     source: str = "predictions",
+    camera_height: float | None = None,
 ) -> DepthEvaluation:
     """Score predicted depths on KITTI raw frames by the protocol in the module docstring.
 
     predictions: a sequence (array [N,h,w] or iterable) of depth maps in the order of
     `frames`; `source` names them in errors (the --predictions file, say). Synthetic worlds
     (egodepth_gt/ present) add dense and static/moving metrics, and the pace split where
-    they have pace masks (egodepth_gt/pace_02).
+    they have pace masks (egodepth_gt/pace_02). scaling="camera-height" needs
+    `camera_height` (metres); a frame whose road plane is not found is scored with the
+    median of the other frames' scales.
     """
     from tqdm import tqdm
 
+    from egodepth.evaluation.scale import camera_height_scale, sequence_scale
     from egodepth.progress import cleared_on_error
 
     if gt_mode not in GT_MODES:
         raise ValueError(f"gt_mode: expected one of {GT_MODES}, got {gt_mode!r}")
     if max_depth <= MIN_DEPTH:
         raise ValueError(f"max_depth: expected > {MIN_DEPTH}, got {max_depth}")
+    if scaling not in SCALINGS:
+        raise ValueError(f"scaling: expected one of {SCALINGS}, got {scaling!r}")
+    by_height = scaling == "camera-height"
+    if by_height and not (camera_height is not None and camera_height > 0):
+        raise ValueError(f"scaling='camera-height': needs camera_height > 0, got {camera_height}")
     if hasattr(predictions, "__len__") and len(predictions) != len(frames):
         raise InputError(f"{source}: expected {len(frames)} depth maps, got {len(predictions)}")
     root = Path(root)
-    per_frame, per_metrics = [], []
+    rows: dict[int, dict] = {}
+    per_metrics, median_metrics = [], []
     dense_acc: dict[str, list[dict[str, float]]] = {
         "all": [], "static": [], "moving": [], "pace": []}
+    ratios: list[float] = []  # camera-height scales of the frames with a road plane
+    pending: list[tuple[int, EigenFrame, np.ndarray, np.ndarray]] = []  # no road plane
+
+    def score(i: int, frame: EigenFrame, pred: np.ndarray, gt: np.ndarray,
+              ratio: float | None, plane: bool) -> None:
+        try:
+            res = evaluate_depth_image(gt, pred, max_depth, scaling, ratio=ratio)
+            med = evaluate_depth_image(gt, pred, max_depth, "median") if by_height else None
+        except ValueError as exc:
+            raise InputError(f"{frame.velo_path(root)}: {exc}") from None
+        per_metrics.append(res.metrics)
+        row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
+        if med is not None:
+            median_metrics.append(med.metrics)
+            row.update(road_plane=plane, ratio_median=med.ratio,
+                       scale_error=res.ratio / med.ratio - 1.0, abs_rel_median=med.metrics[
+                           "abs_rel"])
+        dense = read_dense_gt(root, frame)
+        if dense is not None:
+            pace = read_pace_mask(root, frame)
+            for name, m in evaluate_dense(*dense, pred, max_depth, scaling, pace,
+                                          ratio=res.ratio).items():
+                dense_acc[name].append(m)
+                row.update({f"dense_{name}_{k}": v for k, v in m.items()})
+        rows[i] = row
+
     it = zip(frames, predictions, strict=False)
     n = 0
     # updated by hand: a bar iterated over is closed, and kept, by the loop's own unwinding
@@ -448,23 +515,27 @@ def evaluate_eigen(
                     f"{source}[{n - 1}] ({frame.key}): expected a positive finite depth map [H,W]"
                 )
             gt = gt_depth_for_frame(root, frame, gt_mode, cache_dir)
-            try:
-                res = evaluate_depth_image(gt, pred, max_depth, scaling)
-            except ValueError as exc:
-                raise InputError(f"{frame.velo_path(root)}: {exc}") from None
-            per_metrics.append(res.metrics)
-            row = {"file": frame.key, "ratio": res.ratio, "n_valid": res.n_valid, **res.metrics}
-            dense = read_dense_gt(root, frame)
-            if dense is not None:
-                pace = read_pace_mask(root, frame)
-                for name, m in evaluate_dense(*dense, pred, max_depth, scaling,
-                                              pace).items():
-                    dense_acc[name].append(m)
-                    row.update({f"dense_{name}_{k}": v for k, v in m.items()})
-            per_frame.append(row)
+            ratio = None
+            if by_height:
+                K = camera_02(root, frame, gt.shape)
+                ratio = camera_height_scale(resize_bilinear(pred, *gt.shape), K, camera_height)
+                if ratio is None:  # scored at the end, with the other frames' median
+                    pending.append((n - 1, frame, pred, gt))
+                    bar.update()
+                    continue
+                ratios.append(ratio)
+            score(n - 1, frame, pred, gt, ratio, True)
             bar.update()
     if n != len(frames):
         raise InputError(f"predictions: expected {len(frames)} depth maps, got {n}")
+    if pending:
+        fallback, _ = sequence_scale(ratios)
+        if fallback is None:
+            raise InputError(f"{source}: no road plane in the lower image band of any frame; "
+                             "scaling by the camera height needs the road in view")
+        for i, frame, pred, gt in pending:
+            score(i, frame, pred, gt, fallback, False)
+    per_frame = [rows[i] for i in sorted(rows)]
     protocol = {
         "name": "KITTI Eigen split (SfMLearner / monodepth2 protocol)",
         "gt_depth": gt_mode,
@@ -474,5 +545,18 @@ def evaluate_eigen(
         "crop": "garg",
         "n_frames": len(frames),
     }
+    scale: dict = {}
+    if by_height:
+        err = np.array([r["scale_error"] for r in per_frame])
+        protocol["camera_height"] = camera_height
+        protocol["scaling_rule"] = (
+            "per image, camera height / the distance of the road plane fitted (RANSAC, then "
+            "least squares) in the lower 40 % of the predicted depth through P_rect_02's K; "
+            "no ground truth; a frame without a road plane takes the others' median")
+        scale = {"road_plane_frames": len(ratios), "frames": len(per_frame),
+                 "error_mean_abs": float(np.mean(np.abs(err))),
+                 "error_median": float(np.median(err)),
+                 "error_rms": float(np.sqrt(np.mean(err**2)))}
     dense = {k: mean_metrics(v) for k, v in dense_acc.items() if v}
-    return DepthEvaluation(protocol, mean_metrics(per_metrics), per_frame, dense)
+    return DepthEvaluation(protocol, mean_metrics(per_metrics), per_frame, dense,
+                           mean_metrics(median_metrics), scale)
