@@ -27,6 +27,12 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
     depth = json.loads((s.out / "eval" / "model" / "depth" / "metrics.json").read_text())
     assert f"{depth['mean']['abs_rel']:.3f}" in md
     assert (s.out / "run" / "last.pt").is_file()
+    # every output names the file it scored: the run's last.pt
+    assert "Scored checkpoint: run/last.pt, step 3" in md
+    pose = json.loads((s.out / "eval" / "model" / "pose" / "metrics.json").read_text())
+    for metrics in (depth, pose):
+        assert metrics["checkpoint"] == {"file": str(s.out / "run" / "last.pt"), "step": 3,
+                                         "saved_as": "last"}
     assert isinstance(result.beats_baselines, bool) and result.verdict.startswith("depth:")
     refined = json.loads((s.out / "eval" / "model" / "pose_refined" / "metrics.json").read_text())
     assert f"{refined['sequences']['01']['snippet']['ate_mean']:.4f}" in result.verdict

@@ -498,3 +498,15 @@ def test_camera_height_makes_depth_and_trajectory_metric(ckpt, frames, tmp_path,
     assert "--camera-height 1.5 m" in meta["depth"]["scale_from"]
     with pytest.raises(ValueError, match="camera_height: needs intrinsics"):
         infer(ckpt, frames, tmp_path / "x", progress=False, camera_height=1.5)
+
+
+def test_a_run_folder_infers_with_its_last_pt_and_frames_json_names_it(ckpt, frames, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(ckpt, run / "last.pt")
+    shutil.copy(ckpt, run / "best.pt")
+    infer(run, [frames / "frame_0.png"], tmp_path / "o", save_png16=False, progress=False)
+    assert json.loads((tmp_path / "o" / "frames.json").read_text())["checkpoint"] == \
+        str(run / "last.pt")

@@ -177,6 +177,7 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
         f"{', '.join(world.test_sequences)} by the paper's protocols. Timings: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "."
     )
+    doc.text(_scored_sentence(out, cfg, model, run_dir))
     doc.heading("Verdict")
     doc.text(verdict)
 
@@ -233,6 +234,16 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
             doc.image(_relpath(f, out), f.stem.replace("_", " ") + suffix)
     doc.text(f"TensorBoard: tensorboard --logdir {_relpath(run_dir, Path.cwd())}")
     return doc
+
+
+def _scored_sentence(out: Path, cfg, model: dict, run_dir: Path) -> str:
+    """Which checkpoint file every number below scores, as eval-depth's metrics.json
+    records it."""
+    ck = model["depth"].get("checkpoint") or {"file": str(run_dir / "last.pt"), "step": None}
+    step = f", step {ck['step']}" if ck.get("step") is not None else ""
+    return (f"Scored checkpoint: {_relpath(Path(ck['file']), out)}{step}, the state training "
+            "ended with (a run folder given to eval-depth, eval-pose, infer or export means its "
+            f"last.pt; best.pt, chosen on train.select_on={cfg.train.select_on}, only when named).")
 
 
 def _heading_split_sentence(h: dict) -> str:

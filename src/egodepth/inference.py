@@ -382,6 +382,9 @@ def infer(
             raise ValueError("camera_height: needs intrinsics (the road is fitted through K)")
     K_in = camera_matrix(intrinsics) if intrinsics is not None else None
     dev = resolve_device(device)
+    from egodepth.checkpoint import resolve_checkpoint
+
+    checkpoint = resolve_checkpoint(checkpoint)  # a run folder: its last.pt, as frames.json says
     disp_net, pose_net, cfg = load_networks(checkpoint, dev)
     height, width, length = cfg.data.height, cfg.data.width, cfg.data.snippet_length
     why = ("a trajectory" if trajectory else

@@ -91,6 +91,32 @@ def test_eval_pose_and_depth_cli_from_checkpoint(kitti_odometry, kitti_raw, tmp_
         assert (tmp_path / "d" / "figures" / "attention.png").is_file()
 
 
+def test_eval_commands_score_a_run_folders_last_pt_and_name_it(kitti_odometry, kitti_raw,
+                                                                tmp_path, make_checkpoint):
+    """#50: a run folder means last.pt for every command (never best.pt unless named), and
+    metrics.json names the file scored, its step and how a best.pt was chosen."""
+    from egodepth.checkpoint import load_checkpoint, save_checkpoint
+
+    run = tmp_path / "run"
+    payload = load_checkpoint(make_checkpoint(tmp_path / "m.pt"))
+    save_checkpoint(run / "best.pt", {**payload, "step": 2, "saved_as": "best",
+                                      "best_metric_name": "val/photometric", "best_metric": 0.1})
+    save_checkpoint(run / "last.pt", {**payload, "step": 5, "saved_as": "last"})
+    odom, _ = kitti_odometry
+    raw, files, _ = kitti_raw
+    pose = ["eval-pose", "--kitti-odometry", str(odom), "--sequences", "09", "--device", "cpu"]
+    depth = ["eval-depth", "--kitti-raw", str(raw), "--files", str(files), "--device", "cpu"]
+    for argv, name in ((pose, "p"), (depth, "d")):
+        assert main([*argv, "--checkpoint", str(run), "--out", str(tmp_path / name)]) == 0
+        m = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert m["checkpoint"] == {"file": str(run / "last.pt"), "step": 5, "saved_as": "last"}
+        assert m["source"] == str(run / "last.pt")
+    assert main([*pose, "--checkpoint", str(run / "best.pt"), "--out", str(tmp_path / "b")]) == 0
+    m = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert m["checkpoint"] == {"file": str(run / "best.pt"), "step": 2, "saved_as": "best",
+                               "selected_on": "val/photometric", "selected_value": 0.1}
+
+
 @pytest.mark.parametrize("snippet_length", [3, 5])
 def test_rescoring_written_snippets_gives_the_same_trajectory(kitti_odometry, tmp_path,
                                                               snippet_length, make_checkpoint):

@@ -22,7 +22,7 @@ WORLD_FILES = "test_files_eigen.txt"  # a KITTI raw root's own list (egodepth sy
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="checkpoint file or run folder")
+    src.add_argument("--checkpoint", help="checkpoint file, or a run folder (its last.pt)")
     src.add_argument(
         "--predictions", help="FILE.npy: depths [N,H,W] in the order of the file list"
     )
@@ -91,8 +91,13 @@ def run(args) -> int:
         from egodepth.evaluation._net import predict_depths
         from egodepth.inference import load_networks, resolve_device
 
+        from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
+
         device = resolve_device(args.device)
+        args.checkpoint = resolve_checkpoint(args.checkpoint)  # a run folder: its last.pt
         disp_net, _, cfg = load_networks(args.checkpoint, device)
+        scored = checkpoint_record(args.checkpoint)
+        print(f"eval-depth: scoring {args.checkpoint} (step {scored['step']})")
         paths = [f.image_path(root) for f in frames]
         for p in paths:
             if not p.is_file():
@@ -134,6 +139,8 @@ def run(args) -> int:
     else:
         summary["protocol"]["camera_height_from"] = camera_height[1]
     summary["source"] = str(args.predictions or args.checkpoint)
+    if args.checkpoint:
+        summary["checkpoint"] = scored  # the file scored: its path, step, last or best
     summary["files"] = str(files) if files else "shipped: egodepth/splits/test_files_eigen.txt"
     if cfg is not None:
         summary["variant"] = getattr(cfg, "variant", None)

@@ -26,7 +26,7 @@ if TYPE_CHECKING:  # numpy is imported lazily, so `egodepth --help` stays fast
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="checkpoint file or run folder")
+    src.add_argument("--checkpoint", help="checkpoint file, or a run folder (its last.pt)")
     src.add_argument(
         "--predictions",
         help="folder of SfMLearner snippet files: DIR/NN/%%06d.txt per sequence "
@@ -83,8 +83,13 @@ def run(args) -> int:
     if args.checkpoint:
         from egodepth.inference import load_networks, resolve_device
 
+        from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
+
         device = resolve_device(args.device)
+        args.checkpoint = resolve_checkpoint(args.checkpoint)  # a run folder: its last.pt
         disp_net, pose_net, cfg = load_networks(args.checkpoint, device)
+        scored = checkpoint_record(args.checkpoint)
+        print(f"eval-pose: scoring {args.checkpoint} (step {scored['step']})")
         nets = (pose_net, cfg, device, disp_net)
     args.model_passes = nets[1].model.pose_passes if nets else 1
     if args.pose_passes is None:
@@ -108,6 +113,8 @@ def run(args) -> int:
         "model_pose_passes": args.model_passes,
         "motion_prior": args.motion_prior,
     }, "source": source, "sequences": {}}
+    if args.checkpoint:
+        summary["checkpoint"] = scored  # the file scored: its path, step, last or best
     with owned_outputs(out, "eval-pose", source):  # everything is scored: now write
         _write_results(out, args, sequences, results, summary)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_snippet.csv'}, {out / 'trajectories'}")

@@ -14,7 +14,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True,
-                        help="checkpoint file, or a run folder (its best.pt, else last.pt)")
+                        help="checkpoint file, or a run folder (its last.pt)")
     parser.add_argument("--onnx", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--height", type=int, default=None,
                         help="input height (default: the checkpoint's data.height)")

@@ -23,7 +23,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True,
-                        help="checkpoint file, or a run folder (its best.pt, else last.pt)")
+                        help="checkpoint file, or a run folder (its last.pt)")
     # "*", not "+": `--intrinsics fx,fy,cx,cy FOLDER` hands FOLDER to --intrinsics, and
     # `camera_from_args` gives it back (the old form took four tokens)
     parser.add_argument("inputs", nargs="*", metavar="IMAGES_OR_FOLDER_OR_VIDEO",

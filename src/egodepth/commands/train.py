@@ -114,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"egodepth train: {result.steps} steps in {result.wall_time_s:.0f} s "
         f"({result.stopped_by}); last {result.last_checkpoint}"
-        + (f", best {result.best_checkpoint}" if result.best_checkpoint else "")
+        + (f", best {result.best_checkpoint} (on train.select_on={cfg.train.select_on}; a "
+           "run folder means last.pt)" if result.best_checkpoint else "")
         + (f"; {shown}" if shown else "")
     )
     return 0
