@@ -80,6 +80,10 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     path = resolve_checkpoint(path)
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
+    not_torch = _not_torch_file(path)
+    if not_torch:
+        raise InputError(f"{path}: not a checkpoint ({not_torch}; expected a .pt file written "
+                         "by egodepth train, or its run folder)")
     import warnings
 
     try:
@@ -95,6 +99,26 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
         raise InputError(f"{path}: checkpoint format {version!r}, this egodepth reads "
                          f"format {FORMAT_VERSION} or older (a newer egodepth wrote it?)")
     return payload
+
+
+def _not_torch_file(path: Path) -> str:
+    """What `path` is, if its first bytes say torch.save did not write it (a zip archive,
+    or a pickle before torch 1.6), else ''. A config YAML or an image given as the
+    checkpoint is then named as such, not as a failed unpickling."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+    except OSError as exc:
+        return f"cannot be read: {exc.strerror or type(exc).__name__}"
+    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
+        return ""
+    if not head:
+        return "an empty file"
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return "a binary file torch.save did not write"
+    return "a YAML file" if path.suffix.lower() in (".yaml", ".yml") else "a text file"
 
 
 def _reason(exc: Exception) -> str:

@@ -13,7 +13,7 @@ import math
 import sys
 
 from egodepth import __version__
-from egodepth.errors import InputError
+from egodepth.errors import InputError, exception_detail
 from egodepth.paths import removed_if_empty_on_failure
 
 # name on the command line -> (module in egodepth.commands, one-line help)
@@ -63,8 +63,10 @@ def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.Argume
     raise KeyError(command)
 
 
-# options that seed a random stream: numpy's streams take no negative seed
+# options that seed a random stream: numpy's streams take no negative seed, and its legacy
+# RandomState (prepare's val split) none from 2**32 on
 _SEEDS = ("seed", "seeds", "world_seed")
+SEED_LIMIT = 2**32
 
 
 def _option_problem(action: argparse.Action, value) -> str | None:
@@ -75,8 +77,8 @@ def _option_problem(action: argparse.Action, value) -> str | None:
     for v in values:
         if isinstance(v, float) and not math.isfinite(v):
             return "expected a finite number"
-        if action.dest in _SEEDS and isinstance(v, int) and v < 0:
-            return "expected a seed >= 0"
+        if action.dest in _SEEDS and isinstance(v, int) and not 0 <= v < SEED_LIMIT:
+            return "expected a seed in 0..2**32-1"
     if isinstance(value, list) and len({repr(v) for v in value}) != len(value):
         return "names an entry twice"
     return None
@@ -87,6 +89,9 @@ def check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
     named as typed (`--max-depth nan: expected a finite number`)."""
     for action in parser._actions:
         value = getattr(args, action.dest, None)
+        if isinstance(action, argparse._SubParsersAction) and value in action.choices:
+            check_options(action.choices[value], args)  # `prepare kitti-raw`'s own options
+            continue
         if not action.option_strings or value is None or value == action.default:
             continue
         problem = _option_problem(action, value)
@@ -108,6 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"egodepth {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # permission denied, a read-only or full disk: the system said no
+        print(f"egodepth {args.command}: error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an OSError that reached the CLI: the file it names and the system's
+    reason (`/data/calib.txt: Permission denied`), without the traceback."""
+    reason = exc.strerror or exception_detail(exc)
+    names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+    return f"{' -> '.join(names)}: {reason}" if names else reason
 
 
 if __name__ == "__main__":

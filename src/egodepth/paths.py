@@ -38,6 +38,35 @@ def output_dir(path: str | Path, option: str = "--out") -> Path:
     return path
 
 
+def refuse_output_inside(out: str | Path, inputs: dict[str, str | Path | None],
+                         option: str = "--out") -> None:
+    """InputError when the output folder `out` is one of the input folders or lies inside
+    one: `inputs` maps the option that named each input (`--root`, `--data`) to its path.
+
+    A command's results inside what it reads mix into that input: the next `prepare` of a
+    KITTI root, or `infer` of a folder, would find them there as data. Symbolic links are
+    followed, so another name for the same folder is refused too. Inputs that are not
+    folders (a checkpoint, a file list) are skipped; a missing one is its command's error.
+    """
+    try:
+        target = Path(out).resolve()
+    except (OSError, RuntimeError):  # an unusable name: output_dir says so
+        return
+    for flag, given in inputs.items():
+        if given is None:
+            continue
+        try:
+            folder = Path(given).resolve()
+            if not folder.is_dir():
+                continue
+        except (OSError, RuntimeError):
+            continue
+        if target == folder or folder in target.parents:
+            where = "is" if target == folder else "lies inside"
+            raise InputError(f"{option} {out}: {where} the input {flag} {given} (expected an "
+                             "output folder outside what the command reads)")
+
+
 @contextlib.contextmanager
 def removed_if_empty_on_failure() -> Iterator[None]:
     """Undo the folders output_dir creates in this block if the block raises and they are

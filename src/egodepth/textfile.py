@@ -28,3 +28,6 @@ def read_text(path: str | Path, expected: str) -> str:
         raise InputError(f"{path}: is a folder; expected {expected}") from None
     except FileNotFoundError:
         raise InputError(f"{path}: not found; expected {expected}") from None
+    except OSError as exc:  # permission denied, an I/O error
+        reason = exc.strerror or type(exc).__name__
+        raise InputError(f"{path}: cannot be read ({reason}); expected {expected}") from None

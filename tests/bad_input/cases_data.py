@@ -210,6 +210,62 @@ def trajectory(content: bytes):
 
 IDENTITY = b"1 0 0 0 0 1 0 0 0 0 1 0\n"
 
+
+# output inside the input (issue #51): a prepared folder inside the KITTI root or image
+# folder it was made from would be read as data by the next prepare
+
+def out_inside_raw_root(sub: str):
+    def setup(tmp: Path) -> Call:
+        root = _raw(tmp)
+        out = root / sub if sub else root
+        where = "lies inside" if sub else "is"
+        return Call(_prepare_raw(root, out), f"--out {out}: {where} the input --root", [root])
+
+    return setup
+
+
+def out_inside_odometry_root(tmp: Path) -> Call:
+    make_odometry(tmp / "odo", "00", frames=5)
+    argv = ["prepare", "kitti-odometry", "--root", str(tmp / "odo"), "--out",
+            str(tmp / "odo" / "prepared"), "--sequences", "00", "--size", "39x12"]
+    return Call(argv, "the input --root", [tmp / "odo"])
+
+
+def out_inside_image_folder(tmp: Path) -> Call:
+    argv = _prepare_images(tmp, "--intrinsics", "10,10,9.5,4.5")
+    argv[argv.index("--out") + 1] = str(tmp / "vid" / "prepared")
+    return Call(argv, "the input --folder", [tmp / "vid"])
+
+
+def out_via_symlink_into_root(tmp: Path) -> Call:
+    """Another name for the root (a symbolic link) is the root."""
+    root = _raw(tmp)
+    (tmp / "link").symlink_to(root, target_is_directory=True)
+    return Call(_prepare_raw(root, tmp / "link" / "prepared"), "the input --root", [root])
+
+
+# a principal point outside the frames (issue #51): a K for another camera or resolution
+
+def calib_centre_outside(tmp: Path) -> Call:
+    root = _raw(tmp)
+    _replace_calib(root, "P_rect_03", 2, "609.5593")  # KITTI's cx, for 78-pixel frames
+    return Call(_prepare_raw(root, tmp / "out"), "calib_cam_to_cam.txt (P_rect_03): principal "
+                "point cx=609.559", [root, tmp / "out"])
+
+
+def odometry_centre_outside(tmp: Path) -> Call:
+    seq = make_odometry(tmp / "odo", "00", frames=5)
+    lines = (seq / "calib.txt").read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("P2:"):
+            numbers = line.split()[1:]
+            numbers[6] = "-3"  # cy
+            lines[i] = "P2: " + " ".join(numbers)
+    (seq / "calib.txt").write_text("\n".join(lines) + "\n")
+    argv = ["prepare", "kitti-odometry", "--root", str(tmp / "odo"), "--out", str(tmp / "out"),
+            "--sequences", "00", "--size", "39x12"]
+    return Call(argv, "calib.txt (P2): principal point", [tmp / "odo", tmp / "out"])
+
 CASES: list[Case] = [
     Case("prepare-calib-not-utf8", calib_not_utf8),
     Case("prepare-odometry-calib-not-utf8", odometry_calib_not_utf8),
@@ -237,4 +293,14 @@ CASES: list[Case] = [
     Case("synth-trajectory-nan", trajectory(IDENTITY + b"1 0 0 nan 0 1 0 0 0 0 1 1\n")),
     Case("synth-trajectory-not-utf8", trajectory(IDENTITY + b"1 0 0 0 \xff 1 0 0 0 0 1 1\n")),
     Case("synth-trajectory-too-short-keeps-world", trajectory(IDENTITY)),
+    Case("prepare-out-is-the-raw-root", out_inside_raw_root("")),
+    Case("prepare-out-inside-the-raw-root", out_inside_raw_root("prepared")),
+    Case("prepare-out-inside-the-raw-root-by-a-link", out_via_symlink_into_root),
+    Case("prepare-out-inside-the-odometry-root", out_inside_odometry_root),
+    Case("prepare-out-inside-the-image-folder", out_inside_image_folder),
+    Case("prepare-calib-principal-point-outside", calib_centre_outside),
+    Case("prepare-odometry-calib-principal-point-outside", odometry_centre_outside),
+    Case("prepare-intrinsics-principal-point-outside", intrinsics("10,10,25,4.5")),
+    Case("prepare-images-calib-principal-point-outside",
+         images_calib(b"10 0 -1 0 10 4.5 0 0 1\n")),
 ]

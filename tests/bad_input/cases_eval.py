@@ -408,6 +408,46 @@ def option(argv: list[str], names: str):
     return setup
 
 
+# output inside the input (issue #51): results written into what the command reads
+
+def depth_out_inside_kitti_raw(option: str):
+    def setup(tmp_path: Path) -> Call:
+        root, files, _ = build_kitti_raw(tmp_path)
+        argv = ["eval-depth", "--predictions", str(_predictions(tmp_path)), "--kitti-raw",
+                str(root), "--files", str(files), "--out", str(tmp_path / "out"),
+                "--device", "cpu"]
+        if option == "--cache":
+            argv += ["--cache", str(root / "gt_cache")]
+        else:
+            argv[argv.index("--out") + 1] = str(root / "results")
+        return Call(argv, names=f"{option} {root}", keep=[root])
+    return setup
+
+
+def pose_out_is_kitti_odometry(tmp_path: Path) -> Call:
+    root, pred = _gt_snippets(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], root),
+                names=f"--out {root}: is the input --kitti-odometry", keep=[root, pred])
+
+
+def pose_out_inside_predictions(tmp_path: Path) -> Call:
+    root, pred = _gt_snippets(tmp_path)
+    return Call(_eval_pose(root, ["--predictions", str(pred)], pred / "scored"),
+                names="lies inside the input --predictions", keep=[root, pred])
+
+
+def pose_checkpoint_not_torch(name: str, content: bytes, what: str):
+    """A file torch.save did not write, given as --checkpoint: said so, not a pickle error."""
+    def setup(tmp_path: Path) -> Call:
+        ckpt, out = tmp_path / name, _earlier_output(tmp_path)
+        ckpt.write_bytes(content)
+        root, _ = build_kitti_odometry(tmp_path)
+        return Call(_eval_pose(root, ["--checkpoint", str(ckpt)], out),
+                    names=f"{ckpt}: not a checkpoint ({what}; expected a .pt file written by "
+                    "egodepth train", keep=[ckpt, out])
+    return setup
+
+
 CASES: list[Case] = [
     Case("synth --seed negative", option(["synth", "--out", "OUT", "--seed=-5"], "--seed -5")),
     Case("reproduce --world-seed negative",
@@ -479,4 +519,27 @@ CASES: list[Case] = [
     Case("export checkpoint without disp_net", _export_checkpoint(_drop_disp_net)),
     Case("export checkpoint size mismatch", _export_checkpoint(_wider_config)),
     Case("export checkpoint data.height=0", _export_checkpoint(_zero_height)),
+    Case("eval-depth --out inside --kitti-raw", depth_out_inside_kitti_raw("--out")),
+    Case("eval-depth --cache inside --kitti-raw", depth_out_inside_kitti_raw("--cache")),
+    Case("eval-pose --out is --kitti-odometry", pose_out_is_kitti_odometry),
+    Case("eval-pose --out inside --predictions", pose_out_inside_predictions),
+    Case("eval-pose --checkpoint is a config YAML", pose_checkpoint_not_torch(
+        "config.yaml", b"variant: bf_attention\noptim:\n  lr: 0.0002\n", "a YAML file")),
+    Case("eval-pose --checkpoint is empty", pose_checkpoint_not_torch("m.pt", b"",
+                                                                       "an empty file")),
+    Case("eval-pose --checkpoint is a PNG", pose_checkpoint_not_torch(
+        "m.pt", b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR",
+        "a binary file torch.save did not write")),
+    Case("synth --seed past 2**32",
+         option(["synth", "--out", "OUT", "--seed", str(2**32)], f"--seed {2**32}")),
+    Case("demo --seed past 2**32", option(["demo", "--out", "OUT", "--seed", str(2**70)],
+                                          f"--seed {2**70}: expected a seed in 0..2**32-1")),
+    Case("reproduce --seeds past 2**32",
+         option(["reproduce", "--out", "OUT", "--seeds", "0", str(2**64)], "--seeds")),
+    Case("prepare --seed negative (a source's own option)",
+         option(["prepare", "images", "--folder", "OUT", "--out", "OUT", "--intrinsics",
+                 "1,1,1,1", "--seed=-1"], "--seed -1")),
+    Case("prepare --val-fraction nan", option(["prepare", "kitti-raw", "--root", "OUT",
+                                               "--out", "OUT", "--val-fraction", "nan"],
+                                              "--val-fraction nan: expected a finite number")),
 ]

@@ -106,6 +106,44 @@ def _out_is_a_file(tmp: Path) -> Call:
     return Call(_train_argv(data, out), names=str(out), keep=[out, data])
 
 
+def _out_in_data(sub: str):
+    """--out = --data, or a folder inside it (issue #51): the run would sit among the
+    sequences it trains on."""
+
+    def setup(tmp: Path) -> Call:
+        data = write_prepared(tmp / "data")
+        out = data / sub if sub else data
+        return Call(_train_argv(data, out), names=f"the input --data {data}", keep=[data])
+
+    return setup
+
+
+def _list_target_past_end(split: str, line: str):
+    """A train.txt / val.txt target whose snippet runs past its sequence (8 frames, 3-frame
+    snippets): the list and its line are named, not silently dropped."""
+
+    def setup(tmp: Path) -> Call:
+        data = write_prepared(tmp / "data")
+        lines = (data / "train.txt").read_text()
+        (data / f"{split}.txt").write_text((lines if split == "train" else "") + line)
+        lineno = len(((lines if split == "train" else "") + line).splitlines())
+        return Call(_train_argv(data, tmp / "run"), names=f"{data / split}.txt:{lineno}: target",
+                    keep=[data, tmp / "run"])
+
+    return setup
+
+
+def _typed_option(*extra: str, names: str):
+    """An option that sets a config key: the error names the option as typed."""
+
+    def setup(tmp: Path) -> Call:
+        data = write_prepared(tmp / "data")
+        return Call(_train_argv(data, tmp / "run", *extra), names=names,
+                    keep=[data, tmp / "run"])
+
+    return setup
+
+
 # demo and reproduce: refused before anything is rendered, so a typo costs nothing.
 _SMALL = ["--drives", "2", "--frames", "10", "--steps", "1", "--refine-steps", "0"]
 
@@ -194,4 +232,13 @@ CASES: list[Case] = [
     Case("train-empty-train-list", _empty_train_list),
     Case("train-missing-depth", _missing_depth),
     Case("train-out-is-a-file", _out_is_a_file),
+    Case("train-out-is-data", _out_in_data("")),
+    Case("train-out-inside-data", _out_in_data("runs/a")),
+    Case("train-list-target-past-end", _list_target_past_end("train", "seq_02 7\n")),
+    Case("train-list-target-beyond-sequence", _list_target_past_end("train", "seq_02 40\n")),
+    Case("train-list-target-before-start", _list_target_past_end("train", "seq_02 0\n")),
+    Case("train-val-list-target-past-end", _list_target_past_end("val", "seq_02 3\nseq_02 7\n")),
+    Case("train-device-named-as-typed", _typed_option("--device", "banana",
+                                                      names="--device banana: expected")),
+    Case("train-seed-override-past-2-32", _with_override(f"train.seed={2**64}")),
 ]

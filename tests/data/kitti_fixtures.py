@@ -1,4 +1,5 @@
-"""Helpers for tests/data: tiny KITTI raw / odometry layouts (real calib, random frames)."""
+"""Helpers for tests/data: tiny KITTI raw / odometry layouts (real calib, its principal point
+moved into the tiny frames; random frames)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,32 @@ def write_image(path: Path, arr: np.ndarray) -> None:
     Image.fromarray(arr).save(path)
 
 
+KITTI_WH = (1242, 375)  # the sample calibration's rectified image size (S_rect_0X)
+
+
+def fitted_projection(P: np.ndarray, w: int, h: int) -> np.ndarray:
+    """A sample [3,4] P_rect with its principal point moved into w x h frames (at the same
+    fraction of the image as in KITTI's 1242x375), focal lengths and the camera's offset
+    t = K^-1 P[:, 3] kept: prepare refuses a principal point outside the frames."""
+    K = P[:, :3].copy()
+    t = np.linalg.solve(K, P[:, 3])
+    K[0, 2] *= w / KITTI_WH[0]
+    K[1, 2] *= h / KITTI_WH[1]
+    return np.concatenate([K, (K @ t)[:, None]], axis=1)
+
+
+def fitted_cam_to_cam(w: int, h: int) -> str:
+    """The sample calib_cam_to_cam.txt with every P_rect_0X fitted to w x h frames."""
+    lines = []
+    for line in (SAMPLE_DATE / "calib_cam_to_cam.txt").read_text().splitlines():
+        if line.startswith("P_rect_0"):
+            key, values = line.split(":", 1)
+            P = fitted_projection(np.array(values.split(), float).reshape(3, 4), w, h)
+            line = f"{key}: " + " ".join(f"{v:.12e}" for v in P.ravel())
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def make_drive(
     root: Path,
     date: str,
@@ -55,11 +82,13 @@ def make_drive(
     rng = np.random.default_rng(seed + number)
     date_dir = root / date
     date_dir.mkdir(parents=True, exist_ok=True)
-    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
+    h, w = size
+    if not (date_dir / "calib_cam_to_cam.txt").exists():
+        (date_dir / "calib_cam_to_cam.txt").write_text(fitted_cam_to_cam(w, h))
+    for name in ("calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
         if not (date_dir / name).exists():
             shutil.copy(SAMPLE_DATE / name, date_dir / name)
     drive = date_dir / f"{date}_drive_{number:04d}_sync"
-    h, w = size
     for cam in cameras:
         for i in range(frames):
             write_image(
@@ -97,7 +126,10 @@ def make_odometry(root: Path, sequence: str = "00", *, frames: int = 6,
                     rng.integers(0, 256, (*size, 3), dtype=np.uint8))
     c2c = read_calib_file(SAMPLE_DATE / "calib_cam_to_cam.txt")
     lines = [
-        f"P{k}: " + " ".join(f"{v:.12e}" for v in c2c[f"P_rect_0{k}"]) for k in range(4)
+        f"P{k}: " + " ".join(
+            f"{v:.12e}" for v in fitted_projection(c2c[f"P_rect_0{k}"].reshape(3, 4),
+                                                   size[1], size[0]).ravel())
+        for k in range(4)
     ]
     lines.append("Tr: " + " ".join(["1", "0", "0", "0", "0", "1", "0", "0", "0", "0", "1", "0"]))
     (seq / "calib.txt").write_text("\n".join(lines) + "\n")

@@ -41,7 +41,7 @@ def test_raw_sequences_frames_intrinsics_poses(raw_root, tmp_path):
     assert Image.open(frames[0]).size == (SIZE[1], SIZE[0]) and (seq / ".done").exists()
     # cam.txt = P_rect_02 scaled from the 78x24 source frames to 39x12.
     K = np.loadtxt(seq / "cam.txt")
-    calib = raw.read_raw_calib(SAMPLE_DATE)
+    calib = raw.read_raw_calib(raw_root / "2011_09_26")
     np.testing.assert_allclose(K, resize_intrinsics(calib.K(2), (78, 24), (39, 12)), rtol=1e-7)
     assert K[0, 0] == pytest.approx(721.5377 / 2)
     np.testing.assert_allclose(np.loadtxt(out / "2011_09_26_drive_0001_sync_03" / "cam.txt"),

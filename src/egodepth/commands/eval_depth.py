@@ -57,7 +57,7 @@ def run(args) -> int:
     from egodepth.errors import InputError
     from egodepth.evaluation import depth as D
     from egodepth.evaluation.report import depth_table, json_safe
-    from egodepth.paths import output_dir
+    from egodepth.paths import output_dir, refuse_output_inside
 
     root = Path(args.kitti_raw)
     if not root.is_dir():
@@ -76,6 +76,9 @@ def run(args) -> int:
     frames = D.load_file_list(files)
     if not frames:
         raise InputError(f"{files}: the file list is empty")
+    refuse_output_inside(args.out, {"--kitti-raw": root})
+    if args.cache:
+        refuse_output_inside(args.cache, {"--kitti-raw": root}, "--cache")
     out = output_dir(args.out)
     cache = output_dir(args.cache, "--cache") if args.cache else out / "gt_cache"
 

@@ -62,7 +62,7 @@ def run(args) -> int:
     from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
-    from egodepth.paths import output_dir, owned_outputs
+    from egodepth.paths import output_dir, owned_outputs, refuse_output_inside
 
     root = Path(args.kitti_odometry)
     if not root.is_dir():
@@ -77,6 +77,7 @@ def run(args) -> int:
     if (args.pose_passes or 1) > 1 and not args.checkpoint:
         raise InputError("--pose-passes: needs --checkpoint (PoseNet reads again)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
+    refuse_output_inside(args.out, {"--kitti-odometry": root, "--predictions": args.predictions})
     out = output_dir(args.out)
 
     nets = None

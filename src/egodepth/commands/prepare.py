@@ -116,12 +116,14 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.commands import at_least
     from egodepth.data import prepare
     from egodepth.errors import InputError
+    from egodepth.paths import output_dir
 
     w, h = sizes.parse_size(args.size)
     if not 0.0 <= args.val_fraction < 1.0:
         raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1) "
                          "(1 would leave train.txt empty)")
     at_least(args, jobs=1)
+    output_dir(args.out)  # a bad --out (a file, a read-only parent) before any work
     common = dict(
         size=(h, w),
         val_fraction=args.val_fraction,
@@ -142,7 +144,9 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         K = prepare.read_intrinsics(args.intrinsics, args.calib)
-        summary = prepare.prepare_images(args.folder, args.out, intrinsics=K, **common)
+        given = f"--intrinsics {args.intrinsics}" if args.intrinsics else args.calib
+        summary = prepare.prepare_images(args.folder, args.out, intrinsics=K,
+                                         intrinsics_from=given, **common)
 
     for note in summary.notes:
         print(f"egodepth prepare: {note}")

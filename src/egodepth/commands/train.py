@@ -22,6 +22,7 @@ from pathlib import Path
 
 from egodepth.config import PRESETS, preset_path  # noqa: F401 (re-exported)
 from egodepth.errors import InputError
+from egodepth.paths import refuse_output_inside
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +64,18 @@ def _check_run_folder(out_dir: Path) -> None:
             return
 
 
+def _as_typed(exc: InputError, typed: dict[str, tuple[str, str]]) -> InputError:
+    """`exc` with a config key the user set by an option named as that option: the
+    `train.device='x'` or `override train.device=x` of the config's checks becomes
+    `--device x`, the flag that was typed."""
+    text = str(exc)
+    for key, (flag, value) in typed.items():
+        for prefix in (f"override {key}=", f"{key}="):
+            if text.startswith(prefix) and ": " in text:
+                return InputError(f"{flag} {value}: {text.split(': ', 1)[1]}")
+    return exc
+
+
 def run(args: argparse.Namespace) -> int:
     from egodepth.config import load_config
     from egodepth.training.trainer import TrainingDiverged, train
@@ -94,9 +107,16 @@ def run(args: argparse.Namespace) -> int:
                 f"{out_dir}: already holds a run (last.pt); use --resume {out_dir} or a new --out"
             )
         config_path = preset_path(args.config or "bf_attention")
-    cfg = load_config(config_path, overrides)
+    typed = {key: (flag, value) for key, flag, value in (
+        ("data.root", "--data", args.data), ("train.precision", "--precision", args.precision),
+        ("train.device", "--device", args.device)) if value}
     try:
+        cfg = load_config(config_path, overrides)
+        if not args.resume:  # a run folder inside the prepared data it trains on
+            refuse_output_inside(out_dir, {"--data" if args.data else "data.root": cfg.data.root})
         result = train(cfg, out_dir, resume=bool(args.resume), progress=not args.no_progress)
+    except InputError as exc:
+        raise _as_typed(exc, typed) from None
     except TrainingDiverged as exc:
         if os.environ.get("RANK", "0") == "0":
             print(f"egodepth train: error: {exc}", file=sys.stderr)

@@ -293,7 +293,8 @@ _CHECKS: tuple[tuple[str, Callable[[object], bool], str], ...] = (
     ("train.checkpoint_every", _at_least(0), "an integer >= 0 (0 = only when the run stops)"),
     ("train.precision", lambda v: v in ("32", "bf16", "16"), "32, bf16 or 16"),
     ("train.select_on", lambda v: v in SELECT_ON, f"one of {', '.join(SELECT_ON)}"),
-    ("train.seed", _at_least(0), "an integer >= 0"),
+    # numpy's legacy RandomState takes no seed from 2**32 on, torch none from 2**64
+    ("train.seed", _within(0, 2**32 - 1), "an integer in 0..2**32-1"),
 )
 
 

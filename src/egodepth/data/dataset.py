@@ -155,8 +155,14 @@ class SnippetDataset(Dataset):
             name, t = parts[0], int(parts[1])
             if name not in self.sequences:
                 self.sequences[name] = _read_sequence(self.root, name)
-            if self.radius <= t < self.sequences[name].frames - self.radius:
-                self.samples.append((name, t))
+            frames, r = self.sequences[name].frames, self.radius
+            if not r <= t < frames - r:  # a list edited by hand, or from another prepare
+                raise InputError(
+                    f"{split_file}:{lineno}: target {t} of {name} needs frames {t - r}..{t + r} "
+                    f"for a {snippet_length}-frame snippet, the sequence has 0..{frames - 1} "
+                    f"(expected a target in {r}..{frames - 1 - r})"
+                )
+            self.samples.append((name, t))
 
     def __len__(self) -> int:
         return len(self.samples)

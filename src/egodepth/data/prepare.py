@@ -37,11 +37,17 @@ import numpy as np
 
 from egodepth.data import kitti_odometry as odo
 from egodepth.data import kitti_raw as raw
-from egodepth.data.prepare_checks import _check_common, _check_orientation, _check_val_sequences
+from egodepth.data.prepare_checks import (
+    _check_common,
+    _check_orientation,
+    _check_principal_points,
+    _check_val_sequences,
+)
 from egodepth.data.sequences import SequenceResult, _frame_ids, _gap, _Job, _run_jobs
 from egodepth.data.sequences import resize_intrinsics as resize_intrinsics
 from egodepth.data.targets import SNIPPET_RADIUS, PrepareSummary, _finish
 from egodepth.errors import InputError
+from egodepth.paths import refuse_output_inside
 from egodepth.splits import read_static_frames, read_test_scenes
 from egodepth.textfile import read_text
 
@@ -150,6 +156,7 @@ def prepare_kitti_raw(
     hold out both cameras). Runs `jobs` sequences in parallel.
     """
     out, size = _check_common(out, size, val_fraction, jobs)
+    refuse_output_inside(out, {"--root": root})
     for c in cameras:
         if c not in (2, 3):
             raise ValueError(f"cameras: expected 2 and/or 3, got {cameras!r}")
@@ -191,6 +198,7 @@ def prepare_kitti_raw(
     _check_val_sequences(val_sequences, [j.name for j in all_jobs],
                          [e["name"] for e in excluded])
     _check_orientation(size, all_jobs)
+    _check_principal_points(all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-raw")
     return _finish(
         "kitti-raw", root, out, size, all_jobs, results + [r for _, r in skipped], excluded,
@@ -223,7 +231,8 @@ def _raw_job(drive: Path, cam: int, calib: raw.RawCalib, out: Path, size: tuple[
     if not images:
         return None
     name = f"{drive.name}_{cam:02d}"
-    job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size)
+    job = _Job(name=name, images=images, K=calib.K(cam), out_dir=out / name, size=size,
+               K_from=f"{drive.parent / 'calib_cam_to_cam.txt'} (P_rect_{cam:02d})")
     if _too_short(images):
         return job
     ids = _frame_ids(images)
@@ -284,6 +293,7 @@ def prepare_kitti_odometry(
     real KITTI has no such file: there `sequences` (00-08) keeps 09 and 10 out.
     """
     out, size = _check_common(out, size, val_fraction, jobs)
+    refuse_output_inside(out, {"--root": root})
     if isinstance(sequences, str):
         sequences = odo.parse_sequences(sequences)
     for c in cameras:
@@ -314,7 +324,8 @@ def prepare_kitti_odometry(
             images = odo.image_paths(root, s, cam)
             name = f"{s}_{cam}"
             P = calibs[s][f"P{cam}"]
-            job = _Job(name=name, images=images, K=P[:, :3].copy(), out_dir=out / name, size=size)
+            job = _Job(name=name, images=images, K=P[:, :3].copy(), out_dir=out / name, size=size,
+                       K_from=f"{seq_dir / 'calib.txt'} (P{cam})")
             if not images:
                 warnings.append(f"{seq_dir / f'image_{cam}'}: no frames; skipped")
                 continue
@@ -337,6 +348,7 @@ def prepare_kitti_odometry(
     _check_val_sequences(val_sequences, [j.name for j in all_jobs],
                          [e["name"] for e in excluded])
     _check_orientation(size, all_jobs)
+    _check_principal_points(all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare kitti-odometry")
     return _finish(
         "kitti-odometry", root, out, size, all_jobs, results + [r for _, r in skipped],
@@ -405,14 +417,17 @@ def prepare_images(
     val_sequences: Sequence[str] = (),
     seed: int = VAL_SEED,
     jobs: int = 1,
+    intrinsics_from: str = "intrinsics",
 ) -> PrepareSummary:
     """Prepare a user's own video frames: a folder of images (sorted names = time order).
 
     If `folder` holds images, it is one sequence named after it; otherwise each subfolder
-    holding images is a sequence. intrinsics: [3,3] K of the images as they are on disk.
+    holding images is a sequence. intrinsics: [3,3] K of the images as they are on disk;
+    intrinsics_from: where it came from (a file, --intrinsics), for messages.
     No ground truth.
     """
     out, size = _check_common(out, size, val_fraction, jobs)
+    refuse_output_inside(out, {"--folder": folder})
     K = np.asarray(intrinsics, dtype=np.float64)
     if K.shape != (3, 3):
         raise ValueError(f"intrinsics: expected [3,3], got {list(K.shape)}")
@@ -433,7 +448,8 @@ def prepare_images(
         raise InputError(f"{folder}: no images found (expected {', '.join(IMAGE_EXTENSIONS)})")
     jobs_list, skipped = [], []
     for name, images in groups:
-        job = _Job(name=name, images=images, K=K, out_dir=out / name, size=size)
+        job = _Job(name=name, images=images, K=K, out_dir=out / name, size=size,
+                   K_from=intrinsics_from)
         if len(images) < MIN_FRAMES:
             reason = f"{images[0].parent}: {len(images)} frames, expected at least {MIN_FRAMES}"
             skipped.append((job, SequenceResult(name, "skipped", reason=reason)))
@@ -442,6 +458,7 @@ def prepare_images(
     all_jobs = jobs_list + [j for j, _ in skipped]
     _check_val_sequences(val_sequences, [j.name for j in all_jobs])
     _check_orientation(size, all_jobs)
+    _check_principal_points(all_jobs)
     results = _run_jobs(jobs_list, jobs, "prepare images")
     return _finish(
         "images", folder, out, size, all_jobs, results + [r for _, r in skipped], [], [],

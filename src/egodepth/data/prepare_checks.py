@@ -121,3 +121,22 @@ def _check_orientation(size: tuple[int, int], jobs: list[_Job]) -> None:
         except (OSError, SyntaxError, ValueError):
             continue  # reported (and the sequence skipped) when it is prepared
         check_orientation(w, h, src_w, src_h, f"frames in {job.images[0].parent}")
+
+
+def _check_principal_points(jobs: list[_Job]) -> None:
+    """InputError naming the calibration file (or option) when a sequence's principal point
+    (cx, cy) lies outside its frames: a K for another camera or resolution, or cx and cy
+    swapped, which would warp every snippet about the wrong centre without a word."""
+    for job in jobs:
+        try:
+            with Image.open(job.images[0]) as img:
+                w, h = img.size
+        except (OSError, SyntaxError, ValueError):
+            continue  # reported (and the sequence skipped) when it is prepared
+        cx, cy = float(job.K[0, 2]), float(job.K[1, 2])
+        if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+            raise InputError(
+                f"{job.K_from or 'intrinsics'}: principal point cx={cx:g}, cy={cy:g} lies "
+                f"outside the {w}x{h} frames of {job.images[0].parent} (expected 0 <= cx <= "
+                f"{w}, 0 <= cy <= {h}: the calibration of these frames)"
+            )

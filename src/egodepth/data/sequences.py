@@ -45,6 +45,7 @@ class _Job:
     motion: list[Path] | None = None
     static: set[int] = field(default_factory=set)  # frame positions never used as targets
     warnings: list[str] = field(default_factory=list)
+    K_from: str = ""  # the file (and key) or option K came from, for messages
 
 
 def resize_intrinsics(

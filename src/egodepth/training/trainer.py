@@ -120,10 +120,9 @@ def build_datasets(cfg: Config):
             f"data.snippet_length={cfg.data.snippet_length} frames (expected '<sequence> "
             "<frame>' lines from egodepth prepare)"
         )
-    try:
+    val_ds = None  # a prepared folder without a val split trains without validation
+    if (Path(cfg.data.root) / "val.txt").is_file():  # one that has one: a bad line is refused
         val_ds = build_dataset(cfg, "val")
-    except InputError:
-        val_ds = None  # a prepared folder without a val split trains without validation
     if val_ds is not None and len(val_ds) == 0:
         val_ds = None
     return train_ds, val_ds
