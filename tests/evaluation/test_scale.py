@@ -121,3 +121,56 @@ def test_eval_depth_camera_height_scaling_is_metric_beside_median(tmp_path):
                  "--scaling", "camera-height", "--camera-height", "1.80"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["scale"]["error_median"] == pytest.approx(1.80 / 1.65 - 1, abs=0.01)
+
+
+def test_a_fixed_scale_is_scored_without_the_gts_scale():
+    from egodepth.evaluation.pose import evaluate_trajectory
+
+    n = 40
+    gt = np.tile(np.eye(4), (n, 1, 1))
+    gt[:, 2, 3] = np.arange(n) * 1.0
+    gt[:, 0, 3] = 0.02 * np.arange(n) ** 1.5
+    pred = gt.copy()
+    pred[:, :3, 3] /= 3.0
+    exact, _ = evaluate_trajectory(gt, pred, fixed_scale=3.0)
+    off, _ = evaluate_trajectory(gt, pred, fixed_scale=3.3)
+    sim3, _ = evaluate_trajectory(gt, pred)
+    assert exact.ate_rmse < 1e-6 and sim3.sim3_scale == pytest.approx(3.0)
+    assert off.ate_rmse > 0.5  # 10 % too long: the GT does not take it back
+    assert off.sim3_scale == 3.3
+
+
+def test_eval_pose_camera_height_scaling(kitti_odometry, make_checkpoint, tmp_path, monkeypatch):
+    """DispNet stubbed to see a flat road 1.65 m below at 1/4 of metric depth: the metric
+    trajectory is PoseNet's scaled by 4, SE(3)-aligned, with its error against the GT's."""
+    import json
+
+    import egodepth.evaluation._net as net
+    from egodepth.cli import main
+
+    root, _ = kitti_odometry
+    ckpt = make_checkpoint(tmp_path / "model.pt")
+    K = np.array([[100.0, 0, 63.5], [0, 100.0, 31.5], [0, 0, 1]])  # calib.txt's P2, 128x64
+    v, u = np.mgrid[0:64, 0:128].astype(np.float64)
+    down = (np.linalg.inv(K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))[1]
+    road = np.minimum(np.where(down > 1e-6, 1.65 / np.maximum(down, 1e-6), 40.0), 40.0)
+
+    def stub(disp_net, paths, height, width, device, batch_size=8, attention=False):
+        for _ in paths:
+            yield 0.25 * road.reshape(64, 128), None
+
+    monkeypatch.setattr(net, "predict_depths", stub)
+    out = tmp_path / "out"
+    assert main(["eval-pose", "--checkpoint", str(ckpt), "--kitti-odometry", str(root),
+                 "--sequences", "09", "--out", str(out), "--device", "cpu",
+                 "--scaling", "camera-height", "--camera-height", "1.65"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["sequences"]["09"]
+    metric = m["trajectory_metric"]
+    assert metric["scale"] == pytest.approx(4.0, rel=0.01) and metric["road_plane_frames"] == 30
+    sim3 = m["trajectory"]["sim3_scale"]
+    assert metric["scale_error"] == pytest.approx(metric["scale"] / sim3 - 1)
+    assert (out / "trajectories" / "09_pred_metric.kitti.txt").is_file()
+    assert "Metric trajectory" in (out / "table.md").read_text()
+    assert main(["eval-pose", "--predictions", str(out / "snippets"), "--kitti-odometry",
+                 str(root), "--sequences", "09", "--out", str(tmp_path / "o2"),
+                 "--scaling", "camera-height"]) == 2

@@ -57,6 +57,7 @@ def run(args) -> int:
     from egodepth.errors import InputError
     from egodepth.evaluation import depth as D
     from egodepth.evaluation.report import depth_table, json_safe
+    from egodepth.evaluation.scale import camera_height_arg
     from egodepth.paths import output_dir, refuse_output_inside
 
     root = Path(args.kitti_raw)
@@ -65,7 +66,7 @@ def run(args) -> int:
     if args.max_depth <= D.MIN_DEPTH:
         raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
     at_least(args, batch_size=1)
-    camera_height = _camera_height(args.camera_height, root) \
+    camera_height = camera_height_arg(args.camera_height, root) \
         if args.scaling == "camera-height" else None
     files = args.files
     if files is None and (root / WORLD_FILES).is_file():
@@ -202,29 +203,6 @@ def run(args) -> int:
         _figures(out / "figures", root, frames, samples)
     print(f"wrote {out / 'metrics.json'}, {out / 'per_frame.csv'}")
     return 0
-
-
-def _camera_height(value: str, root: Path) -> tuple[float, str]:
-    """(metres, where from) for --camera-height: a number, or auto: a synthetic world's
-    camera (synth_summary.json at the root or above it), else KITTI's."""
-    import math
-
-    from egodepth.errors import InputError
-    from egodepth.evaluation.scale import KITTI_CAMERA_HEIGHT
-
-    if value != "auto":
-        try:
-            metres = float(value)
-        except ValueError:
-            metres = math.nan
-        if not (math.isfinite(metres) and metres > 0):
-            raise InputError(f"--camera-height {value}: expected auto or metres > 0")
-        return metres, f"--camera-height {value}"
-    if any((d / "synth_summary.json").is_file() for d in (root, root.parent)):
-        from egodepth.synth.calib import camera_height
-
-        return camera_height(), "the synthetic world's camera 02"
-    return KITTI_CAMERA_HEIGHT, "KITTI's camera 02"
 
 
 def _load_predictions(path: Path, n_frames: int):

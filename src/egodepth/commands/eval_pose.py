@@ -52,6 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="read PoseNet N times, each time on the sources turned back by the rotation read "
         "so far (translations from the first reading; default: the checkpoint's "
         "model.pose_passes, 1 for the paper's presets and protocol)")
+    parser.add_argument(
+        "--scaling", choices=("sim3", "camera-height"), default="sim3",
+        help="sim3: the trajectory scaled (and aligned) by the GT, the protocol (default); "
+        "camera-height: also scaled by the road plane in the checkpoint's depth (no GT), "
+        "SE(3)-aligned, with its scale error against the Sim(3) scale")
+    parser.add_argument(
+        "--camera-height", default="auto", metavar="METRES",
+        help="for --scaling camera-height: the camera's height above the road (default auto: "
+        "a synthetic world's own, 1.659 m, else KITTI's 1.65 m)")
     parser.add_argument("--motion-prior", choices=("none", "circular"), default="none",
                         help="circular: each step's sideways translation from its turn, "
                         "tx = tz tan(yaw/2), as for a camera moving along its heading on an arc "
@@ -74,6 +83,14 @@ def run(args) -> int:
     if args.refine_steps and not args.checkpoint:
         raise InputError("--refine-steps: needs --checkpoint (the depth comes from its DispNet)")
     at_least(args, pose_passes=1)
+    args.metric_height = None
+    if args.scaling == "camera-height":
+        if not args.checkpoint:
+            raise InputError("--scaling camera-height: needs --checkpoint (the road plane is "
+                             "fitted in its DispNet's depth)")
+        from egodepth.evaluation.scale import camera_height_arg
+
+        args.metric_height = camera_height_arg(args.camera_height, root)
     if (args.pose_passes or 1) > 1 and not args.checkpoint:
         raise InputError("--pose-passes: needs --checkpoint (PoseNet reads again)")
     sequences = [f"{int(s):02d}" if s.isdigit() else s for s in args.sequences]
@@ -140,6 +157,8 @@ def _write_results(out: Path, args, sequences: list[str], results: dict, summary
         per_snippet_rows += [{"sequence": seq, **row} for row in rows]
         summary["sequences"][seq] = {"snippet": d, "trajectory": P.result_dict(r.trajectory),
                                      "motion": r.motion}
+        if r.metric is not None:
+            summary["sequences"][seq]["trajectory_metric"] = r.metric
         table_rows[seq] = (r.snippet.ate_mean, r.snippet.ate_std)
         rmse_rows[seq] = (r.snippet.rmse_mean, r.snippet.rmse_std)
         traj_rows[seq] = P.result_dict(r.trajectory)
@@ -163,6 +182,11 @@ def _write_results(out: Path, args, sequences: list[str], results: dict, summary
     print("\nFull trajectory (chained, Sim(3)-aligned)")
     print(t3)
     print(chaining)
+    metric = _metric_lines(args, results)
+    if metric:
+        print("\n" + metric)
+        with open(out / "table.md", "a") as fh:
+            fh.write("\n" + metric + "\n")
     print("\nPer-frame motion, predicted vs true: least-squares gain (correlation), heading change")
     print(t4)
 
@@ -179,6 +203,7 @@ class _Scored:
     snippet: object  # evaluation.pose.SnippetResult
     trajectory: object  # evaluation.pose.TrajectoryResult
     motion: dict  # evaluation.motion.motion_diagnostics
+    metric: dict | None = None  # --scaling camera-height: the metric trajectory's scores
 
 
 def _read_ground_truth(root: Path, seq: str) -> tuple[np.ndarray, np.ndarray]:
@@ -302,8 +327,60 @@ def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
     traj = P.trajectory_from_snippets(snippets, len(gt))
     gt0 = np.linalg.inv(gt[0])[None] @ gt
     trajectory, aligned = P.evaluate_trajectory(gt0, traj, times, seq)
-    return _Scored(times, gt0, snippets, traj, aligned, snippet, trajectory,
-                   motion_diagnostics(traj, gt0))
+    scored = _Scored(times, gt0, snippets, traj, aligned, snippet, trajectory,
+                     motion_diagnostics(traj, gt0))
+    if args.metric_height is not None:
+        scored.metric = _metric_trajectory(root, seq, args, nets, gt0, traj, times,
+                                           trajectory.sim3_scale)
+    return scored
+
+
+def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
+                       sim3_scale: float) -> dict:
+    """The trajectory scaled by the camera height (the median of the frames' road-plane
+    scales of DispNet's depth, camera 2's P2), SE(3)-aligned and scored."""
+    from PIL import Image
+
+    from egodepth.data.kitti_odometry import image_paths, read_odometry_calib
+    from egodepth.errors import InputError
+    from egodepth.evaluation import pose as P
+    from egodepth.evaluation.scale import sequence_scale_from_depth
+
+    pose_net, cfg, device, disp_net = nets
+    paths = image_paths(root, seq, 2)
+    P2 = read_odometry_calib(root / "sequences" / seq / "calib.txt")["P2"]
+    with Image.open(paths[0]) as im:
+        size = im.size
+    height, source = args.metric_height
+    scale, fitted, n = sequence_scale_from_depth(
+        disp_net, paths, P2[:, :3], size, cfg.data.height, cfg.data.width, device, height,
+        args.batch_size)
+    if scale is None:
+        raise InputError(f"{paths[0].parent}: no road plane in the lower image band of any "
+                         "frame; --scaling camera-height needs the road in view")
+    res, _ = P.evaluate_trajectory(gt0, traj, times, seq, fixed_scale=scale)
+    d = P.result_dict(res)
+    d.pop("sim3_scale")
+    return {"camera_height": height, "camera_height_from": source, "scale": scale,
+            "road_plane_frames": fitted, "frames": n, "sim3_scale": sim3_scale,
+            "scale_error": scale / sim3_scale - 1.0 if sim3_scale > 0 else float("nan"),
+            "alignment": "SE(3) (no scale from the GT)", **d}
+
+
+def _metric_lines(args, results: dict) -> str:
+    """The metric trajectories' lines for table.md and the terminal (empty without them)."""
+    rows = [(seq, r.metric) for seq, r in results.items() if r.metric is not None]
+    if not rows:
+        return ""
+    height, source = args.metric_height
+    lines = [f"Metric trajectory: scaled by the camera height ({height:.3g} m, {source}) from "
+             "the road plane in the checkpoint's depth, SE(3)-aligned"]
+    for seq, m in rows:
+        lines.append(f"- {seq}: scale {m['scale']:.4g} ({100 * m['scale_error']:+.1f} % vs the "
+                     f"GT's Sim(3) {m['sim3_scale']:.4g}; road plane in {m['road_plane_frames']}"
+                     f" of {m['frames']} frames), ATE RMSE {m['ate_rmse']:.4f} m, t_err "
+                     f"{m['t_err']:.2f} %, r_err {m['r_err']:.2f} °/100 m")
+    return "\n".join(lines)
 
 
 def _write_sequence(out: Path, seq: str, r: _Scored) -> None:
@@ -315,6 +392,10 @@ def _write_sequence(out: Path, seq: str, r: _Scored) -> None:
     P.write_trajectory(out / "trajectories" / f"{seq}_pred", r.traj, r.times)
     P.write_trajectory(out / "trajectories" / f"{seq}_pred_sim3", r.aligned, r.times)
     P.write_trajectory(out / "trajectories" / f"{seq}_gt", r.gt0, r.times)
+    if r.metric is not None:  # metres, by the camera height: no GT in it
+        metric = r.traj.copy()
+        metric[:, :3, 3] *= r.metric["scale"]
+        P.write_trajectory(out / "trajectories" / f"{seq}_pred_metric", metric, r.times)
     # Fig. 3 compares each DoF from the common start (frame 0 = identity in both), so
     # the prediction gets only the Sim(3) scale: the alignment's rotation would tilt
     # every orientation.

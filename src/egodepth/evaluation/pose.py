@@ -354,10 +354,13 @@ class TrajectoryResult:
 
 
 def evaluate_trajectory(
-    gt: np.ndarray, pred: np.ndarray, times: np.ndarray | None = None, sequence: str = ""
+    gt: np.ndarray, pred: np.ndarray, times: np.ndarray | None = None, sequence: str = "",
+    fixed_scale: float | None = None,
 ) -> tuple[TrajectoryResult, np.ndarray]:
     """Sim(3)-align pred [N,4,4] to gt [N,4,4] with evo (Umeyama, correct_scale=True) and
-    score it. Returns the result and the aligned prediction [N,4,4].
+    score it. Returns the result and the aligned prediction [N,4,4]. With `fixed_scale`
+    (a metric scale known without the GT, e.g. from the camera height) the translations
+    are multiplied by it and the alignment is SE(3): the scale's error stays in the score.
 
     evo refuses predictions whose positions are collinear (a straight constant-velocity
     path) or all equal (zero motion): its Umeyama checks the covariance rank. Their
@@ -374,12 +377,17 @@ def evaluate_trajectory(
     pred = np.asarray(pred, dtype=np.float64)
     if gt.shape != pred.shape or gt.ndim != 3:
         raise ValueError(f"gt, pred: expected two [N,4,4], got {gt.shape}, {pred.shape}")
+    if fixed_scale is not None:
+        pred = pred.copy()
+        pred[:, :3, 3] *= fixed_scale
     ref, est = to_evo(gt, times), to_evo(pred, times)
     est_aligned = copy.deepcopy(est)
     try:
-        _, _, scale = est_aligned.align(ref, correct_scale=True)
+        _, _, scale = est_aligned.align(ref, correct_scale=fixed_scale is None)
     except GeometryException:
         R, t, scale = _umeyama_degenerate(pred[:, :3, 3], gt[:, :3, 3])
+        if fixed_scale is not None:  # the rotation of the fit, the translation for s = 1
+            scale, t = 1.0, gt[:, :3, 3].mean(0) - R @ pred[:, :3, 3].mean(0)
         aligned_np = pred.copy()
         aligned_np[:, :3, :3] = R @ pred[:, :3, :3]
         aligned_np[:, :3, 3] = scale * pred[:, :3, 3] @ R.T + t
@@ -396,7 +404,7 @@ def evaluate_trajectory(
     res = TrajectoryResult(
         sequence=sequence,
         n_frames=len(gt),
-        sim3_scale=float(scale),
+        sim3_scale=float(scale if fixed_scale is None else fixed_scale),
         ate_rmse=float(ape.get_statistic(st.rmse)),
         ate_mean=float(ape.get_statistic(st.mean)),
         rpe_trans_rmse=float(rpe_t.get_statistic(st.rmse)),

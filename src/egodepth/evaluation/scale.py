@@ -123,3 +123,47 @@ def sequence_scale(ratios: list[float | None]) -> tuple[float | None, int]:
     hidden or mis-fitted."""
     good = [r for r in ratios if r is not None]
     return (float(np.median(good)) if good else None), len(good)
+
+
+def sequence_scale_from_depth(
+    disp_net, paths, K: np.ndarray, image_size: tuple[int, int], height: int, width: int,
+    device, camera_height: float, batch_size: int = 8,
+) -> tuple[float | None, int, int]:
+    """(scale, frames with a road plane, frames) of a sequence of images: DispNet's depth
+    at the network's width x height, K [3,3] of the images at image_size (w, h), scaled to
+    the network's; the median of the frames' camera-height scales (`sequence_scale`)."""
+    import torch
+
+    from egodepth.evaluation._net import predict_depths
+    from egodepth.geometry import scale_intrinsics
+
+    K_net = scale_intrinsics(torch.as_tensor(K, dtype=torch.float64), width / image_size[0],
+                             height / image_size[1]).numpy()
+    ratios = [camera_height_scale(depth, K_net, camera_height) for depth, _ in
+              predict_depths(disp_net, paths, height, width, device, batch_size)]
+    scale, fitted = sequence_scale(ratios)
+    return scale, fitted, len(ratios)
+
+
+def camera_height_arg(value: str, root) -> tuple[float, str]:
+    """(metres, where from) for a --camera-height option: a number, or "auto": a synthetic
+    world's camera (synth_summary.json at the root or the folder above), else KITTI's."""
+    import math
+    from pathlib import Path
+
+    from egodepth.errors import InputError
+
+    if value != "auto":
+        try:
+            metres = float(value)
+        except ValueError:
+            metres = math.nan
+        if not (math.isfinite(metres) and metres > 0):
+            raise InputError(f"--camera-height {value}: expected auto or metres > 0")
+        return metres, f"--camera-height {value}"
+    root = Path(root)
+    if any((d / "synth_summary.json").is_file() for d in (root, root.parent)):
+        from egodepth.synth.calib import camera_height
+
+        return camera_height(), "the synthetic world's camera 02"
+    return KITTI_CAMERA_HEIGHT, "KITTI's camera 02"
