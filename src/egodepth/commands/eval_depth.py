@@ -92,10 +92,9 @@ def run(args) -> int:
         predictions = _load_predictions(Path(args.predictions), len(frames))
         cfg = None
     else:
+        from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
         from egodepth.evaluation._net import predict_depths
         from egodepth.inference import load_networks, resolve_device
-
-        from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
 
         device = resolve_device(args.device)
         args.checkpoint = resolve_checkpoint(args.checkpoint)  # a run folder: its last.pt

@@ -99,9 +99,8 @@ def run(args) -> int:
 
     nets = None
     if args.checkpoint:
-        from egodepth.inference import load_networks, resolve_device
-
         from egodepth.checkpoint import checkpoint_record, resolve_checkpoint
+        from egodepth.inference import load_networks, resolve_device
 
         device = resolve_device(args.device)
         args.checkpoint = resolve_checkpoint(args.checkpoint)  # a run folder: its last.pt
