@@ -340,6 +340,22 @@ def infer_bad_frame_under_bar(tmp_path: Path) -> Call:
     return Call([*argv, "--batch-size", "2"], names=str(bad), keep=[folder])
 
 
+def infer_mixed_frame_sizes(tmp_path: Path) -> Call:
+    """A folder whose third frame is wider than the others, into an earlier run's --out:
+    refused from the headers, naming the frame and both sizes, before any map is written."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(5):
+        w = 70 if i == 2 else 60
+        Image.fromarray(rng.integers(0, 256, (40, w, 3), dtype=np.uint8)).save(
+            folder / f"{i:06d}.png")
+    out = _earlier_output(tmp_path)
+    argv = _infer(make_checkpoint(tmp_path / "model.pt"), folder, out)
+    return Call(argv, names=f"{folder / '000002.png'}: 70x40 among 60x40 frames",
+                keep=[folder, out])
+
+
 def _infer_checkpoint(edit):
     def setup(tmp_path: Path) -> Call:
         ckpt, out = _edited_checkpoint(tmp_path, edit), _earlier_output(tmp_path)
@@ -509,6 +525,7 @@ CASES: list[Case] = [
     Case("infer checkpoint NaN weights, new --out", infer_nan_checkpoint_new_out),
     Case("infer truncated GIF", infer_truncated_gif),
     Case("infer a bad image under the progress bar", infer_bad_frame_under_bar),
+    Case("infer mixed frame sizes", infer_mixed_frame_sizes),
     Case("infer checkpoint NaN weights", _infer_checkpoint(_nan_weights)),
     Case("infer checkpoint size mismatch", _infer_checkpoint(_wider_config)),
     Case("infer checkpoint pose_translation_scale=0",
