@@ -22,6 +22,10 @@ the same reason. The batch axis N is dynamic; H and W are fixed at export (defau
 checkpoint's training size). Each file's metadata_props record the variant, rotation
 parametrisation, input size and these conventions.
 
+With int8_calibration (`--int8 --calibration PREPARED_DIR`) a third file,
+disp_net_int8.onnx, is DispNet statically quantised to 8 bits on frames of that prepared
+data, with its own parity check (export_int8.py says how and why).
+
 The exporter is torch.export-based (`dynamo=True`, the default since PyTorch 2.9); the
 legacy TorchScript one (`exporter="torchscript"`) is kept as a fallback because PyTorch
 is removing it.
@@ -44,6 +48,14 @@ import torch
 from torch import Tensor, nn
 
 from egodepth.errors import InputError
+from egodepth.export_int8 import (
+    DEFAULT_CALIBRATION_FRAMES,
+    DEFAULT_RTOL,
+    Int8Result,
+    calibration_frames,
+    check_int8,
+    quantize_disp_net,
+)
 
 EXPORTERS = ("dynamo", "torchscript")
 # The lowest opset each exporter writes. torch.onnx's dynamo exporter implements its ops at
@@ -61,6 +73,7 @@ class ExportResult:
     exporter: str
     opset: int
     max_abs_diff: dict[str, float] = field(default_factory=dict)
+    int8: Int8Result | None = None  # disp_net_int8.onnx and its own check (export_int8)
 
 
 class DispNetForExport(nn.Module):
@@ -177,6 +190,9 @@ def export_onnx(
     exporter: str = "dynamo",
     check: bool = True,
     atol: float = 1e-4,
+    int8_calibration: str | Path | None = None,
+    num_calibration_frames: int = DEFAULT_CALIBRATION_FRAMES,
+    int8_rtol: float = DEFAULT_RTOL,
 ) -> ExportResult:
     """Write disp_net.onnx and pose_net.onnx under out_dir (see the module docstring).
 
@@ -184,6 +200,8 @@ def export_onnx(
     check: run both files in onnxruntime on random inputs of batches 1, 2 and 3 and raise
     RuntimeError if any output differs from PyTorch's by more than atol (the files are
     kept for inspection).
+    int8_calibration: a prepared data folder; also write disp_net_int8.onnx, calibrated on
+    num_calibration_frames of its train split and checked to int8_rtol (export_int8).
     """
     from egodepth.inference import load_networks
 
@@ -198,6 +216,8 @@ def export_onnx(
     if opset > onnx.defs.onnx_opset_version():
         raise InputError(f"--opset {opset}: the installed onnx {onnx.__version__} knows opsets "
                          f"up to {onnx.defs.onnx_opset_version()}")
+    calib = (calibration_frames(int8_calibration, num_calibration_frames)
+             if int8_calibration is not None else None)  # a bad folder fails before any work
     disp_net, pose_net, cfg = load_networks(checkpoint, "cpu")
     h = cfg.data.height if height is None else height
     w = cfg.data.width if width is None else width
@@ -233,8 +253,14 @@ def export_onnx(
         shutil.rmtree(stage, ignore_errors=True)
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
-    return _checked(result, check, atol, disp_module, pose_module, disp_outputs, pose_outputs,
-                    h, w, num_sources, gen, out)
+    result = _checked(result, check, atol, disp_module, pose_module, disp_outputs,
+                      pose_outputs, h, w, num_sources, gen, out)
+    if calib is not None:
+        paths, check_paths = calib
+        result.int8 = Int8Result(quantize_disp_net(disp_path, paths, h, w), len(paths))
+        if check:
+            check_int8(result.int8, disp_module, disp_outputs, check_paths, h, w, int8_rtol)
+    return result
 
 
 def _write_both(stage: Path, disp_module, pose_module, image, target, sources,

@@ -343,6 +343,10 @@ def infer(
     device: str | torch.device | None = "auto",
     progress: bool = True,
     warn=_stderr_warning,
+    engine: str = "torch",
+    onnx_dir: str | Path | None = None,
+    int8: bool = False,
+    threads: int | None = None,
 ) -> InferResult:
     """Depth (+ attention, + trajectory) for `inputs`, written under `out_dir`.
 
@@ -355,7 +359,9 @@ def infer(
     network unit, the user's) or `camera_height` (metres; needs `intrinsics`), which fits
     the road plane in every frame (`evaluation.scale`) and takes the median of the frames'
     scales, one factor for the run. Without either it is scale-free, and the folders say so.
-    `warn(message)` gets each warning (default: one line on stderr).
+    `warn(message)` gets each warning (default: one line on stderr). `engine="onnxruntime"`
+    runs DispNet in onnxruntime (`onnx_engine.engine_disp_net`: the files of `onnx_dir`,
+    the INT8 one with `int8`, on `threads` threads); PoseNet stays in PyTorch.
     """
     from tqdm import tqdm
 
@@ -387,6 +393,10 @@ def infer(
     checkpoint = resolve_checkpoint(checkpoint)  # a run folder: its last.pt, as frames.json says
     disp_net, pose_net, cfg = load_networks(checkpoint, dev)
     height, width, length = cfg.data.height, cfg.data.width, cfg.data.snippet_length
+    from egodepth.onnx_engine import engine_disp_net
+
+    disp_net = engine_disp_net(engine, disp_net, checkpoint, height, width, onnx_dir=onnx_dir,
+                               int8=int8, threads=threads)
     why = ("a trajectory" if trajectory else
            "one camera (--intrinsics / --calib)" if K_in is not None else None)
 

@@ -5,11 +5,18 @@ disparity, depth = 1 / disp up to scale, plus "alpha_0".."alpha_5" for attention
 and DIR/pose_net.onnx (inputs "target" [N,3,H,W], "sources" [N,S,3,H,W] in time order;
 outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]). N is dynamic, H x W fixed.
 Exits 1 if any output differs from PyTorch's by more than --atol.
+
+--int8 --calibration PREPARED_DIR also writes DIR/disp_net_int8.onnx, DispNet statically
+quantised (int8 per-channel weights, uint8 activations calibrated on --calibration-frames
+frames of the prepared train split); its check reports the max |diff| and the relative
+disparity difference, and exits 1 only if the mean relative difference exceeds --int8-rtol.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from egodepth.export_int8 import DEFAULT_CALIBRATION_FRAMES, DEFAULT_RTOL
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,19 +33,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--atol", type=float, default=1e-4,
                         help="parity tolerance against PyTorch (default: 1e-4)")
     parser.add_argument("--no-check", action="store_true", help="skip the onnxruntime check")
+    parser.add_argument("--int8", action="store_true",
+                        help="also write disp_net_int8.onnx (needs --calibration)")
+    parser.add_argument("--calibration", metavar="PREPARED_DIR",
+                        help="prepared data (egodepth prepare) whose train frames calibrate "
+                        "--int8")
+    parser.add_argument("--calibration-frames", type=int, default=DEFAULT_CALIBRATION_FRAMES,
+                        help=f"frames to calibrate on (default: {DEFAULT_CALIBRATION_FRAMES})")
+    parser.add_argument("--int8-rtol", type=float, default=DEFAULT_RTOL,
+                        help="INT8 check: largest mean relative disparity difference "
+                        f"(default: {DEFAULT_RTOL:g})")
 
 
 def run(args: argparse.Namespace) -> int:
     from egodepth.commands import at_least
+    from egodepth.errors import InputError
     from egodepth.export import export_onnx
     from egodepth.paths import output_dir
 
-    at_least(args, height=1, width=1)
+    at_least(args, height=1, width=1, calibration_frames=1)
+    if args.int8 != (args.calibration is not None):
+        raise InputError("--int8 and --calibration PREPARED_DIR go together (INT8 is "
+                         "calibrated on prepared frames)")
     output_dir(args.onnx, "--onnx")
     try:
         result = export_onnx(
             args.checkpoint, args.onnx, height=args.height, width=args.width,
             opset=args.opset, exporter=args.exporter, check=not args.no_check, atol=args.atol,
+            int8_calibration=args.calibration, num_calibration_frames=args.calibration_frames,
+            int8_rtol=args.int8_rtol,
         )
     except RuntimeError as exc:
         if "parity" not in str(exc):
@@ -50,4 +73,12 @@ def run(args: argparse.Namespace) -> int:
     if result.max_abs_diff:
         worst = max(result.max_abs_diff.values())
         print(f"onnxruntime vs PyTorch: max |diff| = {worst:.2e} (tolerance {args.atol:g})")
+    q = result.int8
+    if q is not None:
+        print(f"egodepth export: {q.path} (INT8, calibrated on {q.calibration_frames} frames)")
+    if q is not None and q.disp_rel_mean is not None:
+        print(f"INT8 vs PyTorch: disp max |diff| = {q.max_abs_diff[q.path.stem + '.disp']:.2e}, "
+              f"relative mean {q.disp_rel_mean:.2e} / max {q.disp_rel_max:.2e} "
+              f"(tolerance: mean {args.int8_rtol:g}); all outputs max |diff| = "
+              f"{max(q.max_abs_diff.values()):.2e}")
     return 0

@@ -64,6 +64,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "prepared cam.txt (3x3 K) or a 3x4 P")
     parser.add_argument("--device", default="auto",
                         help="auto | cpu | cuda | cuda:N (default: auto)")
+    parser.add_argument("--engine", choices=("torch", "onnxruntime"), default="torch",
+                        help="what runs DispNet: PyTorch (default) or onnxruntime on the CPU, "
+                        "all graph optimisations on --threads threads; PoseNet stays in "
+                        "PyTorch")
+    parser.add_argument("--onnx", metavar="DIR", help="--engine onnxruntime: the folder "
+                        "`egodepth export` wrote (default: export the checkpoint first)")
+    parser.add_argument("--int8", action="store_true", help="--engine onnxruntime: run "
+                        "DIR/disp_net_int8.onnx (export --int8 writes it)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="onnxruntime's intra-op threads (default: PyTorch's count)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -112,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.inference import _stderr_warning, infer
     from egodepth.paths import output_dir
 
-    at_least(args, batch_size=1)
+    at_least(args, batch_size=1, threads=1)
     for flag, value in (("--scale", args.scale), ("--camera-height", args.camera_height)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"{flag} {value}: expected a finite number > 0")
@@ -131,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
         save_color=args.color, save_attention=args.attention, trajectory=args.trajectory,
         full_resolution=args.full_res, depth_scale=args.scale, intrinsics=K,
         camera_height=args.camera_height, device=args.device,
-        progress=not args.no_progress,
+        progress=not args.no_progress, engine=args.engine, onnx_dir=args.onnx, int8=args.int8,
+        threads=args.threads,
     )
     unit = (f"metric, {result.depth_scale:.4g} m per network unit"
             if result.depth_unit == "metre" else "scale-free")
