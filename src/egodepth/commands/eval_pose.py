@@ -6,7 +6,9 @@ true RMSE beside it. Full trajectory: relative poses chained from the snippets (
 from the snippet centred on it, so --checkpoint and a re-scoring of its snippet files with
 --predictions give the same trajectory), Sim(3)-aligned ATE and RPE
 (evo) and KITTI's t_err / r_err over 100..800 m. A model trained on 3-frame snippets gets
-its 5-frame snippets by chaining neighbouring predictions. Writes metrics.json,
+its 5-frame snippets by chaining neighbouring predictions. --predictions also takes
+another method's full KITTI trajectory (evaluation/trajectory_file.py): scored as given, its
+snippets from its relative poses. Writes metrics.json,
 per_snippet.csv, table.md, snippets/NN/%06d.txt (SfMLearner format), trajectories/ (KITTI
 and TUM, readable by evo_ape) and figures/ to --out.
 """
@@ -29,8 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--checkpoint", help="checkpoint file, or a run folder (its last.pt)")
     src.add_argument(
         "--predictions",
-        help="folder of SfMLearner snippet files: DIR/NN/%%06d.txt per sequence "
-        "(or DIR/%%06d.txt for a single sequence)",
+        help="another method's poses: SfMLearner snippet files (DIR/NN/%%06d.txt per "
+        "sequence, or DIR/%%06d.txt for a single sequence), or full KITTI trajectories "
+        "(DIR/NN.txt per sequence, or one FILE for a single sequence: 12 numbers a line, "
+        "3x4 row-major camera-to-world, as ORB-SLAM and kitti-odom-eval write them)",
     )
     parser.add_argument("--kitti-odometry", required=True, help="root with sequences/, poses/")
     parser.add_argument("--sequences", nargs="+", default=["09", "10"])
@@ -130,6 +134,11 @@ def run(args) -> int:
         "model_pose_passes": args.model_passes,
         "motion_prior": args.motion_prior,
     }, "source": source, "sequences": {}}
+    if args.predictions:  # snippet files or trajectory files, per sequence
+        from egodepth.evaluation.trajectory_file import predictions_protocol
+
+        summary["protocol"]["chaining"], summary["protocol"]["predictions"] = \
+            predictions_protocol(args.predictions, sequences, P.CHAINING)
     if args.checkpoint:
         summary["checkpoint"] = scored  # the file scored: its path, step, last or best
     with owned_outputs(out, "eval-pose", source):  # everything is scored: now write
@@ -174,7 +183,8 @@ def _write_results(out: Path, args, sequences: list[str], results: dict, summary
     )
     t3 = trajectory_table(traj_rows)
     t4 = diagnostics_table({seq: summary["sequences"][seq]["motion"] for seq in sequences})
-    chaining = f"Trajectory chaining: {P.CHAINING}. Poses: {_refinement(args)}."
+    chaining = (f"Trajectory chaining: {summary['protocol']['chaining']}. "
+                f"Poses: {_refinement(args)}.")
     (out / "table.md").write_text(t2 + "\n\n" + t3 + "\n\n" + chaining + "\n\n" + t4 + "\n")
     print("KITTI odometry, snippet ATE (SfMLearner protocol), metres, mean ± std")
     print(t2)
@@ -317,13 +327,26 @@ def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
     from egodepth.evaluation.motion import motion_diagnostics
 
     gt, times = _read_ground_truth(root, seq)
-    snippets = _predicted_snippets(root, seq, len(gt), args, nets)
+    given = None  # a KITTI trajectory file's poses, frame 0 = world
+    if args.predictions:
+        from egodepth.evaluation.trajectory_file import given_trajectory
+
+        given = given_trajectory(args.predictions, seq, len(args.sequences), len(gt))
+    if given is not None:  # its snippets, from its relative poses
+        from egodepth.evaluation.trajectory_file import snippets_from_trajectory
+
+        snippets = snippets_from_trajectory(given)
+    else:
+        snippets = _predicted_snippets(root, seq, len(gt), args, nets)
     if args.motion_prior == "circular":
         from egodepth.evaluation.motion_prior import apply_circular_motion
 
         snippets = apply_circular_motion(snippets)
     snippet = P.evaluate_snippets(gt, snippets, seq)  # first: it names missing snippets
-    traj = P.trajectory_from_snippets(snippets, len(gt))
+    if given is not None and args.motion_prior == "none":
+        traj = given  # the trajectory as given, not re-chained from its snippets
+    else:
+        traj = P.trajectory_from_snippets(snippets, len(gt))
     gt0 = np.linalg.inv(gt[0])[None] @ gt
     trajectory, aligned = P.evaluate_trajectory(gt0, traj, times, seq)
     scored = _Scored(times, gt0, snippets, traj, aligned, snippet, trajectory,
