@@ -244,6 +244,23 @@ def out_via_symlink_into_root(tmp: Path) -> Call:
     return Call(_prepare_raw(root, tmp / "link" / "prepared"), "the input --root", [root])
 
 
+def list_twice(*more: str, names: str, odometry: bool = False):
+    """A list option naming an entry twice: the same sequence would be prepared twice and
+    each of its targets listed twice in train.txt (weighted double), without a word."""
+
+    def setup(tmp: Path) -> Call:
+        if odometry:
+            make_odometry(tmp / "odo", "00", frames=5)
+            make_odometry(tmp / "odo", "01", frames=5)
+            argv = ["prepare", "kitti-odometry", "--root", str(tmp / "odo"), "--out",
+                    str(tmp / "out"), "--size", "39x12", *more]
+            return Call(argv, names, [tmp / "odo", tmp / "out"])
+        root = _raw(tmp)
+        return Call(_prepare_raw(root, tmp / "out", *more), names, [root, tmp / "out"])
+
+    return setup
+
+
 # a principal point outside the frames (issue #51): a K for another camera or resolution
 
 def calib_centre_outside(tmp: Path) -> Call:
@@ -298,6 +315,13 @@ CASES: list[Case] = [
     Case("prepare-out-inside-the-raw-root-by-a-link", out_via_symlink_into_root),
     Case("prepare-out-inside-the-odometry-root", out_inside_odometry_root),
     Case("prepare-out-inside-the-image-folder", out_inside_image_folder),
+    Case("prepare-cameras-twice", list_twice("--cameras", "2,2", names="--cameras 2,2")),
+    Case("prepare-odometry-sequences-twice", list_twice(
+        "--sequences", "00-01,01", names="--sequences 00-01,01: names sequence 01 twice",
+        odometry=True)),
+    Case("prepare-val-sequences-twice", list_twice(
+        "--val-sequences", "2011_09_26_drive_0001,2011_09_26_drive_0001",
+        names="--val-sequences 2011_09_26_drive_0001,2011_09_26_drive_0001: names")),
     Case("prepare-calib-principal-point-outside", calib_centre_outside),
     Case("prepare-odometry-calib-principal-point-outside", odometry_centre_outside),
     Case("prepare-intrinsics-principal-point-outside", intrinsics("10,10,25,4.5")),

@@ -452,6 +452,18 @@ def pose_out_inside_predictions(tmp_path: Path) -> Call:
                 names="lies inside the input --predictions", keep=[root, pred])
 
 
+def infer_out_inside_frames(tmp_path: Path) -> Call:
+    """Depth maps written into the frame folder would be read as frames by the next infer."""
+    frames = tmp_path / "frames"
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        frames.mkdir(exist_ok=True)
+        Image.fromarray(rng.integers(0, 256, (40, 60, 3), dtype=np.uint8)).save(
+            frames / f"{i:03d}.png")
+    argv = _infer(make_checkpoint(tmp_path / "model.pt"), frames, frames / "depth")
+    return Call(argv, names=f"lies inside the input folder {frames}", keep=[frames])
+
+
 def pose_checkpoint_not_torch(name: str, content: bytes, what: str):
     """A file torch.save did not write, given as --checkpoint: said so, not a pickle error."""
     def setup(tmp_path: Path) -> Call:
@@ -556,6 +568,14 @@ CASES: list[Case] = [
     Case("prepare --seed negative (a source's own option)",
          option(["prepare", "images", "--folder", "OUT", "--out", "OUT", "--intrinsics",
                  "1,1,1,1", "--seed=-1"], "--seed -1")),
+    Case("infer --out inside the frame folder", infer_out_inside_frames),
+    Case("eval-depth --figures negative", lambda tmp_path: Call(
+        _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))],
+                    _earlier_output(tmp_path), "--figures", "-1"),
+        names="--figures -1: expected >= 0", keep=[tmp_path / "out"])),
+    Case("synth --test-drives past --drives", option(
+        ["synth", "--out", "OUT", "--drives", "2", "--frames", "2", "--size", "32x8",
+         "--test-drives", "1,2"], "--test-drives 1,2: expected drive indices in 0..1")),
     Case("prepare --val-fraction nan", option(["prepare", "kitti-raw", "--root", "OUT",
                                                "--out", "OUT", "--val-fraction", "nan"],
                                               "--val-fraction nan: expected a finite number")),

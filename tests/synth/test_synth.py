@@ -600,7 +600,7 @@ def test_chosen_test_drives_keep_each_drive_as_it_is(tmp_path):
     img = "odometry/sequences/01/image_2/000001.png"
     assert (tmp_path / "s" / img).read_bytes() == (tmp_path / "b" / img).read_bytes()
     for bad in ([4], [0, 1, 2, 3], []):
-        with pytest.raises(InputError, match="test drives"):
+        with pytest.raises(InputError, match="--test-drives"):
             synthesize(tmp_path / f"x{len(bad)}", drives=4, test_drives=bad, **kw)
         assert not (tmp_path / f"x{len(bad)}").exists()
     assert build_parser().parse_args(["synth", "--out", "x", "--test-drives", "3,5"]

@@ -177,7 +177,7 @@ def test_nan_guard_names_step_and_term_and_keeps_last_good_checkpoint(
 
 def test_cli_nan_exit_is_one_line_and_nonzero(fake_data, tmp_path, monkeypatch, capsys):
     _nan_at(monkeypatch, step=2, term="photometric")
-    args = ["train", "--config", "cpu_small", "--data", str(tmp_path), "--out"]
+    args = ["train", "--config", "cpu_small", "--data", str(tmp_path / "data"), "--out"]
     args += [str(tmp_path / "run"), "--device", "cpu", "--no-progress"]
     args += ["model.width=0.25", "data.height=32", "data.width=96", "data.num_workers=0"]
     args += ["data.snippet_length=3"]  # the fake data carry 3-frame snippets
@@ -357,7 +357,7 @@ def test_cli_presets_and_errors(tmp_path, capsys):
                 "--device",
                 "cpu",
                 "--data",
-                str(tmp_path),
+                str(tmp_path / "data"),
             ]
         )
         == 2

@@ -65,7 +65,7 @@ def run(args) -> int:
         raise InputError(f"{root}: KITTI raw folder not found")
     if args.max_depth <= D.MIN_DEPTH:
         raise InputError(f"--max-depth {args.max_depth}: expected > {D.MIN_DEPTH}")
-    at_least(args, batch_size=1)
+    at_least(args, batch_size=1, figures=0)
     camera_height = camera_height_arg(args.camera_height, root) \
         if args.scaling == "camera-height" else None
     files = args.files

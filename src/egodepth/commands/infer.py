@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.commands import at_least
     from egodepth.errors import InputError
     from egodepth.inference import _stderr_warning, infer
-    from egodepth.paths import output_dir
+    from egodepth.paths import output_dir, refuse_output_inside
 
     at_least(args, batch_size=1, threads=1)
     for flag, value in (("--scale", args.scale), ("--camera-height", args.camera_height)):
@@ -133,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
     if args.camera_height is not None and K is None:
         raise InputError(f"--camera-height {args.camera_height:g}: needs the camera "
                          "(--intrinsics fx,fy,cx,cy or --calib FILE) to fit the road plane")
+    if len(args.inputs) == 1:  # depth maps inside the frame folder they came from
+        refuse_output_inside(args.out, {"folder": args.inputs[0]})
     output_dir(args.out)  # before the checkpoint is loaded: fail fast on a bad --out
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     result = infer(

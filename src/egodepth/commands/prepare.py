@@ -6,8 +6,10 @@ Errors (exit status 2, one line naming the file; nothing already prepared is tou
   missing, malformed, not UTF-8 text or has a focal length that is not positive and
   finite; a --static-frames / --test-scenes list cannot be read; bad --size (WIDTHxHEIGHT;
   portrait for landscape frames means the order is swapped), --intrinsics or --calib;
-  --out already prepared at another --size; --val-fraction 1; a --val-sequences name that
-  matches no sequence; every sequence skipped; no target left for train.txt.
+  --out already prepared at another --size, or the --root / --folder it reads (or inside
+  it); a principal point (cx, cy) outside the frames; --val-fraction 1; a --val-sequences
+  name that matches no sequence; a camera, sequence or --val-sequences name given twice;
+  every sequence skipped; no target left for train.txt.
 Warnings, the sequence skipped (listed in summary.json, redone by the next run):
   a corrupt or unreadable frame, a gap in the frame numbering, frames of different sizes
   in one sequence, fewer than 5 frames, a requested odometry sequence that is not there.
@@ -109,7 +111,20 @@ def _cameras(spec: str) -> tuple[int, ...]:
         cams = ()
     if not cams or any(c not in (2, 3) for c in cams):
         raise InputError(f"--cameras {spec!r}: expected 2, 3 or 2,3")
+    if len(set(cams)) != len(cams):  # the same sequence prepared, and listed, twice
+        raise InputError(f"--cameras {spec}: names a camera twice (expected 2, 3 or 2,3)")
     return cams
+
+
+def _names(spec: str, option: str) -> list[str]:
+    """A comma-separated list of names; InputError if one is given twice."""
+    from egodepth.errors import InputError
+
+    names = [v.strip() for v in spec.split(",") if v.strip()]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(f"{option} {spec}: names {twice[0]} twice")
+    return names
 
 
 def run(args: argparse.Namespace) -> int:
@@ -127,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     common = dict(
         size=(h, w),
         val_fraction=args.val_fraction,
-        val_sequences=[v.strip() for v in args.val_sequences.split(",") if v.strip()],
+        val_sequences=_names(args.val_sequences, "--val-sequences"),
         seed=args.seed,
         jobs=args.jobs,
     )

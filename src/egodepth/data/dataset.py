@@ -14,6 +14,7 @@ from torch.utils.data import Dataset
 
 from egodepth.data import transforms
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 SPLITS = ("train", "val")
 
@@ -146,7 +147,8 @@ class SnippetDataset(Dataset):
         self.seed = int(seed)
         self.sequences: dict[str, _Sequence] = {}
         self.samples: list[tuple[str, int]] = []
-        for lineno, line in enumerate(split_file.read_text().splitlines(), 1):
+        text = read_text(split_file, "'<sequence> <frame>' lines from egodepth prepare")
+        for lineno, line in enumerate(text.splitlines(), 1):
             parts = line.split()
             if not parts:
                 continue

@@ -129,4 +129,7 @@ def parse_sequences(spec: str) -> list[str]:
             raise InputError(f"--sequences {spec!r}: expected e.g. 00-08 or 09,10") from None
     if not out:
         raise InputError(f"--sequences {spec!r}: expected e.g. 00-08 or 09,10")
+    twice = sorted({s for s in out if out.count(s) > 1})
+    if twice:  # each target would be listed twice in train.txt, weighted double
+        raise InputError(f"--sequences {spec}: names sequence {twice[0]} twice")
     return out

@@ -9,7 +9,8 @@ What is an error and what is a warning (the CLI's --help says the same):
   drives/sequences/images; a calibration file is missing, malformed, not UTF-8 text or
   holds a focal length that is not positive and finite; an unreadable split list; bad
   --size / --intrinsics / --calib; a --size in the other order than the source frames
-  (portrait for landscape); an output folder prepared at another size; a name in
+  (portrait for landscape); an output folder prepared at another size, or equal to or
+  inside the root / folder it reads; a principal point outside the frames; a name in
   val_sequences that matches no sequence.
 - InputError after the sequences were written (the lists and summary.json are not):
   every sequence was skipped, or no target is left for train.txt.

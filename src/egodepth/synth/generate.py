@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from egodepth.errors import InputError
+from egodepth.paths import output_dir
 from egodepth.synth import render as R
 from egodepth.synth import trajectory as tr
 from egodepth.synth import writers as wr
@@ -76,7 +77,8 @@ def _test_drives(drives: int, test_drives: Sequence[int] | None) -> set[int]:
         return set(range(drives - n_test, drives))
     held = {int(d) for d in test_drives}
     if not held or not held <= set(range(drives)) or len(held) == drives:
-        raise InputError(f"test drives {sorted(held)}: expected indices in 0..{drives - 1} "
+        shown = ",".join(str(d) for d in test_drives)  # as typed after --test-drives
+        raise InputError(f"--test-drives {shown}: expected drive indices in 0..{drives - 1}, "
                          "leaving at least one drive to train on")
     return held
 
@@ -179,7 +181,7 @@ def _synthesize(out, *, layout, drives, frames, size, seed, trajectory, stereo, 
             raise InputError(f"{trajectory}: has {len(file_poses)} poses, need {frames}")
     if force and out.is_dir():
         _clear_own(out)
-    out.mkdir(parents=True, exist_ok=True)
+    output_dir(out)  # a read-only parent: one line, and no traceback
     if layout == "both":
         raw_root, odo_root = out / "raw", out / "odometry"
     else:
