@@ -464,6 +464,23 @@ def infer_out_inside_frames(tmp_path: Path) -> Call:
     return Call(argv, names=f"lies inside the input folder {frames}", keep=[frames])
 
 
+def infer_principal_point_outside(how: str):
+    """A camera whose principal point lies outside the 60x40 frames (cy past the bottom, or
+    cx past the right edge): refused as prepare refuses it, naming the file or the option."""
+    def setup(tmp_path: Path) -> Call:
+        gif, out = _gif(tmp_path / "clip.gif"), _earlier_output(tmp_path)
+        argv = _infer(make_checkpoint(tmp_path / "model.pt"), gif, out)
+        if how == "--calib":
+            (tmp_path / "K.txt").write_text("50 0 30 0 50 50 0 0 1\n")
+            return Call(argv + ["--calib", str(tmp_path / "K.txt")],
+                        names=f"{tmp_path / 'K.txt'}: principal point cx=30, cy=50",
+                        keep=[out, tmp_path / "K.txt"])
+        return Call(argv + ["--intrinsics", "50,50,80,20"],
+                    names="--intrinsics: principal point cx=80, cy=20 lies outside the 60x40",
+                    keep=[out])
+    return setup
+
+
 def pose_checkpoint_not_torch(name: str, content: bytes, what: str):
     """A file torch.save did not write, given as --checkpoint: said so, not a pickle error."""
     def setup(tmp_path: Path) -> Call:
@@ -569,6 +586,9 @@ CASES: list[Case] = [
          option(["prepare", "images", "--folder", "OUT", "--out", "OUT", "--intrinsics",
                  "1,1,1,1", "--seed=-1"], "--seed -1")),
     Case("infer --out inside the frame folder", infer_out_inside_frames),
+    Case("infer --intrinsics principal point outside",
+         infer_principal_point_outside("--intrinsics")),
+    Case("infer --calib principal point outside", infer_principal_point_outside("--calib")),
     Case("eval-depth --figures negative", lambda tmp_path: Call(
         _eval_depth(tmp_path, ["--predictions", str(_predictions(tmp_path))],
                     _earlier_output(tmp_path), "--figures", "-1"),

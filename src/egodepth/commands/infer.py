@@ -114,6 +114,26 @@ def camera_from_args(intrinsics: list[str] | None, calib: str | None, warn=None)
     return K, rest
 
 
+def _check_principal_point(K, inputs: list[str], source: str) -> None:
+    """The camera's principal point inside the first frame, as prepare checks it (a video
+    other than a GIF is not opened here: its size is known only once it is decoded)."""
+    from pathlib import Path
+
+    from egodepth.data.kitti_raw import check_principal_point
+    from egodepth.inference_inputs import IMAGE_EXTENSIONS, image_size
+
+    first = Path(inputs[0])
+    if first.is_dir():
+        images = sorted(p for p in first.iterdir()
+                        if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS)
+        first = images[0] if images else None
+    elif first.suffix.lower() not in (*IMAGE_EXTENSIONS, ".gif") or not first.is_file():
+        first = None
+    if first is not None:
+        size = image_size(first)
+        check_principal_point(K, size, source, first if first.suffix == ".gif" else first.parent)
+
+
 def run(args: argparse.Namespace) -> int:
     import math
 
@@ -135,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
                          "(--intrinsics fx,fy,cx,cy or --calib FILE) to fit the road plane")
     if len(args.inputs) == 1:  # depth maps inside the frame folder they came from
         refuse_output_inside(args.out, {"folder": args.inputs[0]})
+    if K is not None:
+        _check_principal_point(K, args.inputs, args.calib or "--intrinsics")
     output_dir(args.out)  # before the checkpoint is loaded: fail fast on a bad --out
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     result = infer(

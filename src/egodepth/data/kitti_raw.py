@@ -60,6 +60,22 @@ def check_projection(P: np.ndarray, path: str | Path, key: str) -> np.ndarray:
     return P
 
 
+def check_principal_point(K: np.ndarray, size: tuple[int, int], source: str | Path,
+                          frames: str | Path) -> None:
+    """InputError naming `source` (the calibration file, or the option) when K's principal
+    point lies outside frames of size = (width, height): a K for another camera or
+    resolution, or cx and cy swapped, which would warp every snippet about the wrong centre
+    without a word. `frames`: where those frames are, for the message."""
+    w, h = size
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if not (0.0 <= cx <= w and 0.0 <= cy <= h):
+        raise InputError(
+            f"{source}: principal point cx={cx:g}, cy={cy:g} lies outside the {w}x{h} frames "
+            f"of {frames} (expected 0 <= cx <= {w}, 0 <= cy <= {h}: the calibration of these "
+            "frames)"
+        )
+
+
 def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = R

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from PIL import Image
 
+from egodepth.data.kitti_raw import check_principal_point
 from egodepth.data.sequences import SequenceResult, _Job
 from egodepth.errors import InputError
 from egodepth.sizes import check_orientation
@@ -124,19 +125,11 @@ def _check_orientation(size: tuple[int, int], jobs: list[_Job]) -> None:
 
 
 def _check_principal_points(jobs: list[_Job]) -> None:
-    """InputError naming the calibration file (or option) when a sequence's principal point
-    (cx, cy) lies outside its frames: a K for another camera or resolution, or cx and cy
-    swapped, which would warp every snippet about the wrong centre without a word."""
+    """kitti_raw.check_principal_point for each sequence's K against its first frame."""
     for job in jobs:
         try:
             with Image.open(job.images[0]) as img:
-                w, h = img.size
+                size = img.size
         except (OSError, SyntaxError, ValueError):
             continue  # reported (and the sequence skipped) when it is prepared
-        cx, cy = float(job.K[0, 2]), float(job.K[1, 2])
-        if not (0.0 <= cx <= w and 0.0 <= cy <= h):
-            raise InputError(
-                f"{job.K_from or 'intrinsics'}: principal point cx={cx:g}, cy={cy:g} lies "
-                f"outside the {w}x{h} frames of {job.images[0].parent} (expected 0 <= cx <= "
-                f"{w}, 0 <= cy <= {h}: the calibration of these frames)"
-            )
+        check_principal_point(job.K, size, job.K_from or "intrinsics", job.images[0].parent)
