@@ -201,6 +201,9 @@ CASES: list[Case] = [
     Case("demo-frames-too-few", lambda tmp: Call(
         ["demo", "--out", str(tmp / "out"), *_SMALL, "--frames", "8"], names="--frames 8",
         keep=[tmp / "out"])),
+    Case("reproduce-frames-too-few", lambda tmp: Call(
+        ["reproduce", "--out", str(tmp / "out"), *_SMALL, "--frames", "5"], names="--frames 5",
+        keep=[tmp / "out"])),
     Case("reproduce-steps-negative", lambda tmp: Call(
         ["reproduce", "--out", str(tmp / "out"), *_SMALL, "--steps", "-1"], names="--steps -1",
         keep=[tmp / "out"])),

@@ -59,7 +59,8 @@ def run(args) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
         raise InputError(f"--variants {bad[0]}: expected one of {', '.join(VARIANTS)}")
-    at_least(args, steps=1, minutes=0, drives=2, refine_steps=0, pose_passes=1)
+    # frames: as the demo, enough targets for a batch once prepared (checked before rendering)
+    at_least(args, steps=1, minutes=0, drives=2, frames=10, refine_steps=0, pose_passes=1)
     md, html = run_reproduce(ReproduceSettings(
         out=Path(args.out), steps=args.steps, minutes=args.minutes, seeds=args.seeds,
         variants=variants, drives=args.drives, frames=args.frames,
