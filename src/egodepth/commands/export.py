@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.export import export_onnx
     from egodepth.paths import output_dir
 
-    at_least(args, height=1, width=1, calibration_frames=1)
+    at_least(args, height=1, width=1, calibration_frames=1, atol=0, int8_rtol=0)
     if args.int8 != (args.calibration is not None):
         raise InputError("--int8 and --calibration PREPARED_DIR go together (INT8 is "
                          "calibrated on prepared frames)")
