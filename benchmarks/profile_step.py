@@ -4,7 +4,8 @@
 
 Builds the preset's system (its image size, batch and snippet length), makes one synthetic
 batch (a smooth random texture shifted by a pixel a frame), runs --warmup steps, then
-profiles --steps full optimizer steps. The forward is split into its parts by wrapping
+profiles --steps full optimizer steps (the trainer's optimizer, `build_optimizer`; gradient
+clipping, off in cpu_small, is left out). The forward is split into its parts by wrapping
 DispNet, PoseNet, the extra PoseNet passes, the photometric loss over the scales and the
 DispNet terms in record_function labels (in this script only: the library has no profiling
 hooks); backward and Adam are timed as a whole. Prints one JSON object: the seconds a step
@@ -25,6 +26,7 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from egodepth.config import load_config, preset_path
 from egodepth.data.batch import Batch
 from egodepth.training import system as system_module
+from egodepth.training import trainer as trainer_module
 from egodepth.training.trainer import build_system
 
 PARTS = ("dispnet", "posenet", "pose_passes", "photometric", "disp_terms", "backward", "adam")
@@ -81,7 +83,12 @@ def main() -> None:
     torch.manual_seed(0)
     system, _, _ = build_system(cfg)
     system.train()
-    opt = torch.optim.Adam(system.parameters(), lr=cfg.optim.lr)
+    params = [p for p in system.parameters() if p.requires_grad]
+    if hasattr(trainer_module, "build_optimizer"):  # the trainer's optimizer
+        opt = trainer_module.build_optimizer(cfg, params, torch.device("cpu"))
+    else:  # a checkout from before build_optimizer: the Adam its trainer built
+        opt = torch.optim.Adam(params, lr=cfg.optim.lr, betas=(cfg.optim.beta1, cfg.optim.beta2),
+                               weight_decay=cfg.optim.weight_decay)
     batch = synthetic_batch(cfg.optim.batch_size, cfg.data.snippet_length - 1,
                             cfg.data.height, cfg.data.width)
     instrument(system)

@@ -89,6 +89,10 @@ def _resize(x: Tensor, size: tuple[int, int]) -> Tensor:
     """[N,C,H,W] -> [N,C,h,w] by area averaging (SfmLearner-Pytorch's downscaling)."""
     if tuple(x.shape[-2:]) == tuple(size):
         return x
+    (H, W), (h, w) = x.shape[-2:], size
+    if H % h == 0 and W % w == 0:  # whole blocks: avg_pool2d's windows are "area"'s, summed
+        # in the same order (the same numbers), and its kernel 1.5-3x faster on a CPU
+        return F.avg_pool2d(x, (H // h, W // w))
     return F.interpolate(x, size=size, mode="area")
 
 

@@ -42,6 +42,7 @@ from egodepth.checkpoint import remove_partial_writes
 from egodepth.config import Config, OptimConfig, save_config
 from egodepth.errors import InputError
 from egodepth.training import environment
+from egodepth.training.adam import Adam
 from egodepth.training.checkpointing import Checkpointing
 from egodepth.training.distributed import (
     DistInfo,
@@ -168,6 +169,15 @@ class _StopSignals:
         self._old = {}
 
 
+def build_optimizer(cfg: Config, params: list[nn.Parameter], device: torch.device
+                    ) -> torch.optim.Optimizer:
+    """The trainer's Adam (optim.lr, beta1, beta2, weight_decay) over `params` on `device`:
+    `training.adam.Adam`, torch's Adam with the same arithmetic and one scratch buffer for
+    all parameters instead of two new tensors each a step (docs/speed.md)."""
+    o = cfg.optim
+    return Adam(params, lr=o.lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay)
+
+
 def lr_factor(optim: OptimConfig, step: int) -> float:
     """Learning-rate multiplier after `step` optimizer steps: a linear warm-up over
     optim.warmup_steps (the early steps are where every disparity can run into the sigmoid's
@@ -222,12 +232,7 @@ class _Trainer(Checkpointing, Validation):
                 f"optim.batch_size={cfg.optim.batch_size} x {info.world_size} process(es)"
             )
         params = [p for p in self.system.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.Adam(
-            params,
-            lr=cfg.optim.lr,
-            betas=(cfg.optim.beta1, cfg.optim.beta2),
-            weight_decay=cfg.optim.weight_decay,
-        )
+        self.optimizer = build_optimizer(cfg, params, device)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, partial(lr_factor, cfg.optim)
         )
@@ -396,12 +401,12 @@ class _Trainer(Checkpointing, Validation):
         for name, net, clip in (("disp", self.disp_net, o.grad_clip_disp),
                                 ("pose", self.pose_net, o.grad_clip_pose)):
             params = [p for p in net.parameters() if p.grad is not None]
-            if params:
-                norms[name] = torch.nn.utils.clip_grad_norm_(
-                    params, clip if clip > 0 else math.inf)
-                if clip > 0:
-                    cut = (norms[name] > clip).to(torch.int64)
-                    self.clipped_steps[name] = self.clipped_steps.get(name, 0) + cut
+            if params and clip <= 0:  # the norm only: clipping at inf multiplies by 1.0
+                norms[name] = torch.nn.utils.get_total_norm([p.grad for p in params])
+            elif params:
+                norms[name] = torch.nn.utils.clip_grad_norm_(params, clip)
+                cut = (norms[name] > clip).to(torch.int64)
+                self.clipped_steps[name] = self.clipped_steps.get(name, 0) + cut
         return norms  # tensors: read only when logged, no device sync every step
 
     def _train_step(self, batch, stop: _StopSignals, t0: float):
