@@ -90,7 +90,8 @@ def test_cli_export_int8(tmp_path, capsys):
     ckpt = make_checkpoint(tmp_path / "m.pt", variant="baseline")
     prepared = make_prepared(tmp_path / "prepared", n=4)
     assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(tmp_path / "onnx"),
-                 "--int8", "--calibration", str(prepared), "--calibration-frames", "2"]) == 0
+                 "--int8", "--calibration", str(prepared), "--calibration-frames", "2",
+                 "--exporter", "torchscript", "--height", "16", "--width", "32"]) == 0
     out = capsys.readouterr().out
     assert "disp_net_int8.onnx (INT8, calibrated on 2 frames)" in out
     assert "INT8 vs PyTorch: disp max |diff|" in out and "relative mean" in out
@@ -126,13 +127,15 @@ def test_infer_engine_onnxruntime_fp32_and_int8(quantised, tmp_path, capsys):
     for name, extra in (("torch", []), ("fp32", ["--engine", "onnxruntime", "--onnx",
                                                   str(result.disp_net.parent)]),
                         ("int8", ["--engine", "onnxruntime", "--onnx",
-                                  str(result.disp_net.parent), "--int8", "--threads", "1"])):
+                                  str(result.disp_net.parent), "--int8", "--threads", "1"]),
+                        ("exported_on_the_fly", ["--engine", "onnxruntime"])):
         out = tmp_path / name
         assert main(["infer", "--checkpoint", str(ckpt), *images, "--out", str(out),
                      "--no-progress", "--no-color", "--no-png16", *extra]) == 0
         depths[name] = np.stack([np.load(p) for p in sorted(out.rglob("*.npy"))])
     assert depths["torch"].shape == (3, H, W)
     np.testing.assert_allclose(depths["fp32"], depths["torch"], rtol=1e-4)
+    np.testing.assert_allclose(depths["exported_on_the_fly"], depths["torch"], rtol=1e-4)
     rel = np.abs(depths["int8"] - depths["torch"]) / depths["torch"]
     assert 0 < rel.mean() < 0.05
 
