@@ -133,6 +133,22 @@ def _list_target_past_end(split: str, line: str):
     return setup
 
 
+def _config_is_a_checkpoint(tmp: Path) -> Call:
+    """A checkpoint given as --config: said to be one, not "not UTF-8 text"."""
+    data, run = _run(tmp)
+    argv = _train_argv(data, tmp / "run2", "--config", str(run / "last.pt"))
+    return Call(argv, names=f"{run / 'last.pt'}: a checkpoint, not a YAML config",
+                keep=[run, data])
+
+
+def _resume_a_file(tmp: Path) -> Call:
+    """--resume RUN/last.pt: the run folder is asked for by name."""
+    data, run = _run(tmp)
+    argv = ["train", "--resume", str(run / "last.pt"), "--no-progress"]
+    return Call(argv, names=f"--resume {run / 'last.pt'}: a file; expected the run folder "
+                f"holding it (--resume {run})", keep=[run, data])
+
+
 def _typed_option(*extra: str, names: str):
     """An option that sets a config key: the error names the option as typed."""
 
@@ -235,6 +251,8 @@ CASES: list[Case] = [
     Case("train-empty-train-list", _empty_train_list),
     Case("train-missing-depth", _missing_depth),
     Case("train-out-is-a-file", _out_is_a_file),
+    Case("train-config-is-a-checkpoint", _config_is_a_checkpoint),
+    Case("train-resume-a-checkpoint-file", _resume_a_file),
     Case("train-out-is-data", _out_in_data("")),
     Case("train-out-inside-data", _out_in_data("runs/a")),
     Case("train-list-target-past-end", _list_target_past_end("train", "seq_02 7\n")),

@@ -89,6 +89,9 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"train.device={args.device}")
     if args.resume:
         run_dir = Path(args.resume)
+        if run_dir.is_file():
+            raise InputError(f"--resume {run_dir}: a file; expected the run folder holding "
+                             f"it (--resume {run_dir.parent})")
         if not (run_dir / "config.yaml").is_file():
             raise InputError(f"{run_dir / 'config.yaml'}: not found; --resume expects a run folder")
         if args.out and Path(args.out).resolve() != run_dir.resolve():

@@ -98,10 +98,14 @@ def _read_yaml(path: Path):
     if not path.is_file():
         raise InputError(f"{path}: config file not found")
     try:
-        text = path.read_bytes().decode("utf-8")
+        data = path.read_bytes()
+        text = data.decode("utf-8")
     except OSError as exc:
         raise InputError(f"{path}: not readable ({exc.strerror})") from None
     except UnicodeDecodeError:
+        if data.startswith(b"PK\x03\x04") or data[:1] == b"\x80":  # what torch.save writes
+            raise InputError(f"{path}: a checkpoint, not a YAML config (expected a preset name "
+                             "or a YAML file, e.g. a run folder's config.yaml)") from None
         raise InputError(f"{path}: not UTF-8 text (expected a YAML config)") from None
     try:
         # safe_load for the top-level type only: OmegaConf asserts or raises OSError on a
