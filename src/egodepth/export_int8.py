@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from egodepth.errors import InputError
+from egodepth.textfile import read_text
 
 DEFAULT_CALIBRATION_FRAMES = 64
 DEFAULT_RTOL = 0.05
@@ -64,21 +65,27 @@ def calibration_frames(prepared: str | Path, n: int) -> tuple[list[Path], list[P
     if not split.is_file():
         raise InputError(f"{root}: --calibration: not a prepared data folder (expected "
                          "train.txt written by egodepth prepare)")
-    paths = []
-    for lineno, line in enumerate(split.read_text().splitlines(), 1):
+    paths, linenos = [], []
+    text = read_text(split, "'<sequence> <frame>' lines from egodepth prepare")
+    for lineno, line in enumerate(text.splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
         if len(parts) != 2 or not parts[1].isdigit():
             raise InputError(f"{split}:{lineno}: expected '<sequence> <frame>'")
         paths.append(root / parts[0] / f"{int(parts[1]):06d}.png")
+        linenos.append(lineno)
     if not paths:
         raise InputError(f"{split}: no frames listed")
     pick = np.unique(np.linspace(0, len(paths) - 1, min(n, len(paths))).round().astype(int))
     rest = sorted(set(range(len(paths))) - set(pick.tolist()))
-    check = [paths[i] for i in (rest if rest else pick.tolist())]
+    check = rest if rest else pick.tolist()
     check = [check[int(i)] for i in np.linspace(0, len(check) - 1, min(6, len(check)))]
-    return [paths[i] for i in pick], check
+    for i in [*pick.tolist(), *check]:  # a target past its sequence's end, before any work
+        if not paths[i].is_file():
+            raise InputError(f"{split}:{linenos[i]}: {paths[i]}: frame not found (expected "
+                             "a target of a prepared sequence)")
+    return [paths[i] for i in pick], [paths[i] for i in check]
 
 
 def _frames(paths: list[Path], height: int, width: int) -> np.ndarray:

@@ -411,6 +411,27 @@ def export_over_an_earlier_export(option: str, value: str):
     return setup
 
 
+def export_int8_target_past_end(content: bytes, names: str):
+    """--calibration data whose train.txt names a frame its sequence does not have, or is
+    not text: the list (and line) is named before anything is exported."""
+
+    def setup(tmp_path: Path) -> Call:
+        import sys
+
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "training"))
+        from tiny_data import write_prepared
+
+        data, onnx = write_prepared(tmp_path / "data"), tmp_path / "onnx"
+        (data / "train.txt").write_bytes((data / "train.txt").read_bytes() + content)
+        onnx.mkdir()
+        (onnx / "disp_net.onnx").write_bytes(b"an earlier export")
+        argv = ["export", "--checkpoint", str(make_checkpoint(tmp_path / "model.pt")),
+                "--onnx", str(onnx), "--int8", "--calibration", str(data)]
+        return Call(argv, names=names.format(data=data), keep=[onnx, data])
+
+    return setup
+
+
 def option(argv: list[str], names: str):
     """A command whose option breaks a rule every command keeps (finite numbers, seeds >= 0,
     no entry twice): refused before anything is read or written."""
@@ -517,6 +538,11 @@ CASES: list[Case] = [
          export_over_an_earlier_export("--opset", "99")),
     Case("export --atol nan keeps an earlier export",
          export_over_an_earlier_export("--atol", "nan")),
+    Case("export --int8 --calibration train.txt target past its sequence",
+         export_int8_target_past_end(b"seq_02 40\n",
+                                     "{data}/train.txt:7: {data}/seq_02/000040.png")),
+    Case("export --int8 --calibration train.txt not UTF-8",
+         export_int8_target_past_end(b"seq_02 \xff\n", "{data}/train.txt: not UTF-8")),
     Case("export --atol negative keeps an earlier export",
          export_over_an_earlier_export("--atol", "-1")),
     Case("export --int8-rtol negative keeps an earlier export",
