@@ -116,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(config_path, overrides)
         if not args.resume:  # a run folder inside the prepared data it trains on
-            refuse_output_inside(out_dir, {"--data" if args.data else "data.root": cfg.data.root})
+            data = {"--data": args.data} if args.data else {"data.root": cfg.data.root}
+            refuse_output_inside(out_dir, data)
         result = train(cfg, out_dir, resume=bool(args.resume), progress=not args.no_progress)
     except InputError as exc:
         raise _as_typed(exc, typed) from None
