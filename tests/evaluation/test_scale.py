@@ -7,6 +7,7 @@ from egodepth.evaluation.scale import (
     KITTI_CAMERA_HEIGHT,
     camera_height_scale,
     fit_ground_plane,
+    scaled_translations,
     sequence_scale,
 )
 
@@ -174,3 +175,41 @@ def test_eval_pose_camera_height_scaling(kitti_odometry, make_checkpoint, tmp_pa
     assert main(["eval-pose", "--predictions", str(out / "snippets"), "--kitti-odometry",
                  str(root), "--sequences", "09", "--out", str(tmp_path / "o2"),
                  "--scaling", "camera-height"]) == 2
+
+
+def _steps(n: int, lengths) -> np.ndarray:
+    """rel [n-1,4,4]: straight ahead, pair t moving lengths[t] along z."""
+    rel = np.tile(np.eye(4), (n - 1, 1, 1))
+    rel[:, 2, 3] = lengths
+    return rel
+
+
+def test_scaled_translations_use_the_frame_each_pair_was_read_from():
+    # 7 frames, 5-frame snippets: the targets are frames 2..4, so pairs 0-1 take frame 2's
+    # scale and pair 5 frame 4's; a frame without a road plane takes the median
+    scales = [10.0, 10.0, 2.0, None, 4.0, 10.0, 10.0]
+    out = scaled_translations(_steps(7, np.ones(6)), scales, length=5)
+    assert out[:, 2, 3].tolist() == [2.0, 2.0, 2.0, 10.0, 4.0, 4.0]
+    assert np.array_equal(out[:, :3, :3], np.tile(np.eye(3), (6, 1, 1)))
+    with pytest.raises(ValueError, match="no frame"):
+        scaled_translations(_steps(7, np.ones(6)), [None] * 7, length=5)
+
+
+def test_a_normalized_models_translations_are_in_each_frames_mean_depth():
+    # trained with loss.normalize_depth, PoseNet's translation is in units of its target's
+    # mean depth: a camera moving 1 m a frame past scenes whose mean depth alternates 10 m
+    # and 20 m reads 0.1 and 0.05; the metric trajectory must come back at 1 m a frame
+    from egodepth.evaluation.pose import chain_relative
+    from egodepth.inference import _metric_poses
+
+    n, length = 9, 3
+    true_mean = np.array([10.0, 20.0] * 5)[:n]
+    raw_scale = 0.5  # metres per network unit: the network's depth is true / 0.5
+    read = chain_relative(_steps(n, 1.0 / true_mean[:-1]))
+    ratios = [raw_scale] * n
+    metric = _metric_poses(read, raw_scale, ratios, list(true_mean / raw_scale), True, length)
+    steps = np.diff(metric[:, 2, 3])
+    # the pairs at the ends are read from the first / last snippet's target (frames 1, 7)
+    assert np.allclose(steps[1:-1], 1.0)
+    plain = _metric_poses(read, raw_scale, None, list(true_mean / raw_scale), False, length)
+    assert np.allclose(np.diff(plain[:, 2, 3]), raw_scale / true_mean[:-1])

@@ -213,6 +213,7 @@ class _Scored:
     trajectory: object  # evaluation.pose.TrajectoryResult
     motion: dict  # evaluation.motion.motion_diagnostics
     metric: dict | None = None  # --scaling camera-height: the metric trajectory's scores
+    metric_traj: np.ndarray | None = None  # [N,4,4] the same trajectory in metres
 
 
 def _read_ground_truth(root: Path, seq: str) -> tuple[np.ndarray, np.ndarray]:
@@ -352,21 +353,29 @@ def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
     scored = _Scored(times, gt0, snippets, traj, aligned, snippet, trajectory,
                      motion_diagnostics(traj, gt0))
     if args.metric_height is not None:
-        scored.metric = _metric_trajectory(root, seq, args, nets, gt0, traj, times,
-                                           trajectory.sim3_scale)
+        scored.metric, scored.metric_traj = _metric_trajectory(
+            root, seq, args, nets, gt0, traj, times, trajectory.sim3_scale)
     return scored
 
 
 def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
-                       sim3_scale: float) -> dict:
-    """The trajectory scaled by the camera height (the median of the frames' road-plane
-    scales of DispNet's depth, camera 2's P2), SE(3)-aligned and scored."""
+                       sim3_scale: float) -> tuple[dict, np.ndarray]:
+    """(scores, poses [N,4,4]) of the trajectory in metres by the camera height,
+    SE(3)-aligned and scored: each pair's translation times its frame's road-plane scale
+    (`scale.scaled_translations`; with loss.normalize_depth a translation is in units of
+    its frame's mean depth, so one factor for the sequence is wrong wherever the mean
+    depth changes: on the demo's drive 41 % off, per frame 10 %)."""
+    import numpy as np
     from PIL import Image
 
     from egodepth.data.kitti_odometry import image_paths, read_odometry_calib
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
-    from egodepth.evaluation.scale import sequence_scale_from_depth
+    from egodepth.evaluation.scale import (
+        frame_scales_from_depth,
+        scaled_translations,
+        sequence_scale,
+    )
 
     pose_net, cfg, device, disp_net = nets
     paths = image_paths(root, seq, 2)
@@ -374,19 +383,27 @@ def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
     with Image.open(paths[0]) as im:
         size = im.size
     height, source = args.metric_height
-    scale, fitted, n = sequence_scale_from_depth(
+    scales = frame_scales_from_depth(
         disp_net, paths, P2[:, :3], size, cfg.data.height, cfg.data.width, device, height,
-        args.batch_size)
-    if scale is None:
+        args.batch_size, normalize=cfg.loss.normalize_depth)
+    median, fitted = sequence_scale(scales)
+    if median is None:
         raise InputError(f"{paths[0].parent}: no road plane in the lower image band of any "
                          "frame; --scaling camera-height needs the road in view")
-    res, _ = P.evaluate_trajectory(gt0, traj, times, seq, fixed_scale=scale)
+    rel = np.linalg.inv(traj[:-1]) @ traj[1:]
+    metric = P.chain_relative(scaled_translations(rel, scales, cfg.data.snippet_length))
+    res, _ = P.evaluate_trajectory(gt0, metric, times, seq, fixed_scale=1.0)
+    # the scale the GT would still ask of the metric trajectory: 1 where the metres are right
+    residual, _ = P.evaluate_trajectory(gt0, metric, times, seq)
     d = P.result_dict(res)
     d.pop("sim3_scale")
-    return {"camera_height": height, "camera_height_from": source, "scale": scale,
-            "road_plane_frames": fitted, "frames": n, "sim3_scale": sim3_scale,
-            "scale_error": scale / sim3_scale - 1.0 if sim3_scale > 0 else float("nan"),
-            "alignment": "SE(3) (no scale from the GT)", **d}
+    return {"camera_height": height, "camera_height_from": source, "scale": median,
+            "scale_per": "frame (translations in units of each frame's mean depth)"
+            if cfg.loss.normalize_depth else "frame",
+            "road_plane_frames": fitted, "frames": len(scales), "sim3_scale": sim3_scale,
+            "scale_error": 1.0 / residual.sim3_scale - 1.0 if residual.sim3_scale > 0
+            else float("nan"),
+            "alignment": "SE(3) (no scale from the GT)", **d}, metric
 
 
 def _metric_lines(args, results: dict) -> str:
@@ -398,9 +415,10 @@ def _metric_lines(args, results: dict) -> str:
     lines = [f"Metric trajectory: scaled by the camera height ({height:.3g} m, {source}) from "
              "the road plane in the checkpoint's depth, SE(3)-aligned"]
     for seq, m in rows:
-        lines.append(f"- {seq}: scale {m['scale']:.4g} ({100 * m['scale_error']:+.1f} % vs the "
-                     f"GT's Sim(3) {m['sim3_scale']:.4g}; road plane in {m['road_plane_frames']}"
-                     f" of {m['frames']} frames), ATE RMSE {m['ate_rmse']:.4f} m, t_err "
+        lines.append(f"- {seq}: median scale {m['scale']:.4g} a frame, scale error "
+                     f"{100 * m['scale_error']:+.1f} % (the Sim(3) scale the GT still asks); "
+                     f"road plane in {m['road_plane_frames']}"
+                     f" of {m['frames']} frames, ATE RMSE {m['ate_rmse']:.4f} m, t_err "
                      f"{m['t_err']:.2f} %, r_err {m['r_err']:.2f} °/100 m")
     return "\n".join(lines)
 
@@ -414,10 +432,9 @@ def _write_sequence(out: Path, seq: str, r: _Scored) -> None:
     P.write_trajectory(out / "trajectories" / f"{seq}_pred", r.traj, r.times)
     P.write_trajectory(out / "trajectories" / f"{seq}_pred_sim3", r.aligned, r.times)
     P.write_trajectory(out / "trajectories" / f"{seq}_gt", r.gt0, r.times)
-    if r.metric is not None:  # metres, by the camera height: no GT in it
-        metric = r.traj.copy()
-        metric[:, :3, 3] *= r.metric["scale"]
-        P.write_trajectory(out / "trajectories" / f"{seq}_pred_metric", metric, r.times)
+    if r.metric_traj is not None:  # metres, by the camera height: no GT in it
+        P.write_trajectory(out / "trajectories" / f"{seq}_pred_metric", r.metric_traj,
+                           r.times)
     # Fig. 3 compares each DoF from the common start (frame 0 = identity in both), so
     # the prediction gets only the Sim(3) scale: the alignment's rotation would tilt
     # every orientation.

@@ -125,13 +125,15 @@ def sequence_scale(ratios: list[float | None]) -> tuple[float | None, int]:
     return (float(np.median(good)) if good else None), len(good)
 
 
-def sequence_scale_from_depth(
+def frame_scales_from_depth(
     disp_net, paths, K: np.ndarray, image_size: tuple[int, int], height: int, width: int,
-    device, camera_height: float, batch_size: int = 8,
-) -> tuple[float | None, int, int]:
-    """(scale, frames with a road plane, frames) of a sequence of images: DispNet's depth
-    at the network's width x height, K [3,3] of the images at image_size (w, h), scaled to
-    the network's; the median of the frames' camera-height scales (`sequence_scale`)."""
+    device, camera_height: float, batch_size: int = 8, *, normalize: bool = False,
+) -> list[float | None]:
+    """Each frame's camera-height scale (None: no road plane) of DispNet's depth at the
+    network's width x height, K [3,3] of the images at image_size (w, h), scaled to the
+    network's. normalize: of the depth divided by its own mean, the unit PoseNet's
+    translations are in when the model trained with loss.normalize_depth (the warp uses
+    depth / mean): a translation's metres are then that frame's scale, not one factor."""
     import torch
 
     from egodepth.evaluation._net import predict_depths
@@ -139,10 +141,26 @@ def sequence_scale_from_depth(
 
     K_net = scale_intrinsics(torch.as_tensor(K, dtype=torch.float64), width / image_size[0],
                              height / image_size[1]).numpy()
-    ratios = [camera_height_scale(depth, K_net, camera_height) for depth, _ in
-              predict_depths(disp_net, paths, height, width, device, batch_size)]
-    scale, fitted = sequence_scale(ratios)
-    return scale, fitted, len(ratios)
+    return [camera_height_scale(depth / depth.mean() if normalize else depth, K_net,
+                                camera_height)
+            for depth, _ in predict_depths(disp_net, paths, height, width, device, batch_size)]
+
+
+def scaled_translations(rel: np.ndarray, scales: list[float | None], length: int
+                        ) -> np.ndarray:
+    """rel [N-1,4,4] T_{t from t+1} with each pair's translation times the scale of the
+    target of the snippet it was read from (frame t, clamped to the snippets' targets
+    L//2 .. N-1-L//2 at the ends, as the chaining reads them); a frame without a road
+    plane takes the median of the others'. Raises ValueError if no frame has one."""
+    median, _ = sequence_scale(scales)
+    if median is None:
+        raise ValueError("no frame has a road plane")
+    n, c = len(rel) + 1, length // 2
+    out = np.array(rel, dtype=np.float64, copy=True)
+    for t in range(len(out)):
+        k = scales[min(max(t, c), n - 1 - c)]
+        out[t, :3, 3] *= median if k is None else k
+    return out
 
 
 def camera_height_arg(value: str, root) -> tuple[float, str]:
