@@ -255,6 +255,27 @@ def predict_snippet_poses(
     return pose_vec_to_mat(vec, rotation)
 
 
+def _metric_poses(poses: np.ndarray, scale: float, ratios: list[float | None] | None,
+                  mean_depth: list[float], normalized: bool, length: int) -> np.ndarray:
+    """The chained trajectory [N,4,4] in the depth's unit. Trained with loss.normalize_depth
+    the warp uses depth / its mean, so a translation is in units of its target frame's mean
+    depth: each pair's translation is scaled by that frame's mean depth times its own
+    camera-height ratio (the run's median where the frame has no road plane) or `scale`
+    (--scale); otherwise every translation by `scale`. (One factor for a normalize_depth
+    model put the demo's metric trajectory 41 % off; per frame 10 %.)"""
+    from egodepth.evaluation.pose import chain_relative
+    from egodepth.evaluation.scale import scaled_translations
+
+    if not normalized:
+        poses = poses.copy()
+        poses[:, :3, 3] *= scale
+        return poses
+    per = [scale if r is None else r for r in (ratios or [None] * len(mean_depth))]
+    factors = [k * m for k, m in zip(per, mean_depth, strict=True)]
+    rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    return chain_relative(scaled_translations(rel, factors, length))
+
+
 def chain_snippet_poses(rel: Tensor | np.ndarray, num_frames: int) -> np.ndarray:
     """Chain per-snippet relative poses into T_world_from_cam [N,4,4] (float64), frame 0 = I.
 
@@ -425,8 +446,8 @@ def infer(
                 f"which turn the sources back through K; {SINGLE_PASS_COST}")
 
     scale_source = "--scale" if depth_scale is not None else None
+    ratios: list[float | None] = []  # --camera-height: each frame's, None without a road
     if camera_height is not None:  # first pass: the road plane of every frame, no writes
-        ratios: list[float | None] = []
         K_net = None
         bar = tqdm(total=source.count, unit="frame", disable=not progress, desc="infer: scale")
         with cleared_on_error(bar):
@@ -458,6 +479,7 @@ def infer(
     result.out_dir = out
     records: list[dict] = []
     stamps: list[float] = []
+    mean_depth: list[float] = []  # per frame, of the network's depth at the network's size
     window: list[Tensor] = []  # frames not yet consumed by every snippet that needs them
     rel: list[Tensor] = []  # per snippet: T_src_from_tgt [L-1,4,4]
     gates: dict = {}  # gate index -> native (w, h), of the gates written
@@ -507,6 +529,8 @@ def infer(
             for chunk in _batched(source.frames, batch_size):
                 images = torch.stack([f.image for f in chunk]).to(dev)
                 depth, attention = predict(disp_net, images)
+                # network units: what a frame's translations are measured in
+                mean_depth += depth.mean((1, 2, 3)).tolist()
                 depth = depth * scale
                 for b, frame in enumerate(chunk):
                     size = frame.size if full_resolution else (width, height)
@@ -532,7 +556,8 @@ def infer(
             run_snippets(len(window) - length + 1)
         if with_poses and num_frames >= length:
             poses = chain_snippet_poses(torch.stack(rel), num_frames)
-            poses[:, :3, 3] *= scale
+            poses = _metric_poses(poses, scale, ratios if camera_height is not None else None,
+                                  mean_depth, cfg.loss.normalize_depth, length)
             result.poses, result.timestamps = poses, np.asarray(stamps, dtype=np.float64)
             result.pose_passes = passes
             result.trajectory_kitti, result.trajectory_tum = _write_trajectory(
