@@ -42,7 +42,6 @@ from egodepth.checkpoint import remove_partial_writes
 from egodepth.config import Config, OptimConfig, save_config
 from egodepth.errors import InputError
 from egodepth.training import environment
-from egodepth.training.adam import Adam
 from egodepth.training.checkpointing import Checkpointing
 from egodepth.training.distributed import (
     DistInfo,
@@ -171,11 +170,12 @@ class _StopSignals:
 
 def build_optimizer(cfg: Config, params: list[nn.Parameter], device: torch.device
                     ) -> torch.optim.Optimizer:
-    """The trainer's Adam (optim.lr, beta1, beta2, weight_decay) over `params` on `device`:
-    `training.adam.Adam`, torch's Adam with the same arithmetic and one scratch buffer for
-    all parameters instead of two new tensors each a step (docs/speed.md)."""
+    """The trainer's optimizer over `params` on `device`: torch's Adam (optim.lr, beta1, beta2,
+    weight_decay), its default implementation. Its fused kernel is 2.3-2.6x faster on a CPU
+    but rounds differently and moves what the presets learn (docs/speed.md)."""
     o = cfg.optim
-    return Adam(params, lr=o.lr, betas=(o.beta1, o.beta2), weight_decay=o.weight_decay)
+    return torch.optim.Adam(params, lr=o.lr, betas=(o.beta1, o.beta2),
+                            weight_decay=o.weight_decay)
 
 
 def lr_factor(optim: OptimConfig, step: int) -> float:
