@@ -296,6 +296,24 @@ def _pose_checkpoint(edit):
     return setup
 
 
+def pose_principal_point_outside(tmp_path: Path) -> Call:
+    """calib.txt's P2 with cy above the frames: PoseNet's second pass would turn the
+    sources about a point off the image."""
+    root, _ = build_kitti_odometry(tmp_path)
+    calib = root / "sequences" / "09" / "calib.txt"
+    lines = calib.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("P2:"):
+            numbers = line.split()[1:]
+            numbers[6] = "-3"  # cy
+            lines[i] = "P2: " + " ".join(numbers)
+    calib.write_text("\n".join(lines) + "\n")
+    out = _earlier_output(tmp_path)
+    argv = _eval_pose(root, ["--checkpoint", str(make_checkpoint(tmp_path / "model.pt"))],
+                      out) + ["--pose-passes", "2"]
+    return Call(argv, names=f"{calib} (P2): principal point cx=", keep=[calib, out])
+
+
 # infer
 
 def _gif(path: Path, frames: int = 6) -> Path:
@@ -599,6 +617,7 @@ CASES: list[Case] = [
     Case("eval-depth --cache inside --kitti-raw", depth_out_inside_kitti_raw("--cache")),
     Case("eval-pose --out is --kitti-odometry", pose_out_is_kitti_odometry),
     Case("eval-pose --out inside --predictions", pose_out_inside_predictions),
+    Case("eval-pose calib.txt principal point outside", pose_principal_point_outside),
     Case("eval-pose --checkpoint is a config YAML", pose_checkpoint_not_torch(
         "config.yaml", b"variant: bf_attention\noptim:\n  lr: 0.0002\n", "a YAML file")),
     Case("eval-pose --checkpoint is empty", pose_checkpoint_not_torch("m.pt", b"",

@@ -293,18 +293,14 @@ def _refiner(root: Path, seq: str, first_image: Path, nets, args):
     from dataclasses import replace
 
     import torch
-    from PIL import Image
 
-    from egodepth.data.kitti_odometry import read_odometry_calib
     from egodepth.evaluation.derotate import derotated_poses
     from egodepth.evaluation.refine import refine_poses
     from egodepth.geometry import scale_intrinsics
     from egodepth.training.system import DepthPoseSystem
 
     pose_net, cfg, device, disp_net = nets
-    P2 = read_odometry_calib(root / "sequences" / seq / "calib.txt")["P2"]
-    with Image.open(first_image) as im:
-        w0, h0 = im.size
+    P2, (w0, h0) = _camera_2(root, seq, first_image)
     K = torch.from_numpy(P2[:, :3]).float()
     K = scale_intrinsics(K, cfg.data.width / w0, cfg.data.height / h0).to(device)
     system = DepthPoseSystem(disp_net, pose_net, cfg)
@@ -358,6 +354,22 @@ def _score_sequence(root: Path, seq: str, args, nets) -> _Scored:
     return scored
 
 
+def _camera_2(root: Path, seq: str, first_image: Path):
+    """(P2 [3,4], (width, height) of the sequence's images) from calib.txt; InputError
+    naming the file when its principal point lies outside those images."""
+    from PIL import Image
+
+    from egodepth.data.kitti_odometry import read_odometry_calib
+    from egodepth.data.kitti_raw import check_principal_point
+
+    calib = root / "sequences" / seq / "calib.txt"
+    P2 = read_odometry_calib(calib)["P2"]
+    with Image.open(first_image) as im:
+        size = im.size
+    check_principal_point(P2[:, :3], size, f"{calib} (P2)", Path(first_image).parent)
+    return P2, size
+
+
 def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
                        sim3_scale: float) -> tuple[dict, np.ndarray]:
     """(scores, poses [N,4,4]) of the trajectory in metres by the camera height,
@@ -366,9 +378,8 @@ def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
     its frame's mean depth, so one factor for the sequence is wrong wherever the mean
     depth changes: on the demo's drive 41 % off, per frame 10 %)."""
     import numpy as np
-    from PIL import Image
 
-    from egodepth.data.kitti_odometry import image_paths, read_odometry_calib
+    from egodepth.data.kitti_odometry import image_paths
     from egodepth.errors import InputError
     from egodepth.evaluation import pose as P
     from egodepth.evaluation.scale import (
@@ -379,9 +390,7 @@ def _metric_trajectory(root: Path, seq: str, args, nets, gt0, traj, times,
 
     pose_net, cfg, device, disp_net = nets
     paths = image_paths(root, seq, 2)
-    P2 = read_odometry_calib(root / "sequences" / seq / "calib.txt")["P2"]
-    with Image.open(paths[0]) as im:
-        size = im.size
+    P2, size = _camera_2(root, seq, paths[0])
     height, source = args.metric_height
     scales = frame_scales_from_depth(
         disp_net, paths, P2[:, :3], size, cfg.data.height, cfg.data.width, device, height,

@@ -418,12 +418,14 @@ def evaluate_dense(
 
 def camera_02(root: Path, frame: EigenFrame, shape: tuple[int, int]) -> np.ndarray:
     """K [3,3] of rectified camera 02 (P_rect_02) at an image of shape (H, W)."""
-    from egodepth.data.kitti_raw import read_raw_calib
+    from egodepth.data.kitti_raw import check_principal_point, read_raw_calib
     from egodepth.geometry import scale_intrinsics
 
     calib = read_raw_calib(root / frame.date)
     K = calib.K(2)
     w0, h0 = calib.S_rect_02
+    check_principal_point(K, (w0, h0), root / frame.date / "calib_cam_to_cam.txt (P_rect_02)",
+                          f"camera 02 (S_rect_02 {w0}x{h0})")
     if (h0, w0) != tuple(shape):
         import torch
 
