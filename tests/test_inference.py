@@ -510,3 +510,17 @@ def test_a_run_folder_infers_with_its_last_pt_and_frames_json_names_it(ckpt, fra
     infer(run, [frames / "frame_0.png"], tmp_path / "o", save_png16=False, progress=False)
     assert json.loads((tmp_path / "o" / "frames.json").read_text())["checkpoint"] == \
         str(run / "last.pt")
+
+
+def test_mp4_frame_times_become_the_tum_timestamps(ckpt, tmp_path):
+    iio = pytest.importorskip("imageio.v3")
+    pytest.importorskip("imageio_ffmpeg")
+    rng = np.random.default_rng(3)
+    video = tmp_path / "drive.mp4"
+    frames = rng.integers(0, 256, (4, 48, 96, 3), dtype=np.uint8)
+    iio.imwrite(video, frames, fps=10, codec="libx264")
+    res = infer(ckpt, video, tmp_path / "out", progress=False, save_color=False)
+    assert res.names == ["000000", "000001", "000002", "000003"]
+    np.testing.assert_allclose(res.timestamps, [0.0, 0.1, 0.2, 0.3])
+    meta = json.loads((tmp_path / "out" / "frames.json").read_text())
+    assert meta["timestamps"] == "seconds at the video's 10 fps"
