@@ -16,6 +16,8 @@ Warnings, the sequence skipped (listed in summary.json, redone by the next run):
 Warnings, the sequence prepared without that ground truth:
   missing or partial oxts / pose files / synthetic depth and motion.
 Sequences already finished (a .done marker) are skipped; rerun to resume.
+--check (kitti-raw, kitti-odometry): a dry run that reads the root, writes nothing, and lists
+what is present and missing for training and for evaluation (exit 0 ready, 2 not).
 """
 
 from __future__ import annotations
@@ -28,8 +30,16 @@ from egodepth import sizes
 EPILOG = "Run `egodepth prepare SOURCE --help` for the options of each source."
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="output folder (created; finished sequences kept)")
+def _common(p: argparse.ArgumentParser, check: bool = False) -> None:
+    if check:
+        p.add_argument(
+            "--check", action="store_true",
+            help="dry run: read ROOT and print what is present and what is missing for "
+                 "training and for evaluation, one line per problem and a summary; writes "
+                 "nothing, exit 0 if ready, 2 if not (--out not needed)",
+        )
+    p.add_argument("--out", required=not check,
+                   help="output folder (created; finished sequences kept)")
     p.add_argument("--size", default="416x128",
                    help=f"frame size, {sizes.HELP} (416x128, as synth --size)")
     p.add_argument(
@@ -73,7 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "it), else the shipped list for real drives",
     )
     p.add_argument("--cameras", default="2,3", help="cameras to prepare (2,3)")
-    _common(p)
+    _common(p, check=True)
 
     p = add("kitti-odometry", "KITTI odometry sequences (camera 2 by default)")
     p.add_argument("--root", required=True, help="KITTI odometry root: sequences/NN, poses/NN.txt")
@@ -84,7 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="list of sequences left out even if --sequences names them: a file, 'none', or "
              "'auto' (default): ROOT/test_sequences.txt if there (a synthetic world writes it)",
     )
-    _common(p)
+    _common(p, check=True)
 
     p = add("images", "a folder of video frames (or of such folders) with known intrinsics")
     p.add_argument("--folder", required=True, help="images in time order by name, or subfolders")
@@ -133,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
     from egodepth.errors import InputError
     from egodepth.paths import output_dir
 
+    if getattr(args, "check", False):
+        return _check(args)
+    if args.out is None:
+        raise InputError("--out: required (or --check for a dry run that writes nothing)")
     w, h = sizes.parse_size(args.size)
     if not 0.0 <= args.val_fraction < 1.0:
         raise InputError(f"--val-fraction {args.val_fraction}: expected a number in [0, 1) "
@@ -178,3 +192,21 @@ def run(args: argparse.Namespace) -> int:
         f"({summary.static_targets_excluded} static frames left out); see summary.json"
     )
     return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    """prepare --check: the report of egodepth.data.kitti_check; exit 0 if ready, else 2."""
+    from egodepth.data import kitti_check
+
+    if args.source == "kitti-raw":
+        report = kitti_check.check_kitti_raw(
+            args.root, cameras=_cameras(args.cameras), test_scenes=_list_arg(args.test_scenes),
+        )
+    else:
+        report = kitti_check.check_kitti_odometry(
+            args.root, sequences=args.sequences, cameras=_cameras(args.cameras),
+            test_sequences=_list_arg(args.test_sequences),
+        )
+    for line in report.lines():
+        print(line)
+    return 0 if report.ok else 2
