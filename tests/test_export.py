@@ -15,9 +15,10 @@ from egodepth.models import build_disp_net, build_pose_net
 H, W = 32, 64
 
 
-def make_checkpoint(path, variant="bf_attention", rotation="euler"):
+def make_checkpoint(path, variant="bf_attention", rotation="euler", pose_passes=1):
     cfg = Config(variant=variant)
     cfg.model.width, cfg.model.rotation = 0.25, rotation
+    cfg.model.pose_passes = pose_passes
     cfg.data.height, cfg.data.width = H, W
     torch.manual_seed(0)
     disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
@@ -71,6 +72,7 @@ def test_onnx_files_carry_their_conventions(exported):
     meta = {p.key: p.value for p in onnx.load(str(result.pose_net)).metadata_props}
     assert meta["rotation"] == "euler" and meta["height"] == str(H) and meta["width"] == str(W)
     assert meta["pose_passes"] == "1"  # one reading a call; the checkpoint's passes recorded
+    assert meta["pose_passes_in_checkpoint"] == "1" and meta["pose_passes_exported"] == "1"
     names = [o.name for o in _session(result.disp_net).get_outputs()]
     assert names == ["disp"] + [f"alpha_{k}" for k in range(6)]
 
@@ -105,6 +107,27 @@ def test_cli_export_torchscript(tmp_path, capsys):
     assert "max |diff|" in capsys.readouterr().out
     inp = _session(tmp_path / "onnx" / "disp_net.onnx").get_inputs()[0]
     assert inp.name == "image" and inp.shape[1:] == [3, 16, 32]
+
+
+def test_cli_export_warns_that_pose_passes_are_not_exported(tmp_path, capsys):
+    ckpt = make_checkpoint(tmp_path / "m.pt", "baseline", pose_passes=2)
+    assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(tmp_path / "onnx"),
+                 "--exporter", "torchscript", "--height", "16", "--width", "32"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the checkpoint reads PoseNet in 2 passes (model.pose_passes=2)" in err
+    assert "pose_net.onnx computes one reading" in err and "intrinsics" in err
+    assert "rotate_views" in err
+    meta = {p.key: p.value
+            for p in onnx.load(str(tmp_path / "onnx" / "pose_net.onnx")).metadata_props}
+    assert meta["pose_passes_in_checkpoint"] == "2" and meta["pose_passes_exported"] == "1"
+
+
+def test_cli_export_of_one_pass_checkpoint_does_not_warn(tmp_path, capsys):
+    ckpt = make_checkpoint(tmp_path / "m.pt", "baseline")
+    assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(tmp_path / "onnx"),
+                 "--exporter", "torchscript", "--height", "16", "--width", "32",
+                 "--no-check"]) == 0
+    assert "pose_passes" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("exporter", ["dynamo", "torchscript"])

@@ -11,10 +11,12 @@
                     outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]
 
 pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
-(model.pose_passes > 1, recorded as metadata "pose_passes") reads again on the sources turned
-back by the rotation read so far, a homography with the camera's K, and keeps the first
-pass's translation; a caller does that between calls (egodepth.evaluation.derotate is the
-reference).
+(model.pose_passes > 1) reads again on the sources turned back by the rotation read so far, a
+homography with the camera's K (geometry.rotate_views), and keeps the first pass's
+translation; that is not exported (it needs K as an input), so a caller does it between calls
+(egodepth.evaluation.derotate is the reference) and `egodepth export` warns. The metadata
+says which: "pose_passes_in_checkpoint" (model.pose_passes; "pose_passes", the older key,
+holds the same) and "pose_passes_exported" (1).
 
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for
@@ -74,6 +76,9 @@ class ExportResult:
     opset: int
     max_abs_diff: dict[str, float] = field(default_factory=dict)
     int8: Int8Result | None = None  # disp_net_int8.onnx and its own check (export_int8)
+    # model.pose_passes: the readings eval-pose and infer --intrinsics make; pose_net.onnx
+    # makes one
+    pose_passes_in_checkpoint: int = 1
 
 
 class DispNetForExport(nn.Module):
@@ -252,7 +257,8 @@ def export_onnx(
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
-    result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset)
+    result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset,
+                          pose_passes_in_checkpoint=cfg.model.pose_passes)
     result = _checked(result, check, atol, disp_module, pose_module, disp_outputs,
                       pose_outputs, h, w, num_sources, gen, out)
     if calib is not None:
@@ -284,7 +290,9 @@ def _write_both(stage: Path, disp_module, pose_module, image, target, sources,
     pose_meta = {**common, "rotation": cfg.model.rotation,
                  "snippet_length": str(cfg.data.snippet_length),
                  "pose": "T_src_from_tgt per source; sources in time order",
-                 "pose_passes": str(cfg.model.pose_passes)}
+                 "pose_passes": str(cfg.model.pose_passes),  # the older key, kept
+                 "pose_passes_in_checkpoint": str(cfg.model.pose_passes),
+                 "pose_passes_exported": "1"}
     written = {_add_metadata(disp_path, disp_meta), _add_metadata(pose_path, pose_meta)}
     if written != {opset}:  # the exporter fell back to another opset without an error
         raise InputError(f"--opset {opset}: the {exporter} exporter wrote opset "

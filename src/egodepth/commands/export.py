@@ -6,6 +6,12 @@ and DIR/pose_net.onnx (inputs "target" [N,3,H,W], "sources" [N,S,3,H,W] in time 
 outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]). N is dynamic, H x W fixed.
 Exits 1 if any output differs from PyTorch's by more than --atol.
 
+pose_net.onnx is one PoseNet reading. A checkpoint with model.pose_passes > 1 reads twice or
+more where it is scored (eval-pose, demo, infer --intrinsics): each later pass reads the
+sources turned back by the rotation so far, which needs the intrinsics and rotate_views, and
+is not exported; export warns, and the metadata records pose_passes_in_checkpoint and
+pose_passes_exported=1 (egodepth.evaluation.derotate is the reference for a caller).
+
 --int8 --calibration PREPARED_DIR also writes DIR/disp_net_int8.onnx, DispNet statically
 quantised (int8 per-channel weights, uint8 activations calibrated on --calibration-frames
 frames of the prepared train split); its check reports the max |diff| and the relative
@@ -15,6 +21,7 @@ disparity difference, and exits 1 only if the mean relative difference exceeds -
 from __future__ import annotations
 
 import argparse
+import sys
 
 from egodepth.export_int8 import DEFAULT_CALIBRATION_FRAMES, DEFAULT_RTOL
 
@@ -70,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print(f"egodepth export: {result.disp_net}, {result.pose_net} ({result.exporter}, "
           f"opset {result.opset})")
+    passes = result.pose_passes_in_checkpoint
+    if passes > 1:
+        print(pose_passes_warning(passes), file=sys.stderr)
     if result.max_abs_diff:
         worst = max(result.max_abs_diff.values())
         print(f"onnxruntime vs PyTorch: max |diff| = {worst:.2e} (tolerance {args.atol:g})")
@@ -82,3 +92,17 @@ def run(args: argparse.Namespace) -> int:
               f"(tolerance: mean {args.int8_rtol:g}); all outputs max |diff| = "
               f"{max(q.max_abs_diff.values()):.2e}")
     return 0
+
+
+def pose_passes_warning(passes: int) -> str:
+    """What pose_net.onnx computes for a checkpoint that reads PoseNet in `passes` passes."""
+    return (
+        f"egodepth export: warning: the checkpoint reads PoseNet in {passes} passes "
+        f"(model.pose_passes={passes}), as eval-pose, demo and infer --intrinsics score and use "
+        "it, but pose_net.onnx computes one reading (the first pass: the rotations of a single "
+        "reading, which turn too little on unseen drives). The later passes need the camera "
+        "intrinsics and rotate_views (turn each source back by the rotation so far, read again, "
+        "compose; translations stay the first pass's; egodepth.evaluation.derotate) and are not "
+        "exported; the metadata says pose_passes_in_checkpoint="
+        f"{passes}, pose_passes_exported=1"
+    )
