@@ -25,9 +25,28 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval-pose": ("eval_pose", "KITTI odometry snippet ATE and full-trajectory metrics (Table 2)"),
     "infer": ("infer", "depth, attention maps and trajectory for images, a folder or a video"),
     "export": ("export", "export DispNet and PoseNet to ONNX"),
-    "demo": ("demo", "the whole chain on a small synthetic world, on a CPU (~15 min)"),
+    "demo": ("demo", "the whole chain on a small synthetic world, on a CPU "
+             "(about 21 min on 2 cores, AMD EPYC, measured)"),
     "reproduce": ("reproduce", "the paper's four-variant ablation on a synthetic benchmark"),
 }
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions as written, and every option's help naming its default: `(default: X)`
+    is added where the help does not already say it (as `default ...` or `(X`), as
+    argparse.ArgumentDefaultsHelpFormatter would, without saying it twice."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (action.nargs == 0 or default is None or default is argparse.SUPPRESS
+                or default == [] or not action.option_strings or "%(default)" in text
+                or "default" in text.lower()):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else str(default)
+        if f"({shown}" in text:
+            return text
+        return f"{text} (default: {shown.replace('%', '%%')})".lstrip()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,8 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module_name, help_text) in COMMANDS.items():
         module = importlib.import_module(f"egodepth.commands.{module_name}")
         p = sub.add_parser(
-            name, help=help_text, description=module.__doc__,
-            formatter_class=argparse.RawDescriptionHelpFormatter,
+            name, help=help_text, description=module.__doc__, formatter_class=HelpFormatter,
         )
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

@@ -1,7 +1,7 @@
-"""Run the whole chain on a small synthetic world: render, prepare, train cpu_small (the
-attention variant) for --steps optimizer steps, evaluate depth and pose by the paper's
-protocols, and write report.md and report.html beside two trivial baselines (constant depth;
-zero / constant-velocity motion).
+"""Run the whole chain on a small synthetic world (about 21 min on 2 cores, AMD EPYC,
+measured): render, prepare, train cpu_small (the attention variant) for --steps optimizer
+steps, evaluate depth and pose by the paper's protocols, and write report.md and report.html
+beside two trivial baselines (constant depth; zero / constant-velocity motion).
 Rerunning with the same --out resumes where it stopped; --fresh starts over."""
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     parser.add_argument("--steps", type=int, default=None,
-                        help=f"training steps (default {DEFAULT_STEPS}: 13 min of training, 15 in "
-                        "all, on 2 cores of an AMD EPYC, measured 2026-12-25; "
+                        help=f"training steps (default {DEFAULT_STEPS}: the demo takes about 21 "
+                        "min on 2 cores (AMD EPYC), measured, 18 of them training, as the "
+                        "README's run; "
                         "the same schedule on any machine: the same numbers on the same CPU "
                         "type and thread count, another run within the seed spread elsewhere, "
                         "as rounding differs)")
@@ -28,10 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "result depend on the machine)")
     parser.add_argument("--drives", type=int, default=8, help="drives to render (default 8)")
     parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
-                        help=f"held-out drives, 0-based (default {DEFAULT_TEST_DRIVE}, or the "
-                        "last of fewer drives)")
+                        help="held-out drives, 0-based, comma-separated (default "
+                        f"{DEFAULT_TEST_DRIVE}: sequence 03, drive 2011_09_26_drive_0004_sync; "
+                        "or the last of fewer drives)")
     parser.add_argument("--frames", type=int, default=100, help="frames per drive")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the world and of training")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
     parser.add_argument("--refine-steps", type=int, default=REFINE_STEPS,
                         help="also score pose with its rotations refined at test time by this "

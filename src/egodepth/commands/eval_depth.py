@@ -31,8 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--files", help="test file list (default: the root's own test_files_eigen.txt, which a "
         "synthetic world carries, else the 697 Eigen test files shipped with egodepth)"
     )
-    parser.add_argument("--gt-depth", choices=("velo-x", "proj-z"), default="velo-x")
-    parser.add_argument("--max-depth", type=float, default=80.0)
+    parser.add_argument("--gt-depth", choices=("velo-x", "proj-z"), default="velo-x",
+                        help="GT depth of a velodyne point: its x (SfMLearner, monodepth2) or "
+                        "its projected camera z (SfmLearner-Pytorch)")
+    parser.add_argument("--max-depth", type=float, default=80.0,
+                        help="cap in metres on GT and prediction (the protocol's 80)")
     parser.add_argument(
         "--scaling", choices=("median", "none", "camera-height"), default="median",
         help="median: per image by the GT's median (the protocol, default); camera-height: "
@@ -45,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--cache", help="GT cache folder (default: OUT/gt_cache)")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass")
     parser.add_argument("--figures", type=int, default=4, help="sample frames to draw")
     parser.add_argument("--name", default="egodepth", help="method name in the table")
 

@@ -27,6 +27,8 @@ if TYPE_CHECKING:  # numpy is imported lazily, so `egodepth --help` stays fast
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from egodepth.commands import ListOption
+
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", help="checkpoint file, or a run folder (its last.pt)")
     src.add_argument(
@@ -37,10 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "3x4 row-major camera-to-world, as ORB-SLAM and kitti-odom-eval write them)",
     )
     parser.add_argument("--kitti-odometry", required=True, help="root with sequences/, poses/")
-    parser.add_argument("--sequences", nargs="+", default=["09", "10"])
+    parser.add_argument("--sequences", action=ListOption, default=["09", "10"],
+                        metavar="NN",
+                        help="sequences to score, comma- or space-separated: 09,10 or 09 10 "
+                        "(default 09 10, Table 2's)")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--batch-size", type=int, default=8, help="snippets per forward pass")
     parser.add_argument("--name", default="egodepth", help="method name in the table")
     parser.add_argument(
         "--refine-steps", type=int, default=0,

@@ -55,7 +55,9 @@ def _common(p: argparse.ArgumentParser, check: bool = False) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    from egodepth.cli import HelpFormatter
+
+    parser.formatter_class = HelpFormatter
     parser.epilog = EPILOG
     sub = parser.add_subparsers(dest="source", metavar="SOURCE", parser_class=type(parser))
     sub.required = True
@@ -64,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     def add(name: str, help_text: str) -> argparse.ArgumentParser:
         p = sub.add_parser(
             name, help=help_text, description=f"{help_text}.\n\n{doc}",
-            formatter_class=argparse.RawDescriptionHelpFormatter,
+            formatter_class=HelpFormatter,
         )
         return p
 
@@ -82,13 +84,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              "'auto' (default): ROOT/test_scenes_eigen.txt if there (a synthetic world writes "
              "it), else the shipped list for real drives",
     )
-    p.add_argument("--cameras", default="2,3", help="cameras to prepare (2,3)")
+    p.add_argument("--cameras", default="2,3", help="cameras to prepare, comma-separated (2,3)")
     _common(p, check=True)
 
     p = add("kitti-odometry", "KITTI odometry sequences (camera 2 by default)")
     p.add_argument("--root", required=True, help="KITTI odometry root: sequences/NN, poses/NN.txt")
-    p.add_argument("--sequences", default="00-08", help="e.g. 00-08 or 09,10 (00-08)")
-    p.add_argument("--cameras", default="2", help="cameras to prepare (2)")
+    p.add_argument("--sequences", default="00-08",
+                   help="comma-separated sequences or ranges, e.g. 00-08 or 09,10 (00-08)")
+    p.add_argument("--cameras", default="2",
+                   help="cameras to prepare, comma-separated: 2, 3 or 2,3 (2)")
     p.add_argument(
         "--test-sequences", default="auto",
         help="list of sequences left out even if --sequences names them: a file, 'none', or "

@@ -13,6 +13,7 @@ from egodepth.pipeline import POSE_PASSES, REFINE_STEPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from egodepth.commands import ListOption
     from egodepth.commands.synth import drive_indices
 
     parser.add_argument("--out", default="runs/reproduce", help="output folder")
@@ -21,18 +22,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "the demo's budget)")
     parser.add_argument("--minutes", type=float, default=0.0,
                         help="optional wall-time cap per run (default none)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0],
-                        help="training seeds (before key=value overrides, end the list with --)")
-    parser.add_argument("--variants", nargs="+", default=None,
-                        help="subset of baseline bf attention bf_attention")
+    parser.add_argument("--seeds", action=ListOption, item_type=int, default=[0],
+                        metavar="SEED",
+                        help="training seeds, comma- or space-separated: 0,1,2 or 0 1 2 "
+                        "(before key=value overrides, end a spaced list with --; default 0)")
+    parser.add_argument("--variants", action=ListOption, default=None,
+                        metavar="VARIANT",
+                        help="a subset of baseline, bf, attention, bf_attention, comma- or "
+                        "space-separated (default: all four)")
     parser.add_argument("--drives", type=int, default=DemoSettings.drives,
                         help=f"drives to render (default {DemoSettings.drives}, the demo's world)")
     parser.add_argument("--frames", type=int, default=DemoSettings.frames,
                         help=f"frames per drive (default {DemoSettings.frames})")
     parser.add_argument("--world-seed", type=int, default=0, help="seed of the rendered world")
     parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
-                        help="held-out drives, 0-based (default 3, the demo's, or the last "
-                        "of fewer drives)")
+                        help="held-out drives, 0-based, comma-separated (default 3, the "
+                        "demo's, or the last of fewer drives)")
     parser.add_argument("--config", default="cpu_small", help="preset name or YAML file")
     parser.add_argument("--refine-steps", type=int, default=REFINE_STEPS,
                         help="also score pose with its rotations refined at test time by this "

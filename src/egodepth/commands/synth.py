@@ -67,7 +67,8 @@ def add_arguments(parser) -> None:
                         help="torch threads while rendering (default 1; 2 is faster only on "
                              "an otherwise idle 2-core machine)")
     parser.add_argument("--test-drives", type=drive_indices, default=None, metavar="I[,J...]",
-                        help="0-based drives (= sequence numbers) held out as the test split "
+                        help="0-based drives (= sequence numbers), comma-separated, held out "
+                        "as the test split "
                         "(default: the last quarter); drive I is the same in any world of "
                         "the same --seed, whatever --drives")
     traffic = parser.add_argument_group(
