@@ -22,6 +22,9 @@ def test_demo_chain_end_to_end_at_a_tiny_size(tmp_path, one_thread):
                      "pose_refined/figures/01_trajectory.png", "read 2 times",
                      "pose_passes/figures/01_trajectory.png"):
         assert expected in md
+    # sizes WIDTHxHEIGHT, as on the command line; the held-out drive by both names, once
+    assert "input 104x32" in md and "rendered at 104x32" in md
+    assert md.count("sequence 01 (drive 2011_09_26_drive_0002_sync)") == 1
     assert "<table>" in result.report_html.read_text()
     # the numbers in the report are the eval commands' own metrics.json
     depth = json.loads((s.out / "eval" / "model" / "depth" / "metrics.json").read_text())

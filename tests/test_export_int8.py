@@ -159,7 +159,7 @@ def test_onnx_engine_refuses_a_file_of_another_size(quantised):
     from egodepth.onnx_engine import open_disp_net
 
     _, _, result = quantised
-    with pytest.raises(InputError, match=f"exported at {H}x{W}, the checkpoint runs at 64x"):
+    with pytest.raises(InputError, match=f"exported at {W}x{H}, the checkpoint runs at {W}x64"):
         open_disp_net(result.disp_net.parent, int8=False, height=64, width=W)
     net = open_disp_net(result.disp_net.parent, int8=True, height=H, width=W, threads=1)
     out = net(torch.rand(2, 3, H, W))

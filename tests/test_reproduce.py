@@ -8,7 +8,7 @@ from egodepth.reproduce import VariantRun, report
 
 WORLD = World(root=Path("w"), raw_root=Path("w/raw"), odometry_root=Path("w/odometry"),
               test_files=Path("t"), test_scenes=Path("s"), test_sequences=["05"],
-              size=(416, 128))
+              size=(416, 128), test_drives=["2011_09_26_drive_0006_sync"])
 
 
 def run(variant, seed, abs_rel, ate, params, train_s, steps, auc=None):
@@ -34,6 +34,9 @@ def test_tables_from_fixed_numbers():
     assert "| attention | 950 | 0.950x | 100 ± 0 | 1.200 | 1.200x |" in md
     assert "| attention | 0.800 ± 0.100 | 0.400 ± 0.000 | 0.800 ± 0.000 |" in md
     assert "Seq. 05" in md
+    # both names of the held-out drive, once; sizes WIDTHxHEIGHT
+    assert md.count("sequence 05 (drive 2011_09_26_drive_0006_sync)") == 1
+    assert "rendered at 416x128 (WIDTHxHEIGHT)" in md
 
 
 def test_single_seed_has_no_std_and_html_has_the_tables():
@@ -197,6 +200,7 @@ def test_reproduce_end_to_end_at_a_tiny_size_and_a_rerun_reuses_the_runs(tmp_pat
     md, _ = run_reproduce(s, progress=False)
     text = md.read_text()
     assert "| Seq. 01 |" in text  # 2 drives: the last one is held out
+    assert "held-out sequence 01 (drive 2011_09_26_drive_0002_sync)" in text
     assert "| attention | 0." in text and "| constant velocity |" in text
     runs = json.loads((s.out / "runs.json").read_text())
     assert [(r["variant"], r["seed"], r["steps"]) for r in runs] == [("attention", 0, 3)]

@@ -1,4 +1,5 @@
-"""`egodepth demo`: the whole chain on a small synthetic world, on a CPU, in minutes.
+"""`egodepth demo`: the whole chain on a small synthetic world, on a CPU (about 21 min on 2
+cores, AMD EPYC, measured: the README's run).
 
 Renders a world in both KITTI layouts, prepares its training drives, trains the `cpu_small`
 preset (the attention variant) for a step budget, evaluates depth (Eigen protocol) and pose
@@ -170,11 +171,11 @@ def _report(out, cfg, world, model, baselines, verdict, timings, run_dir):
 
     doc = Document("egodepth demo report")
     doc.text(
-        f"Variant {cfg.variant}, width {cfg.model.width}, input {cfg.data.height}x"
-        f"{cfg.data.width}, trained for {_steps(run_dir)} steps ({timings['train'] / 60:.1f} min) "
+        f"Variant {cfg.variant}, width {cfg.model.width}, input {cfg.data.width}x"
+        f"{cfg.data.height}, trained for {_steps(run_dir)} steps ({timings['train'] / 60:.1f} min) "
         f"on a synthetic world "
-        f"rendered at {world.size[0]}x{world.size[1]}; evaluated on the held-out drive(s) "
-        f"{', '.join(world.test_sequences)} by the paper's protocols. Timings: "
+        f"rendered at {world.size[0]}x{world.size[1]} (sizes WIDTHxHEIGHT); evaluated on the "
+        f"held-out {pipeline.held_out_names(world)} by the paper's protocols. Timings: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "."
     )
     doc.text(_scored_sentence(out, cfg, model, run_dir))

@@ -82,8 +82,9 @@ def open_disp_net(onnx_dir: str | Path, *, int8: bool, height: int, width: int,
         detail = " ".join(str(exc).split())[:160]
         raise InputError(f"{path}: not a loadable ONNX model ({detail})") from None
     if (net.height, net.width) != (height, width):
-        raise InputError(f"{path}: exported at {net.height}x{net.width}, the checkpoint "
-                         f"runs at {height}x{width} (export again with --height/--width)")
+        raise InputError(f"{path}: exported at {net.width}x{net.height}, the checkpoint "
+                         f"runs at {width}x{height} (WIDTHxHEIGHT; export again with "
+                         "--height/--width)")
     return net
 
 

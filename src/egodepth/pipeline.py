@@ -9,7 +9,7 @@ there, so an interrupted demo resumes where it stopped.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +48,19 @@ class World:
     test_scenes: Path  # those drives, excluded from training by prepare
     test_sequences: list[str]  # the same drives in the odometry layout
     size: tuple[int, int]  # (W, H) of the rendered images
+    # the held-out drives' raw names (DATE_drive_NNNN_sync), in test_sequences' order
+    test_drives: list[str] = field(default_factory=list)
+
+
+def held_out_names(world: World) -> str:
+    """'sequence 03 (drive 2011_09_26_drive_0004_sync)', each held-out drive named once by both
+    its names (odometry sequence, raw drive), for reports; later text says 'sequence 03'."""
+    names = []
+    for i, seq in enumerate(world.test_sequences):
+        drive = world.test_drives[i] if i < len(world.test_drives) else None
+        names.append(f"sequence {seq}" + (f" (drive {drive})" if drive else ""))
+    return ("sequences " if len(names) > 1 else "") + ", ".join(
+        n.removeprefix("sequence ") if len(names) > 1 else n for n in names)
 
 
 def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], seed: int,
@@ -83,6 +96,7 @@ def make_world(out: Path, *, drives: int, frames: int, size: tuple[int, int], se
         root=out, raw_root=out / s["raw_root"], odometry_root=out / s["odometry_root"],
         test_files=out / s["test_files"], test_scenes=out / s["test_scenes"],
         test_sequences=list(s["test_sequences"]), size=tuple(s["size"]),
+        test_drives=[d if d.endswith("_sync") else f"{d}_sync" for d in s.get("test_drives", [])],
     )
 
 

@@ -192,9 +192,9 @@ def report(runs: list[VariantRun], world, baselines: dict | None = None):
         return fmt.format(m) + (f" ± {fmt.format(sd)}" if len(values) > 1 else "")
 
     doc = Document("egodepth reproduce: the four-variant ablation on a synthetic benchmark")
-    doc.text(f"{len(seeds)} seed(s) {seeds}; held-out sequence(s) "
-             f"{', '.join(world.test_sequences)}; world rendered at "
-             f"{world.size[0]}x{world.size[1]}. Every cell: mean ± std over seeds.")
+    doc.text(f"{len(seeds)} seed(s) {seeds}; held-out {pipeline.held_out_names(world)}; "
+             f"world rendered at {world.size[0]}x{world.size[1]} (WIDTHxHEIGHT). Every cell: "
+             "mean ± std over seeds.")
 
     doc.heading("Table 1 layout: depth, Eigen protocol (velodyne GT, median scaling)")
     lines = ["| Variant | " + " | ".join(t for _, t in DEPTH_COLUMNS) + " |",

@@ -103,7 +103,7 @@ class LossConfig:
     # 99th-percentile disparity and ceiling beta + disparity_ceiling_level * alpha. Its
     # gradient scales the whole map and acts only while the nearest pixels near the cap, so
     # a level with room is left where it is. The paper presets: 1.0 at 0.97 (no pixel at the
-    # cap through step 3000 at 128x416; docs/learning.md sections 35-36)
+    # cap through step 3000 at 416x128; docs/learning.md sections 35-36)
     disparity_ceiling: float = 0.0
     disparity_ceiling_level: float = 0.9  # the ceiling, a fraction of DispNet's range
     # weight of relu(|z| - 12)^2, z DispNet's sigmoid inputs (averaged over pixels, summed

@@ -195,7 +195,7 @@ def color_jitter(images: Tensor, brightness: float, contrast: float, saturation:
 
 
 # a mover's sides as fractions of the image's, and its top speed in image widths a frame
-# (0.05: 10 px at 208 wide, as a car passing a few metres away at 64x208)
+# (0.05: 10 px at 208 wide, as a car passing a few metres away at 208x64)
 MOVER_SIZE = (0.15, 0.4)
 MOVER_SPEED = 0.05
 

@@ -3,7 +3,7 @@
 Why: on worlds whose drives curve gently, what is left of the snippet ATE after test-time
 refinement is sideways translation (docs/learning.md, section 18). The true sideways step of
 a car's camera is a fraction of a pixel (half a 0.5-degree turn over a 1 m step is 4 mm,
-0.05 px at 10 m at 64x208), so the photometric loss can hardly pin it and PoseNet's tx is
+0.05 px at 10 m at 208x64), so the photometric loss can hardly pin it and PoseNet's tx is
 mostly noise, even of the wrong sign. Planar circular motion fixes it from the rotation: a
 camera that moves tangentially to an arc and turns by an angle theta between two frames has
 moved in the direction theta / 2 off its optical axis, i.e. tx = tz * tan(ry / 2) (the
