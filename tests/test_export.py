@@ -15,10 +15,13 @@ from egodepth.models import build_disp_net, build_pose_net
 H, W = 32, 64
 
 
-def make_checkpoint(path, variant="bf_attention", rotation="euler", pose_passes=1):
+def make_checkpoint(path, variant="bf_attention", rotation="euler", pose_passes=1,
+                    rotation_scale=None):
     cfg = Config(variant=variant)
     cfg.model.width, cfg.model.rotation = 0.25, rotation
     cfg.model.pose_passes = pose_passes
+    if rotation_scale is not None:  # turns large enough that a second pass changes them
+        cfg.model.pose_rotation_scale = rotation_scale
     cfg.data.height, cfg.data.width = H, W
     torch.manual_seed(0)
     disp_net, pose_net = build_disp_net(cfg), build_pose_net(cfg)
@@ -109,17 +112,44 @@ def test_cli_export_torchscript(tmp_path, capsys):
     assert inp.name == "image" and inp.shape[1:] == [3, 16, 32]
 
 
-def test_cli_export_warns_that_pose_passes_are_not_exported(tmp_path, capsys):
-    ckpt = make_checkpoint(tmp_path / "m.pt", "baseline", pose_passes=2)
-    assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(tmp_path / "onnx"),
+def test_cli_export_of_a_two_pass_checkpoint_writes_the_passes_and_warns(tmp_path, capsys):
+    from egodepth.evaluation.derotate import derotated_poses
+    from egodepth.export import example_intrinsics
+    from egodepth.inference import load_networks
+
+    ckpt = make_checkpoint(tmp_path / "m.pt", "baseline", pose_passes=2, rotation_scale=20.0)
+    onnx_dir = tmp_path / "onnx"
+    assert main(["export", "--checkpoint", str(ckpt), "--onnx", str(onnx_dir),
                  "--exporter", "torchscript", "--height", "16", "--width", "32"]) == 0
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
     assert "warning: the checkpoint reads PoseNet in 2 passes (model.pose_passes=2)" in err
     assert "pose_net.onnx computes one reading" in err and "intrinsics" in err
-    assert "rotate_views" in err
-    meta = {p.key: p.value
-            for p in onnx.load(str(tmp_path / "onnx" / "pose_net.onnx")).metadata_props}
+    assert f"{onnx_dir / 'pose_net_passes.onnx'} reads in all 2" in err
+    meta = {p.key: p.value for p in onnx.load(str(onnx_dir / "pose_net.onnx")).metadata_props}
     assert meta["pose_passes_in_checkpoint"] == "2" and meta["pose_passes_exported"] == "1"
+    passes = onnx_dir / "pose_net_passes.onnx"
+    meta = {p.key: p.value for p in onnx.load(str(passes)).metadata_props}
+    assert meta["pose_passes_exported"] == "2" and meta["K"].startswith("[N,3,3]")
+    # the file reads as eval-pose does (derotate), at another batch than the check's
+    _, pose_net, _ = load_networks(ckpt, "cpu")
+    gen = torch.Generator().manual_seed(5)
+    tgt, srcs = torch.rand(4, 3, 16, 32, generator=gen), torch.rand(4, 2, 3, 16, 32, generator=gen)
+    K = example_intrinsics(4, 16, 32)
+    with torch.inference_mode():
+        first = pose_net(tgt, srcs, with_masks=False).pose_vec
+        ref = derotated_poses(pose_net, tgt, srcs, K, first, passes=2)
+    got, _ = _session(passes).run(None, {"target": tgt.numpy(), "sources": srcs.numpy(),
+                                         "K": K.numpy()})
+    np.testing.assert_allclose(got, ref.numpy(), atol=1e-4, rtol=0)
+    assert (ref - first)[..., 3:].abs().max().item() > 1e-3  # the second pass turned it
+    one, _ = _session(onnx_dir / "pose_net.onnx").run(None, {"target": tgt.numpy(),
+                                                             "sources": srcs.numpy()})
+    np.testing.assert_allclose(one, first.numpy(), atol=1e-4, rtol=0)
+    # a later one-pass export into the same folder leaves no stale passes file
+    assert main(["export", "--checkpoint", str(make_checkpoint(tmp_path / "n.pt", "baseline")),
+                 "--onnx", str(onnx_dir), "--exporter", "torchscript", "--height", "16",
+                 "--width", "32", "--no-check"]) == 0
+    assert not passes.exists()
 
 
 def test_cli_export_of_one_pass_checkpoint_does_not_warn(tmp_path, capsys):
@@ -154,3 +184,21 @@ def test_a_mirrored_posenet_exports_with_a_free_batch(tmp_path, exporter):
     got_vec, _ = _session(result.pose_net).run(None, {"target": tgt.numpy(),
                                                       "sources": srcs.numpy()})
     np.testing.assert_allclose(got_vec, vec.numpy(), atol=1e-4, rtol=0)
+
+
+@pytest.mark.slow
+def test_cpu_small_like_two_pass_posenet_exports_its_passes_by_dynamo(tmp_path):
+    """The mirrored, local-contrast PoseNet read in two passes (cpu_small's reading) by the
+    default exporter: pose_net_passes.onnx passes the parity check at batches 1-3."""
+    cfg = Config(variant="attention")
+    cfg.model.width, cfg.model.pose_mirrored, cfg.model.pose_passes = 0.25, True, 2
+    cfg.model.pose_input_norm, cfg.loss.mirror_consistency = "local_contrast", 0.3
+    cfg.data.height, cfg.data.width, cfg.data.snippet_length = H, W, 5
+    torch.manual_seed(0)
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, {"config": cfg.to_dict(), "disp_net": build_disp_net(cfg).state_dict(),
+                           "pose_net": build_pose_net(cfg).state_dict()})
+    result = export_onnx(ckpt, tmp_path / "onnx")
+    assert result.pose_net_passes == tmp_path / "onnx" / "pose_net_passes.onnx"
+    assert result.max_abs_diff["pose_net_passes.pose_vec"] <= 1e-4
+    assert result.max_abs_diff["pose_net_passes.T_src_from_tgt"] <= 1e-4

@@ -13,10 +13,17 @@
 pose_net.onnx is one PoseNet reading. A checkpoint whose model reads in passes
 (model.pose_passes > 1) reads again on the sources turned back by the rotation read so far, a
 homography with the camera's K (geometry.rotate_views), and keeps the first pass's
-translation; that is not exported (it needs K as an input), so a caller does it between calls
-(egodepth.evaluation.derotate is the reference) and `egodepth export` warns. The metadata
-says which: "pose_passes_in_checkpoint" (model.pose_passes; "pose_passes", the older key,
-holds the same) and "pose_passes_exported" (1).
+translation (egodepth.evaluation.derotate). For such a checkpoint a third file holds that
+reading, as eval-pose and infer --intrinsics make it:
+
+    pose_net_passes.onnx  inputs "target", "sources" as above and "K" [N,3,3], the
+                    intrinsics of these frames in pixels of the exported H x W
+                    outputs "pose_vec" [N,S,D] and "T_src_from_tgt" [N,S,4,4]
+
+and `egodepth export` warns that pose_net.onnx alone is not the checkpoint's reading. The
+metadata says which file is what: "pose_passes_in_checkpoint" (model.pose_passes;
+"pose_passes", the older key, holds the same) and "pose_passes_exported" (1 in
+pose_net.onnx, the checkpoint's in pose_net_passes.onnx).
 
 Only the finest disparity is exported: the coarser ones exist for the multi-scale training
 loss, and a deployed model has no use for them. The explainability masks are left out for
@@ -77,8 +84,9 @@ class ExportResult:
     max_abs_diff: dict[str, float] = field(default_factory=dict)
     int8: Int8Result | None = None  # disp_net_int8.onnx and its own check (export_int8)
     # model.pose_passes: the readings eval-pose and infer --intrinsics make; pose_net.onnx
-    # makes one
+    # makes one, pose_net_passes.onnx (written when it is > 1) all of them
     pose_passes_in_checkpoint: int = 1
+    pose_net_passes: Path | None = None
 
 
 class DispNetForExport(nn.Module):
@@ -106,6 +114,62 @@ class PoseNetForExport(nn.Module):
 
         vec = self.net(target, sources, with_masks=False).pose_vec
         return vec, pose_vec_to_mat(vec, self.rotation)
+
+
+class PoseNetPassesForExport(nn.Module):
+    """PoseNet read in `passes` passes as eval-pose and infer --intrinsics read it
+    (evaluation.derotate): (pose_vec [N,S,D], T_src_from_tgt [N,S,4,4]) from target
+    [N,3,H,W], sources [N,S,3,H,W] and K [N,3,3], the intrinsics of these frames."""
+
+    def __init__(self, pose_net: nn.Module, rotation: str, passes: int):
+        super().__init__()
+        self.net = pose_net
+        self.rotation = rotation
+        self.passes = passes
+
+    def forward(self, target: Tensor, sources: Tensor, K: Tensor) -> tuple[Tensor, Tensor]:
+        from egodepth.evaluation.derotate import derotated_poses
+        from egodepth.geometry import pose_vec_to_mat
+
+        first = self.net(target, sources, with_masks=False).pose_vec
+        vec = derotated_poses(self.net, target, sources, K, first, passes=self.passes)
+        return vec, pose_vec_to_mat(vec, self.rotation)
+
+
+def _inverse_3x3(M: Tensor) -> Tensor:
+    """[...,3,3] inverse by the adjugate over the determinant (elementwise ops only)."""
+    a, b, c = M[..., 0, 0], M[..., 0, 1], M[..., 0, 2]
+    d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
+    g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    adj = torch.stack([torch.stack([A, c * h - b * i, b * f - c * e], -1),
+                       torch.stack([B, a * i - c * g, c * d - a * f], -1),
+                       torch.stack([C, b * g - a * h, a * e - b * d], -1)], -2)
+    return adj / (a * A + b * B + c * C)[..., None, None]
+
+
+@contextlib.contextmanager
+def _traceable_inverse():
+    """torch.linalg.inv as _inverse_3x3 while a graph is traced for ONNX, which has no matrix
+    inverse: the passes' homography inverts K (geometry.camera.backproject). Training and
+    every other reading keep torch's inverse; the parity check compares the two."""
+    inv = torch.linalg.inv
+
+    def traced(M: Tensor) -> Tensor:
+        return _inverse_3x3(M) if M.shape[-2:] == (3, 3) else inv(M)
+
+    torch.linalg.inv = traced
+    try:
+        yield
+    finally:
+        torch.linalg.inv = inv
+
+
+def example_intrinsics(n: int, h: int, w: int) -> Tensor:
+    """[n,3,3] KITTI-like intrinsics for h x w frames (KITTI's fx/w, fy/h, centred), for the
+    parity check of pose_net_passes.onnx."""
+    K = torch.tensor([[0.58 * w, 0.0, 0.5 * w], [0.0, 1.92 * h, 0.5 * h], [0.0, 0.0, 1.0]])
+    return K.repeat(n, 1, 1)
 
 
 def _export(
@@ -234,6 +298,9 @@ def export_onnx(
 
     disp_module = DispNetForExport(disp_net).eval()
     pose_module = PoseNetForExport(pose_net, cfg.model.rotation).eval()
+    passes_module = (PoseNetPassesForExport(pose_net, cfg.model.rotation,
+                                            cfg.model.pose_passes).eval()
+                     if cfg.model.pose_passes > 1 else None)
     gen = torch.Generator().manual_seed(0)
     image = torch.rand(2, 3, h, w, generator=gen)
     target = torch.rand(2, 3, h, w, generator=gen)
@@ -251,16 +318,25 @@ def export_onnx(
         disp_path, pose_path = _write_both(stage, disp_module, pose_module, image, target,
                                            sources, disp_outputs, pose_outputs, cfg, h, w,
                                            opset, exporter)
-        for path in (disp_path, pose_path):
-            os.replace(path, out / path.name)
+        passes_path = (_write_passes(stage, passes_module, target, sources, pose_outputs, cfg,
+                                     h, w, opset, exporter)
+                       if passes_module is not None else None)
+        for path in (disp_path, pose_path, passes_path):
+            if path is not None:
+                os.replace(path, out / path.name)
         disp_path, pose_path = out / disp_path.name, out / pose_path.name
+        if passes_path is None:  # an earlier export's, of another checkpoint
+            (out / PASSES_FILE).unlink(missing_ok=True)
+        else:
+            passes_path = out / PASSES_FILE
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 
     result = ExportResult(disp_net=disp_path, pose_net=pose_path, exporter=exporter, opset=opset,
-                          pose_passes_in_checkpoint=cfg.model.pose_passes)
+                          pose_passes_in_checkpoint=cfg.model.pose_passes,
+                          pose_net_passes=passes_path)
     result = _checked(result, check, atol, disp_module, pose_module, disp_outputs,
-                      pose_outputs, h, w, num_sources, gen, out)
+                      pose_outputs, h, w, num_sources, gen, out, passes_module)
     if calib is not None:
         paths, check_paths = calib
         result.int8 = Int8Result(quantize_disp_net(disp_path, paths, h, w), len(paths))
@@ -300,9 +376,38 @@ def _write_both(stage: Path, disp_module, pose_module, image, target, sources,
     return disp_path, pose_path
 
 
+PASSES_FILE = "pose_net_passes.onnx"
+
+
+def _write_passes(stage: Path, module, target, sources, pose_outputs, cfg, h: int, w: int,
+                  opset: int, exporter: str) -> Path:
+    """pose_net_passes.onnx in `stage`: the checkpoint's model.pose_passes reading, K an
+    input; InputError if the exporter wrote another opset than asked."""
+    from egodepth import __version__
+
+    path = stage / PASSES_FILE
+    with _traceable_inverse():
+        _export(module, (target, sources, example_intrinsics(len(target), h, w)), path,
+                input_names=["target", "sources", "K"], output_names=pose_outputs,
+                opset=opset, exporter=exporter)
+    meta = {
+        "egodepth_version": __version__, "variant": cfg.variant, "height": str(h),
+        "width": str(w), "input_range": "RGB float32 in [0,1], NCHW",
+        "rotation": cfg.model.rotation, "snippet_length": str(cfg.data.snippet_length),
+        "pose": "T_src_from_tgt per source; sources in time order",
+        "K": f"[N,3,3] intrinsics of the {w}x{h} input frames, in pixels",
+        "pose_passes_in_checkpoint": str(cfg.model.pose_passes),
+        "pose_passes_exported": str(cfg.model.pose_passes),
+    }
+    if _add_metadata(path, meta) != opset:
+        raise InputError(f"--opset {opset}: the {exporter} exporter wrote another opset for "
+                         f"{PASSES_FILE}")
+    return path
+
+
 def _checked(result: ExportResult, check: bool, atol: float, disp_module, pose_module,
              disp_outputs, pose_outputs, h: int, w: int, num_sources: int, gen,
-             out: Path) -> ExportResult:
+             out: Path, passes_module=None) -> ExportResult:
     """`result` after the parity check (see export_onnx), or RuntimeError."""
     disp_path, pose_path = result.disp_net, result.pose_net
     if check:
@@ -319,6 +424,13 @@ def _checked(result: ExportResult, check: bool, atol: float, disp_module, pose_m
             _record_parity(result, pose_path, {"target": target.numpy(),
                                                "sources": sources.numpy()},
                            pose_outputs, pose_ref)
+            if passes_module is not None:
+                K = example_intrinsics(n, h, w)
+                with torch.inference_mode():
+                    ref = [t.numpy() for t in passes_module(target, sources, K)]
+                _record_parity(result, result.pose_net_passes,
+                               {"target": target.numpy(), "sources": sources.numpy(),
+                                "K": K.numpy()}, pose_outputs, ref)
         worst = max(result.max_abs_diff, key=result.max_abs_diff.get)
         if result.max_abs_diff[worst] > atol:
             raise RuntimeError(

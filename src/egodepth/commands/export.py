@@ -8,9 +8,11 @@ Exits 1 if any output differs from PyTorch's by more than --atol.
 
 pose_net.onnx is one PoseNet reading. A checkpoint with model.pose_passes > 1 reads twice or
 more where it is scored (eval-pose, demo, infer --intrinsics): each later pass reads the
-sources turned back by the rotation so far, which needs the intrinsics and rotate_views, and
-is not exported; export warns, and the metadata records pose_passes_in_checkpoint and
-pose_passes_exported=1 (egodepth.evaluation.derotate is the reference for a caller).
+sources turned back by the rotation so far, which needs the intrinsics. For it export also
+writes DIR/pose_net_passes.onnx (inputs "target", "sources" and "K" [N,3,3], the frames'
+intrinsics in pixels; the same outputs), checked like the others, and warns that
+pose_net.onnx alone is one reading; the metadata records pose_passes_in_checkpoint and
+pose_passes_exported (1 in pose_net.onnx).
 
 --int8 --calibration PREPARED_DIR also writes DIR/disp_net_int8.onnx, DispNet statically
 quantised (int8 per-channel weights, uint8 activations calibrated on --calibration-frames
@@ -75,11 +77,12 @@ def run(args: argparse.Namespace) -> int:
             raise
         print(f"egodepth export: {exc}")
         return 1
-    print(f"egodepth export: {result.disp_net}, {result.pose_net} ({result.exporter}, "
-          f"opset {result.opset})")
+    passes_file = f", {result.pose_net_passes}" if result.pose_net_passes else ""
+    print(f"egodepth export: {result.disp_net}, {result.pose_net}{passes_file} "
+          f"({result.exporter}, opset {result.opset})")
     passes = result.pose_passes_in_checkpoint
     if passes > 1:
-        print(pose_passes_warning(passes), file=sys.stderr)
+        print(pose_passes_warning(passes, result.pose_net_passes), file=sys.stderr)
     if result.max_abs_diff:
         worst = max(result.max_abs_diff.values())
         print(f"onnxruntime vs PyTorch: max |diff| = {worst:.2e} (tolerance {args.atol:g})")
@@ -94,15 +97,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def pose_passes_warning(passes: int) -> str:
-    """What pose_net.onnx computes for a checkpoint that reads PoseNet in `passes` passes."""
+def pose_passes_warning(passes: int, passes_file) -> str:
+    """What pose_net.onnx computes for a checkpoint that reads PoseNet in `passes` passes,
+    and where the checkpoint's reading is."""
     return (
         f"egodepth export: warning: the checkpoint reads PoseNet in {passes} passes "
         f"(model.pose_passes={passes}), as eval-pose, demo and infer --intrinsics score and use "
         "it, but pose_net.onnx computes one reading (the first pass: the rotations of a single "
-        "reading, which turn too little on unseen drives). The later passes need the camera "
-        "intrinsics and rotate_views (turn each source back by the rotation so far, read again, "
-        "compose; translations stay the first pass's; egodepth.evaluation.derotate) and are not "
-        "exported; the metadata says pose_passes_in_checkpoint="
-        f"{passes}, pose_passes_exported=1"
+        "reading, which turn too little on unseen drives; metadata pose_passes_exported=1). "
+        "The later passes need the camera intrinsics and rotate_views (each source turned back "
+        "by the rotation so far, read again; translations stay the first pass's): "
+        f"{passes_file} reads in all {passes}, with the intrinsics K [N,3,3] of the input "
+        "frames as its third input"
     )
