@@ -291,7 +291,7 @@ def export_onnx(
     h = cfg.data.height if height is None else height
     w = cfg.data.width if width is None else width
     if h < 1 or w < 1:
-        raise ValueError(f"height, width: expected >= 1, got {h}x{w}")
+        raise ValueError(f"height, width: expected >= 1, got {w}x{h} (WIDTHxHEIGHT)")
     num_sources = cfg.data.snippet_length - 1
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -132,7 +132,7 @@ class SnippetDataset(Dataset):
         if snippet_length not in (3, 5):
             raise ValueError(f"snippet_length: expected 3 or 5, got {snippet_length!r}")
         if height < 2 or width < 2:
-            raise ValueError(f"height, width: expected >= 2, got {height}x{width}")
+            raise ValueError(f"height, width: expected >= 2, got {width}x{height} (WIDTHxHEIGHT)")
         self.root = Path(root)
         split_file = self.root / f"{split}.txt"
         if not self.root.is_dir() or not split_file.is_file():

@@ -116,7 +116,7 @@ def scale_crop(
     H, W = images.shape[-2:]
     zh, zw = zoomed_size(H, W, scale)
     if not (0 <= x0 <= zw - W and 0 <= y0 <= zh - H):
-        raise ValueError(f"x0, y0: crop ({x0}, {y0}) outside the zoomed {zh}x{zw} image")
+        raise ValueError(f"x0, y0: crop ({x0}, {y0}) outside the zoomed {zw}x{zh} image")
     images, K, (depth, motion) = resize(images, K, (zh, zw), nearest=(depth, motion))
     K = crop_intrinsics(K, x0, y0)
 

@@ -81,7 +81,8 @@ def garg_crop(height: int, width: int) -> tuple[int, int, int, int]:
     For 375x1242 this is (153, 371, 44, 1197), as published.
     """
     if height <= 0 or width <= 0:
-        raise ValueError(f"height, width: expected positive sizes, got {height}x{width}")
+        raise ValueError(f"height, width: expected positive sizes, got {width}x{height} "
+                         "(WIDTHxHEIGHT)")
     f = GARG_CROP
     # SfMLearner: np.array([...]).astype(np.int32), i.e. truncation of float64 products.
     c = np.array([f[0] * height, f[1] * height, f[2] * width, f[3] * width]).astype(np.int32)
