@@ -32,8 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resume", metavar="RUN_DIR", help="continue RUN_DIR exactly from its last.pt"
     )
-    parser.add_argument("--precision", choices=("32", "bf16", "16"), help="train.precision")
-    parser.add_argument("--device", help="train.device: auto | cpu | cuda | cuda:N")
+    parser.add_argument("--precision", choices=("32", "bf16", "16"),
+                        help="train.precision (default: the config's, 32 in every preset)")
+    parser.add_argument("--device", help="train.device: auto | cpu | cuda | cuda:N (default: "
+                        "the config's, auto in every preset)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
     _accept_overrides_anywhere(parser)
