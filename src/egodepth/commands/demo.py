@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "such rows)")
     parser.add_argument("--fresh", action="store_true",
                         help="delete --out first (only a folder the demo wrote)")
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+    parser.add_argument("overrides", nargs="*", metavar="key=value",
+                        help="config overrides, space-separated key=value words")
 
 
 def run(args) -> int:

@@ -51,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "back by the rotation read so far (eval-pose --pose-passes; default "
                         f"{POSE_PASSES} for a mirrored PoseNet, model.pose_mirrored, else 1: no "
                         "such rows)")
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+    parser.add_argument("overrides", nargs="*", metavar="key=value",
+                        help="config overrides, space-separated key=value words")
 
 
 def run(args) -> int:

@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="train.device: auto | cpu | cuda | cuda:N (default: "
                         "the config's, auto in every preset)")
     parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
-    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
+    parser.add_argument("overrides", nargs="*", metavar="key=value",
+                        help="config overrides, space-separated key=value words")
     _accept_overrides_anywhere(parser)
 
 
