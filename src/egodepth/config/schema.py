@@ -126,6 +126,10 @@ class LossConfig:
     # monodepth2's auto-mask: drop pixels the unwarped source already explains (no parallax:
     # a static camera, objects moving with it); needs min_reprojection
     automask: bool = False
+    # the smoothness weight's factor on the pixels the auto-mask drops at every time
+    # distance (no parallax to learn from there: the prior alone fills them, e.g. a car
+    # moving with the camera); 1: the same weight everywhere. Needs automask
+    automask_smoothness: float = 1.0
 
 
 @dataclass

@@ -17,10 +17,12 @@ def normalize_disparity(disp: Tensor) -> Tensor:
     return disp / (disp.mean((2, 3), keepdim=True) + 1e-7)
 
 
-def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True) -> Tensor:
+def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True,
+                          weight: Tensor | None = None) -> Tensor:
     """disp: [B,1,h,w], img: [B,C,h,w] at the same scale -> scalar.
 
     mean_p |d_x D| exp(-mean_c |d_x I|) + mean_p |d_y D| exp(-mean_c |d_y I|).
+    weight: [B,1,h,w] per pixel (a difference weighs the mean of its two pixels'), or None.
     """
     if disp.dim() != 4 or disp.shape[1] != 1:
         raise ValueError(f"disp: expected [B,1,h,w], got {list(disp.shape)}")
@@ -35,10 +37,14 @@ def edge_aware_smoothness(disp: Tensor, img: Tensor, *, normalize: bool = True) 
     if disp.shape[-1] > 1:
         dx = (disp[..., :, 1:] - disp[..., :, :-1]).abs()
         ix = (img[..., :, 1:] - img[..., :, :-1]).abs().mean(1, keepdim=True)
+        if weight is not None:
+            dx = dx * (weight[..., :, 1:] + weight[..., :, :-1]) / 2
         loss = loss + (dx * (-ix).exp()).mean()
     if disp.shape[-2] > 1:
         dy = (disp[..., 1:, :] - disp[..., :-1, :]).abs()
         iy = (img[..., 1:, :] - img[..., :-1, :]).abs().mean(1, keepdim=True)
+        if weight is not None:
+            dy = dy * (weight[..., 1:, :] + weight[..., :-1, :]) / 2
         loss = loss + (dy * (-iy).exp()).mean()
     return loss
 

@@ -183,13 +183,23 @@ class DepthPoseSystem(nn.Module):
         """relu(|z| - LOGIT_BAND)^2 averaged over pixels, summed over scales."""
         return sum(F.relu(z.abs() - LOGIT_BAND).pow(2).mean() for z in logits)
 
-    def _smoothness(self, disp: Tensor, img: Tensor) -> Tensor:
+    def _smoothness(self, disp: Tensor, img: Tensor, weight: Tensor | None = None) -> Tensor:
         lw = self.cfg.loss
         if lw.smooth_normalize:
             disp = normalize_disparity(disp)
         if lw.smoothness == "second_order":
             return second_order_smoothness(disp)
-        return edge_aware_smoothness(disp, img, normalize=False)
+        return edge_aware_smoothness(disp, img, normalize=False, weight=weight)
+
+    def _smoothness_weights(self, disps: list[Tensor]) -> list[Tensor | None]:
+        """Per scale: 1 + (loss.automask_smoothness - 1) x the pixels the auto-mask dropped
+        at every time distance (at the disparity's size), or None (one weight)."""
+        gain = self.cfg.loss.automask_smoothness
+        dropped = getattr(self, "_dropped", [])
+        if gain == 1.0 or len(dropped) != len(disps):
+            return [None] * len(disps)
+        return [1.0 + (gain - 1.0) * F.adaptive_avg_pool2d(d, disp.shape[-2:])
+                for d, disp in zip(dropped, disps)]
 
     def _min_reprojection_loss(self, error: Tensor, valid: Tensor, mask: Tensor | None,
                                tgt: Tensor, srcs: Tensor) -> Tensor:
@@ -205,13 +215,17 @@ class DepthPoseSystem(nn.Module):
         if self.cfg.loss.automask:
             identity = photometric_error(tgt, srcs, ssim_weight=self.cfg.loss.ssim_weight)
         loss = error.new_zeros(())
+        kept = []
         for pair in distance_pairs(error.shape[1]):
             best, keep, index = min_reprojection(
                 error[:, pair], valid[:, pair], None if identity is None else identity[:, pair])
+            kept.append(keep)
             m = mask
             if m is not None and m.shape[1] > 1:  # one explainability mask per source
                 m = m[:, pair].gather(1, index)
             loss = loss + reduce_photometric(best, keep, m)
+        # the pixels every distance drops, [B,1,h,w], for the smoothness's weight
+        self._dropped.append(1.0 - torch.stack(kept).amax(0)[:, 0].detach())
         return loss
 
     def scale_masks(self, disp_out, pose_out) -> list[Tensor] | None:
@@ -240,6 +254,7 @@ class DepthPoseSystem(nn.Module):
         finest = None
         upsample = lw.multiscale == "upsample"
         normalize = lw.normalize_depth if normalize is None else normalize
+        self._dropped = []  # filled by _min_reprojection_loss, one map a scale (and part)
         for k in range(lw.num_scales):
             disp = disps[k]
             h, w = disp.shape[-2:]
@@ -292,7 +307,8 @@ class DepthPoseSystem(nn.Module):
         """L_p and the terms that shape DispNet (smoothness, anchor, ceiling, barrier), and
         their weighted sum."""
         lw = self.cfg.loss
-        smooth = sum(self._smoothness(disps[k], _resize(tgt, disps[k].shape[-2:]))
+        weights = self._smoothness_weights(disps)
+        smooth = sum(self._smoothness(disps[k], _resize(tgt, disps[k].shape[-2:]), weights[k])
                      / lw.smooth_scale_decay**k for k in range(lw.num_scales))
         terms = {"photometric": photo, "smoothness": smooth}
         total = photo + lw.smooth_weight * smooth
