@@ -130,6 +130,8 @@ class LossConfig:
     # distance (no parallax to learn from there: the prior alone fills them, e.g. a car
     # moving with the camera); 1: the same weight everywhere. Needs automask
     automask_smoothness: float = 1.0
+    # the step from which min_reprojection (and automask) act; the paper's sum before
+    min_reprojection_from_step: int = 0
 
 
 @dataclass

@@ -292,7 +292,7 @@ class DepthPoseSystem(nn.Module):
             parts = [slice(i, i + 1) for i in range(b)] if per_snippet else [slice(None)]
             for j in parts:
                 m = None if mask is None else mask[j]
-                if lw.min_reprojection:
+                if lw.min_reprojection and getattr(self, "step", 0) >= lw.min_reprojection_from_step:
                     photo = photo + self._min_reprojection_loss(
                         error[j], valid[j], m, tgt_p[j], srcs_k[j])
                 else:
@@ -355,6 +355,8 @@ class DepthPoseSystem(nn.Module):
                 # sum over sources and pose numbers, mean over the batch
                 terms["mirror"] = pose_out.mirror_gap.float().abs().sum((-1, -2)).mean()
                 total = total + lw.mirror_consistency * terms["mirror"]
+            if self._dropped:  # a diagnostic, not in the total
+                terms["automask_dropped"] = self._dropped[0].mean()
             if scale_masks is not None:
                 terms["mask_reg"] = reg
                 total = total + lw.mask_reg_weight * reg

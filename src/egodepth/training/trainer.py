@@ -313,6 +313,7 @@ class _Trainer(Checkpointing, Validation):
                                 stopped_by = "interrupt"
                                 break
                             raise
+                        self.system.step = self.step  # for loss.min_reprojection_from_step
                         out, loss, stop_reason = self._train_step(batch, stop, t0)
                         self.step += 1
                         self.batch_in_epoch += 1
