@@ -309,8 +309,6 @@ def _problem(cfg: Config) -> tuple[str, str] | None:
     for key, ok, expected in _CHECKS:
         if not ok(_get(cfg, key)):
             return key, expected
-    if cfg.loss.automask and not cfg.loss.min_reprojection:
-        return "loss.automask", "false without loss.min_reprojection=true"
     if cfg.loss.mirror_consistency > 0 and not cfg.model.pose_mirrored:
         return "loss.mirror_consistency", "0 without model.pose_mirrored=true"
     # Every loss scale halves the input (rounding up); a 1-pixel coarsest scale has no

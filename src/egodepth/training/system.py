@@ -108,8 +108,6 @@ class DepthPoseSystem(nn.Module):
             )
         if not 1 <= cfg.loss.num_scales <= 4:
             raise ValueError(f"cfg.loss.num_scales: expected 1..4, got {cfg.loss.num_scales}")
-        if cfg.loss.automask and not cfg.loss.min_reprojection:
-            raise ValueError("cfg.loss.automask needs cfg.loss.min_reprojection=true")
         if cfg.loss.mirror_consistency > 0 and not pose_net.mirrored:
             raise ValueError("cfg.loss.mirror_consistency needs cfg.model.pose_mirrored=true")
         self.disp_net = disp_net
@@ -228,6 +226,21 @@ class DepthPoseSystem(nn.Module):
         self._dropped.append(1.0 - torch.stack(kept).amax(0)[:, 0].detach())
         return loss
 
+    def _automask_per_pair(self, valid: Tensor, error: Tensor, identity: Tensor) -> Tensor:
+        """valid [B,S,1,h,w] less, for both sources of each time distance, the pixels where
+        the pair's best warped error is no better than its best unwarped one (monodepth2's
+        auto-mask rule, without its minimum in the loss)."""
+        keep = valid.clone()
+        kept = []
+        for pair in distance_pairs(error.shape[1]):
+            big = torch.where(valid[:, pair] > 0, error[:, pair],
+                              torch.full_like(error[:, pair], torch.finfo(error.dtype).max))
+            k = (big.amin(1, keepdim=True) < identity[:, pair].amin(1, keepdim=True)).to(keep)
+            keep[:, pair] = keep[:, pair] * k
+            kept.append(k)
+        self._dropped.append(1.0 - torch.stack(kept).amax(0)[:, 0].detach())
+        return keep
+
     def scale_masks(self, disp_out, pose_out) -> list[Tensor] | None:
         """The photometric mask of every scale, finest first, float32: the attention alpha of
         the target [B,1,1,h,w] (shared by every source) or ExpNet's [B,S,1,h,w]; or None."""
@@ -296,7 +309,12 @@ class DepthPoseSystem(nn.Module):
                     photo = photo + self._min_reprojection_loss(
                         error[j], valid[j], m, tgt_p[j], srcs_k[j])
                 else:
-                    photo = photo + reduce_photometric(error[j], valid[j], m,
+                    keep = valid[j]
+                    if lw.automask:  # H6: monodepth2's per-pixel rule, on the sum
+                        identity = photometric_error(tgt_p[j], srcs_k[j],
+                                                     ssim_weight=lw.ssim_weight)
+                        keep = self._automask_per_pair(keep, error[j], identity)
+                    photo = photo + reduce_photometric(error[j], keep, m,
                                                        over_valid=lw.photometric_over_valid)
             if k == 0:
                 finest = (warped, error * valid, valid, mask)
