@@ -21,7 +21,6 @@ latency; its accuracy is eval_engines.py's business).
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -38,16 +37,7 @@ from egodepth.export import export_onnx
 from egodepth.inference import load_networks
 from egodepth.models import build_disp_net, build_pose_net
 from egodepth.onnx_engine import open_disp_net
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from egodepth.training.environment import cpu_model
 
 
 def load_peer(path: str | None):
@@ -156,7 +146,7 @@ def main():
         "threads": args.threads,
         "load_average_1min": {"before": round(load_before[0], 2),
                               "after": round(load_after[0], 2)},
-        "cpu": cpu_name(),
+        "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
         "onnxruntime": __import__("onnxruntime").__version__,

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import platform
 import time
 
 import torch
@@ -27,6 +26,7 @@ from egodepth.config import load_config, preset_path
 from egodepth.data.batch import Batch
 from egodepth.training import system as system_module
 from egodepth.training import trainer as trainer_module
+from egodepth.training.environment import cpu_model
 from egodepth.training.trainer import build_system
 
 PARTS = ("dispnet", "posenet", "pose_passes", "photometric", "disp_terms", "backward", "adam")
@@ -109,7 +109,7 @@ def main() -> None:
     print(json.dumps({
         "config": a.config, "overrides": a.overrides, "threads": a.threads,
         "batch": cfg.optim.batch_size, "image": [cfg.data.height, cfg.data.width],
-        "snippet": cfg.data.snippet_length, "cpu": platform.processor() or platform.machine(),
+        "snippet": cfg.data.snippet_length, "cpu": cpu_model(),
         "seconds_per_step": round(wall, 4),
         "parts_seconds_per_step": {k: round(v, 4) for k, v in part.items()},
         "parts_share_of_step": {k: round(v / wall, 3) for k, v in part.items()},
