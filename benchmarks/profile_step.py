@@ -20,6 +20,7 @@ import json
 import time
 
 import torch
+from step_speed import synthetic_tensors  # this folder's sibling script
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from egodepth.config import load_config, preset_path
@@ -33,15 +34,9 @@ PARTS = ("dispnet", "posenet", "pose_passes", "photometric", "disp_terms", "back
 
 
 def synthetic_batch(b: int, s: int, h: int, w: int, seed: int = 0) -> Batch:
-    """tgt [b,3,h,w], srcs [b,s,3,h,w]: one texture shifted by a pixel per frame of offset."""
-    g = torch.Generator().manual_seed(seed)
-    half = s // 2
-    tex = torch.rand(b, 3, h // 8 + 1, (w + 2 * half) // 8 + 1, generator=g)
-    tex = torch.nn.functional.interpolate(tex, size=(h, w + 2 * half), mode="bilinear")
-    frames = [tex[..., half + o: half + o + w] for o in range(-half, half + 1) if o]
-    K = torch.tensor([[w * 0.58, 0, w / 2], [0, h * 1.92, h / 2], [0, 0, 1.0]]).repeat(b, 1, 1)
-    return Batch(tgt=tex[..., half: half + w].contiguous(),
-                 srcs=torch.stack(frames, 1).contiguous(), K=K)
+    """step_speed's batch (one texture shifted by a pixel a frame) as a Batch."""
+    tgt, srcs, K = synthetic_tensors(b, s, h, w, seed)
+    return Batch(tgt=tgt, srcs=srcs, K=K)
 
 
 def labelled(name: str, fn):
