@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from egodepth.data.dataset import read_split
 from egodepth.errors import InputError
-from egodepth.textfile import read_text
 
 DEFAULT_CALIBRATION_FRAMES = 64
 DEFAULT_RTOL = 0.05
@@ -65,16 +65,9 @@ def calibration_frames(prepared: str | Path, n: int) -> tuple[list[Path], list[P
     if not split.is_file():
         raise InputError(f"{root}: --calibration: not a prepared data folder (expected "
                          "train.txt written by egodepth prepare)")
-    paths, linenos = [], []
-    text = read_text(split, "'<sequence> <frame>' lines from egodepth prepare")
-    for lineno, line in enumerate(text.splitlines(), 1):
-        parts = line.split()
-        if not parts:
-            continue
-        if len(parts) != 2 or not parts[1].isdigit():
-            raise InputError(f"{split}:{lineno}: expected '<sequence> <frame>'")
-        paths.append(root / parts[0] / f"{int(parts[1]):06d}.png")
-        linenos.append(lineno)
+    entries = read_split(split)
+    paths = [root / name / f"{frame:06d}.png" for name, frame, _ in entries]
+    linenos = [lineno for _, _, lineno in entries]
     if not paths:
         raise InputError(f"{split}: no frames listed")
     pick = np.unique(np.linspace(0, len(paths) - 1, min(n, len(paths))).round().astype(int))

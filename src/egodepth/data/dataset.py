@@ -101,6 +101,21 @@ def _read_sequence(root: Path, name: str) -> _Sequence:
     )
 
 
+def read_split(split_file: Path) -> list[tuple[str, int, int]]:
+    """(sequence, frame, line number) of each entry of a prepared train.txt / val.txt;
+    InputError naming the file and line of a malformed one."""
+    entries = []
+    text = read_text(split_file, "'<sequence> <frame>' lines from egodepth prepare")
+    for lineno, line in enumerate(text.splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 2 or not parts[1].isdigit():
+            raise InputError(f"{split_file}:{lineno}: expected '<sequence> <frame>'")
+        entries.append((parts[0], int(parts[1]), lineno))
+    return entries
+
+
 class SnippetDataset(Dataset):
     """Snippets (t-r .. t+r) around the targets listed in `<root>/<split>.txt`.
 
@@ -147,14 +162,7 @@ class SnippetDataset(Dataset):
         self.seed = int(seed)
         self.sequences: dict[str, _Sequence] = {}
         self.samples: list[tuple[str, int]] = []
-        text = read_text(split_file, "'<sequence> <frame>' lines from egodepth prepare")
-        for lineno, line in enumerate(text.splitlines(), 1):
-            parts = line.split()
-            if not parts:
-                continue
-            if len(parts) != 2 or not parts[1].isdigit():
-                raise InputError(f"{split_file}:{lineno}: expected '<sequence> <frame>'")
-            name, t = parts[0], int(parts[1])
+        for name, t, lineno in read_split(split_file):
             if name not in self.sequences:
                 self.sequences[name] = _read_sequence(self.root, name)
             frames, r = self.sequences[name].frames, self.radius
